@@ -1,0 +1,434 @@
+"""
+Normalised motion laws for the transition planner (Mottola, Gosselin, Carricato, 2018).
+
+Two families share one interface (``MotionLaw``), defined on a normalised abscissa in [0, 1]
+with a unit rise:
+
+* amplitude/centre laws U(xi) (paper Sec. 6.1, eq. 33): polynomials with U(0) = 0, U(1) = 1 and
+  V = U', W = U'' zero at both ends (``QUINTIC``, ``SEPTIC``, registry ``LAWS``);
+* frequency-change laws for psi_dot (paper Sec. 5): the same polynomials, or the linear law with
+  parabolic blends (``LinearParabolicBlendLaw``), whose derivative (the psi_ddot shape) is a
+  trapezoid, so psi_dot is C1 and psi_ddot vanishes at both ends.
+
+Outside [0, 1] every law is continued by its end states (u = 0 before, u = 1 after, all
+derivatives zero), and ``integral`` is continued consistently, so profiles built on top of a law
+need no special cases at the ends of the transition.
+
+The extrema (``v_e``, ``w_e``, ``uv_e``, ``w_min``, ``w_max``) are exact: for the polynomial laws
+they come from the real roots of the derivative polynomial, built with rational arithmetic; for
+the blend law they are closed forms in the blend fraction.
+"""
+
+from fractions import Fraction
+import math
+from typing import Protocol, Sequence
+
+import numpy as np
+from numpy.polynomial import polynomial as npoly
+import numpy.typing as npt
+
+FloatOrArray = float | np.ndarray
+Poly = tuple[Fraction, ...]
+
+DEFAULT_BLEND = 0.25
+LSPB_NAME = 'lspb'
+
+# A polynomial root is taken as real below this imaginary part; keeping a spurious candidate only
+# costs one extra evaluation, missing a real one would understate a peak.
+_IMAG_TOL = 1e-6
+
+
+class UnknownLawError(ValueError):
+    """Raised when a motion law name is not in the registry."""
+
+
+class MotionLaw(Protocol):
+    """Normalised law on [0, 1] with unit rise, constant outside [0, 1]."""
+
+    name: str
+    v_e: float
+    w_e: float
+    uv_e: float
+    w_min: float
+    w_max: float
+    integral_total: float
+
+    def u(self, xi: npt.ArrayLike) -> FloatOrArray: ...
+
+    def v(self, xi: npt.ArrayLike) -> FloatOrArray: ...
+
+    def w(self, xi: npt.ArrayLike) -> FloatOrArray: ...
+
+    def j(self, xi: npt.ArrayLike) -> FloatOrArray: ...
+
+    def integral(self, xi: npt.ArrayLike) -> FloatOrArray: ...
+
+
+# --------------------------------------------------------------------------- input validation
+
+def _finite_scalar(value: object, what: str) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{what} must be a finite number, got {value!r}') from None
+    if not math.isfinite(number):
+        raise ValueError(f'{what} must be a finite number, got {value!r}')
+    return number
+
+
+def _positive_duration(value: object) -> float:
+    duration = _finite_scalar(value, 'duration')
+    if duration <= 0.0:
+        raise ValueError(f'duration must be positive, got {duration!r}')
+    return duration
+
+
+def _finite_array(values: npt.ArrayLike, what: str) -> np.ndarray:
+    try:
+        array = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'{what} must be finite numbers, got {values!r}') from None
+    bad = np.count_nonzero(~np.isfinite(array))
+    if bad:
+        raise ValueError(f'{what} must be finite numbers, got {bad} non-finite value(s)')
+    return array
+
+
+def _output(values: np.ndarray) -> FloatOrArray:
+    # Scalars in, floats out: callers doing scalar maths should not receive 0-d arrays.
+    values = np.asarray(values, dtype=float)
+    return float(values) if values.ndim == 0 else values
+
+
+# ----------------------------------------------------------------- exact polynomial arithmetic
+
+def _trim(poly: Sequence[Fraction]) -> Poly:
+    coefficients = list(poly)
+    while len(coefficients) > 1 and coefficients[-1] == 0:
+        coefficients.pop()
+    return tuple(coefficients) if coefficients else (Fraction(0),)
+
+
+def _derivative(poly: Poly) -> Poly:
+    return _trim([k * poly[k] for k in range(1, len(poly))])
+
+
+def _antiderivative(poly: Poly) -> Poly:
+    return _trim([Fraction(0)] + [c / (k + 1) for k, c in enumerate(poly)])
+
+
+def _product(p: Poly, q: Poly) -> Poly:
+    result = [Fraction(0)] * (len(p) + len(q) - 1)
+    for i, a in enumerate(p):
+        for k, b in enumerate(q):
+            result[i + k] += a * b
+    return _trim(result)
+
+
+def _value(poly: Poly, x: Fraction) -> Fraction:
+    result = Fraction(0)
+    for coefficient in reversed(poly):
+        result = result * x + coefficient
+    return result
+
+
+def _divide_by_x_minus_one(poly: Poly) -> Poly:
+    # Synthetic division, highest degree first; the caller guarantees poly(1) == 0.
+    quotient = []
+    carry = Fraction(0)
+    for coefficient in reversed(poly[1:]):
+        carry += coefficient
+        quotient.append(carry)
+    return _trim(quotient[::-1])
+
+
+def _deflate_unit_interval_ends(poly: Poly) -> Poly:
+    """Remove the factors x and (1 - x), whose multiple roots would spoil the eigen-solver."""
+    coefficients = list(poly)
+    while len(coefficients) > 1 and coefficients[0] == 0:
+        coefficients.pop(0)
+    reduced = _trim(coefficients)
+    while len(reduced) > 1 and sum(reduced) == 0:
+        reduced = _divide_by_x_minus_one(reduced)
+    return reduced
+
+
+def _interior_roots(poly: Poly) -> list[float]:
+    reduced = _deflate_unit_interval_ends(poly)
+    if len(reduced) < 2:
+        return []
+    roots = npoly.polyroots([float(c) for c in reduced])
+    real = roots[np.abs(roots.imag) <= _IMAG_TOL].real
+    return [float(r) for r in real if 0.0 < r < 1.0]
+
+
+def _range_on_unit_interval(poly: Poly) -> tuple[float, float]:
+    """Exact min and max of poly on [0, 1]: ends plus the roots of its derivative."""
+    candidates = [0.0, 1.0] + _interior_roots(_derivative(poly))
+    values = [float(_value(poly, Fraction(x))) for x in candidates]
+    return min(values), max(values)
+
+
+def _abs_max_on_unit_interval(poly: Poly) -> float:
+    low, high = _range_on_unit_interval(poly)
+    return max(abs(low), abs(high))
+
+
+# ---------------------------------------------------------------------------- polynomial laws
+
+class PolynomialLaw:
+    """Polynomial law U(xi) rising from 0 to 1 with V and W zero at both ends."""
+
+    def __init__(self, name: str, coefficients: Sequence[int | Fraction]) -> None:
+        """Build the law from its coefficients in ascending powers of xi (exact rationals)."""
+        self.name = name
+        self.coefficients = _trim([Fraction(c) for c in coefficients])
+        u_poly = self.coefficients
+        v_poly = _derivative(u_poly)
+        w_poly = _derivative(v_poly)
+        self._check_shape(u_poly, v_poly, w_poly)
+        self._polys = (u_poly, v_poly, w_poly, _derivative(w_poly), _antiderivative(u_poly))
+        self._floats = tuple(np.array([float(c) for c in p]) for p in self._polys)
+        self.v_e = _abs_max_on_unit_interval(v_poly)
+        self.w_min, self.w_max = _range_on_unit_interval(w_poly)
+        self.w_e = max(-self.w_min, self.w_max)
+        self.uv_e = _abs_max_on_unit_interval(_product(u_poly, v_poly))
+        self.integral_total = float(_value(self._polys[4], Fraction(1)))
+
+    def _check_shape(self, u_poly: Poly, v_poly: Poly, w_poly: Poly) -> None:
+        zero, one = Fraction(0), Fraction(1)
+        ends_ok = _value(u_poly, zero) == 0 and _value(u_poly, one) == 1 and all(
+            _value(p, x) == 0 for p in (v_poly, w_poly) for x in (zero, one))
+        if not ends_ok:
+            raise ValueError(
+                f'law {self.name!r}: need U(0)=0, U(1)=1 and V, W zero at both ends')
+        if _range_on_unit_interval(v_poly)[0] < -1e-12:
+            raise ValueError(f'law {self.name!r}: U must be monotone increasing on [0, 1]')
+
+    def __repr__(self) -> str:
+        return f'PolynomialLaw({self.name!r})'
+
+    def _evaluate(self, index: int, xi: npt.ArrayLike, flat_outside: bool) -> FloatOrArray:
+        x = _finite_array(xi, 'xi')
+        values = npoly.polyval(np.clip(x, 0.0, 1.0), self._floats[index])
+        if flat_outside:
+            values = np.where((x < 0.0) | (x > 1.0), 0.0, values)
+        return _output(values)
+
+    def u(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return U(xi); 0 before the interval, 1 after it."""
+        return self._evaluate(0, xi, flat_outside=False)
+
+    def v(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return V = dU/dxi."""
+        return self._evaluate(1, xi, flat_outside=True)
+
+    def w(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return W = d2U/dxi2."""
+        return self._evaluate(2, xi, flat_outside=True)
+
+    def j(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return d3U/dxi3 (zero outside [0, 1], so it jumps at the ends)."""
+        return self._evaluate(3, xi, flat_outside=True)
+
+    def integral(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return the integral of U from 0 to xi, continued with slope 1 after xi = 1."""
+        x = _finite_array(xi, 'xi')
+        inside = npoly.polyval(np.clip(x, 0.0, 1.0), self._floats[4])
+        return _output(inside + np.maximum(x - 1.0, 0.0))
+
+
+QUINTIC = PolynomialLaw('quintic', (0, 0, 0, 10, -15, 6))
+SEPTIC = PolynomialLaw('septic', (0, 0, 0, 0, 35, -84, 70, -20))
+
+LAWS = {'quintic': QUINTIC, 'septic': SEPTIC}
+
+
+def get_law(name: str) -> PolynomialLaw:
+    """Return the amplitude/centre law registered under name."""
+    if not isinstance(name, str) or name not in LAWS:
+        raise UnknownLawError(
+            f'unknown motion law {name!r}; accepted: {", ".join(sorted(LAWS))}')
+    return LAWS[name]
+
+
+# ------------------------------------------------------------------- linear law, parabolic blends
+
+class LinearParabolicBlendLaw:
+    """Linear law with parabolic blends: u' is a trapezoid, ramping over `blend` at each end."""
+
+    name = LSPB_NAME
+
+    def __init__(self, blend: float = DEFAULT_BLEND) -> None:
+        """Build the law; blend is the fraction of the interval spent ramping u' at each end."""
+        b = _finite_scalar(blend, 'blend')
+        if not 0.0 < b <= 0.5:
+            raise ValueError(f'blend must be in (0, 0.5], got {b!r}')
+        self.blend = b
+        # Unit area under a trapezoid of height v_e, top (1 - 2b) and base 1.
+        self.v_e = 1.0 / (1.0 - b)
+        self.w_e = self.v_e / b
+        self.w_max = self.w_e
+        self.w_min = -self.w_e
+        self.uv_e = self._uv_peak()
+        self.integral_total = 0.5
+
+    def _uv_peak(self) -> float:
+        # u*v only decreases where v does: on the last blend, with r = 1 - s, it is
+        # (v_e r / b)(1 - v_e r^2 / (2 b)), stationary at r^2 = 2 b / (3 v_e).
+        b, v_e = self.blend, self.v_e
+        r_star = math.sqrt(2.0 * b / (3.0 * v_e))
+        if r_star < b:
+            return 2.0 * v_e * r_star / (3.0 * b)
+        return v_e * (1.0 - 0.5 * v_e * b)
+
+    def __repr__(self) -> str:
+        return f'LinearParabolicBlendLaw(blend={self.blend!r})'
+
+    def _pieces(self, xi: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x = _finite_array(xi, 'xi')
+        s = np.clip(x, 0.0, 1.0)
+        return x, s, 1.0 - s
+
+    def _select(self, s: np.ndarray, head, mid, tail) -> np.ndarray:
+        return np.select([s < self.blend, s <= 1.0 - self.blend], [head, mid], tail)
+
+    def u(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return u, parabolic then linear then parabolic; 0 before and 1 after [0, 1]."""
+        _, s, r = self._pieces(xi)
+        k = self.v_e / (2.0 * self.blend)
+        head = k * s * s
+        mid = self.v_e * (s - 0.5 * self.blend)
+        tail = 1.0 - k * r * r
+        return _output(self._select(s, head, mid, tail))
+
+    def v(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return v = du/ds, the trapezoidal (continuous) shape of psi_ddot."""
+        _, s, r = self._pieces(xi)
+        slope = self.v_e / self.blend
+        return _output(self._select(s, slope * s, np.full_like(s, self.v_e), slope * r))
+
+    def w(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return w = dv/ds: +w_e, 0, -w_e (piecewise constant; 0 outside [0, 1])."""
+        x, s, _ = self._pieces(xi)
+        values = np.select([s < self.blend, s > 1.0 - self.blend], [self.w_e, -self.w_e], 0.0)
+        return _output(np.where((x < 0.0) | (x > 1.0), 0.0, values))
+
+    def j(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return dw/ds, zero wherever defined (impulses at the blend joints are not sampled)."""
+        x, _, _ = self._pieces(xi)
+        return _output(np.zeros_like(x))
+
+    def integral(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return the integral of u from 0 to s, continued with slope 1 after s = 1."""
+        x, s, r = self._pieces(xi)
+        b, v_e = self.blend, self.v_e
+        head = v_e * s ** 3 / (6.0 * b)
+        mid = v_e * (0.5 * (s - 0.5 * b) ** 2 + b * b / 24.0)
+        # u(s) + u(1 - s) = 1 gives the last blend from the first one.
+        tail = s - 0.5 + v_e * r ** 3 / (6.0 * b)
+        return _output(self._select(s, head, mid, tail) + np.maximum(x - 1.0, 0.0))
+
+
+FREQUENCY_LAW_NAMES = (LSPB_NAME,) + tuple(sorted(LAWS))
+
+
+def get_frequency_law(name: str, blend: float = DEFAULT_BLEND) -> MotionLaw:
+    """Return the psi_dot law registered under name; blend is used by 'lspb' only."""
+    if name == LSPB_NAME:
+        return LinearParabolicBlendLaw(blend)
+    if isinstance(name, str) and name in LAWS:
+        return LAWS[name]
+    raise UnknownLawError(
+        f'unknown frequency law {name!r}; accepted: {", ".join(FREQUENCY_LAW_NAMES)}')
+
+
+# ------------------------------------------------------------------------------------ profiles
+
+class FrequencyProfile:
+    """Phase psi(t) whose rate goes from omega_i to omega_f over [0, duration] along a law."""
+
+    def __init__(self, law: MotionLaw | str, omega_i: float, omega_f: float,
+                 duration: float, psi0: float = 0.0) -> None:
+        """Build the profile; a law name is resolved with get_frequency_law."""
+        self.law = get_frequency_law(law) if isinstance(law, str) else law
+        self.omega_i = _finite_scalar(omega_i, 'omega_i')
+        self.omega_f = _finite_scalar(omega_f, 'omega_f')
+        self.duration = _positive_duration(duration)
+        self.psi0 = _finite_scalar(psi0, 'psi0')
+        self.delta_omega = self.omega_f - self.omega_i
+        self.psi_ddot_peak = abs(self.delta_omega) * self.law.v_e / self.duration
+        self.psi_dddot_peak = abs(self.delta_omega) * self.law.w_e / self.duration ** 2
+        self.psi_final = self.psi(self.duration)
+
+    def __repr__(self) -> str:
+        return (f'FrequencyProfile({self.law!r}, omega_i={self.omega_i!r}, '
+                f'omega_f={self.omega_f!r}, duration={self.duration!r}, psi0={self.psi0!r})')
+
+    def _times(self, t: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        times = _finite_array(t, 't')
+        return times, times / self.duration
+
+    def psi(self, t: npt.ArrayLike) -> FloatOrArray:
+        """Return the phase; linear in t with slope omega_i before 0 and omega_f after T."""
+        times, xi = self._times(t)
+        shaped = self.delta_omega * self.duration * np.asarray(self.law.integral(xi))
+        return _output(self.psi0 + self.omega_i * times + shaped)
+
+    def psi_dot(self, t: npt.ArrayLike) -> FloatOrArray:
+        """Return the instantaneous frequency."""
+        _, xi = self._times(t)
+        return _output(self.omega_i + self.delta_omega * np.asarray(self.law.u(xi)))
+
+    def psi_ddot(self, t: npt.ArrayLike) -> FloatOrArray:
+        """Return the phase acceleration."""
+        _, xi = self._times(t)
+        return _output(self.delta_omega / self.duration * np.asarray(self.law.v(xi)))
+
+    def psi_dddot(self, t: npt.ArrayLike) -> FloatOrArray:
+        """Return the phase jerk."""
+        _, xi = self._times(t)
+        return _output(self.delta_omega / self.duration ** 2 * np.asarray(self.law.w(xi)))
+
+
+class AmplitudeProfile:
+    """Scalar u(t) going from u0 to u1 over [0, duration] along a law, held constant outside."""
+
+    def __init__(self, law: MotionLaw | str, u0: float, u1: float, duration: float) -> None:
+        """Build the profile; a law name is resolved with get_law."""
+        self.law = get_law(law) if isinstance(law, str) else law
+        self.u0 = _finite_scalar(u0, 'u0')
+        self.u1 = _finite_scalar(u1, 'u1')
+        self.duration = _positive_duration(duration)
+        self.delta = self.u1 - self.u0
+        self.first_peak = abs(self.delta) * self.law.v_e / self.duration
+        self.second_peak = abs(self.delta) * self.law.w_e / self.duration ** 2
+
+    def __repr__(self) -> str:
+        return (f'AmplitudeProfile({self.law!r}, u0={self.u0!r}, u1={self.u1!r}, '
+                f'duration={self.duration!r})')
+
+    def _xi(self, t: npt.ArrayLike) -> np.ndarray:
+        return _finite_array(t, 't') / self.duration
+
+    def value(self, t: npt.ArrayLike) -> FloatOrArray:
+        """Return u(t)."""
+        return _output(self.u0 + self.delta * np.asarray(self.law.u(self._xi(t))))
+
+    def first(self, t: npt.ArrayLike) -> FloatOrArray:
+        """Return du/dt."""
+        return _output(self.delta / self.duration * np.asarray(self.law.v(self._xi(t))))
+
+    def second(self, t: npt.ArrayLike) -> FloatOrArray:
+        """Return d2u/dt2."""
+        scale = self.delta / self.duration ** 2
+        return _output(scale * np.asarray(self.law.w(self._xi(t))))
+
+    def third(self, t: npt.ArrayLike) -> FloatOrArray:
+        """Return d3u/dt3."""
+        scale = self.delta / self.duration ** 3
+        return _output(scale * np.asarray(self.law.j(self._xi(t))))
+
+    def evaluate(self, t: npt.ArrayLike) -> tuple[FloatOrArray, ...]:
+        """Return (value, first, second, third) at t."""
+        return self.value(t), self.first(t), self.second(t), self.third(t)
