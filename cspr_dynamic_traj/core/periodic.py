@@ -1,0 +1,327 @@
+"""Periodic motion on an ellipse: plane and workspace conditions, omega_n, admissible range.
+
+Closed forms of Secs. 2-4: the plane condition (eqs. 10-12), the static-workspace condition
+(lambda_zi > 0), the natural frequency and virtual stiffnesses (eqs. 18-19), the per-cable
+and overall admissible ranges (eqs. 24-27) with the degenerate alpha_i = 0 case (eq. 28).
+``check_periodic`` handles one ellipse in plain float arithmetic (microseconds);
+``check_batch`` runs the same coefficients vectorised over many ellipses.
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Any, List, NamedTuple, Optional, Tuple
+
+import numpy as np
+
+from . import coefficients as co
+from .ellipse import Ellipse
+from .robot import Robot
+
+# alpha_i below this fraction of |lambda_i|^2 |p_d|^2 is the degenerate case of eq. (28):
+# the ellipse lies in the plane through C, A_j and A_k.
+ALPHA_DEGENERATE = 1e-20
+
+# Reason codes of the batch check.
+OK, PLANE, WORKSPACE, EMPTY_RANGE, OMEGA_OUTSIDE = 0, 1, 2, 3, 4
+
+
+@dataclass(frozen=True)
+class Reason:
+    """Why a request is infeasible: the condition, the cable (1-based) and by how much."""
+
+    condition: str
+    message: str
+    cable: Optional[int] = None
+    value: Optional[float] = None
+
+    def to_dict(self) -> dict:
+        """Plain-data form for reports."""
+        return {'condition': self.condition, 'cable': self.cable, 'value': self.value,
+                'message': self.message}
+
+
+class CableRange(NamedTuple):
+    """Admissible omega for one cable (eq. 26 cases A-C); bounds None when empty."""
+
+    cable: int
+    w_min: float
+    w_max: float
+    omega_min: Optional[float]
+    omega_max: Optional[float]
+    degenerate: bool = False
+
+    @property
+    def empty(self) -> bool:
+        """Whether no omega keeps this cable taut."""
+        return self.omega_max is None
+
+    def to_dict(self) -> dict:
+        """Plain-data form for reports."""
+        return {'cable': self.cable, 'omega_min': self.omega_min, 'omega_max': self.omega_max,
+                'degenerate': self.degenerate}
+
+
+@dataclass
+class PeriodicCheck:
+    """The result of checking one ellipse (Secs. 2-4); see ``feasible`` and ``reasons``."""
+
+    robot: Robot
+    ellipse: Ellipse
+    omega: Optional[float]
+    below_plane: bool
+    plane_clearance: float
+    lambda_z: Tuple[float, float, float]
+    in_workspace: bool
+    omega_n: Optional[float]
+    stiffness: Optional[Tuple[float, float, float]]
+    cables: Tuple[CableRange, ...]
+    omega_min: Optional[float]
+    omega_max: Optional[float]
+    coefficients: tuple
+    reasons: List[Reason] = field(default_factory=list)
+
+    @property
+    def range_ok(self) -> bool:
+        """Whether some omega is admissible."""
+        return self.omega_max is not None
+
+    @property
+    def feasible(self) -> bool:
+        """Feasible at the given omega, or for some omega when none is given."""
+        return not self.reasons
+
+    def mu_min(self, omega: float) -> Tuple[float, int, float]:
+        """Closed-form min of mu_i over the period (eq. 23): (value, cable, phase psi)."""
+        w = omega * omega
+        best = (math.inf, 0, 0.0)
+        for i, c in enumerate(self.coefficients):
+            big_c = c.c_v * w + c.c_c
+            big_d = c.d_v * w + c.d_c
+            value = c.e_c - math.hypot(big_c, big_d)
+            if value < best[0]:
+                best = (value, i + 1, math.atan2(-big_d, -big_c) % (2.0 * math.pi))
+        return best
+
+    def to_dict(self) -> dict:
+        """Plain-data form for reports (JSON/YAML)."""
+        return {
+            'feasible': self.feasible,
+            'omega': self.omega,
+            'omega_n': self.omega_n,
+            'omega_min': self.omega_min,
+            'omega_max': self.omega_max,
+            'below_plane': self.below_plane,
+            'plane_clearance': self.plane_clearance,
+            'in_static_workspace': self.in_workspace,
+            'lambda_z': list(self.lambda_z),
+            'stiffness': None if self.stiffness is None else list(self.stiffness),
+            'cables': [c.to_dict() for c in self.cables],
+            'reasons': [r.to_dict() for r in self.reasons],
+        }
+
+
+def check_periodic(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None) \
+        -> PeriodicCheck:
+    """Check an ellipse for periodic motion (Secs. 2-4), optionally at a given omega."""
+    ev = co.vectors_from_sinusoid(ellipse.center, ellipse.amplitude, ellipse.phase,
+                                  math.sin, math.cos)
+    pl = co.plane(robot, ev)
+    clearance = -pl.q0 - math.hypot(pl.qs, pl.qc)
+    below = pl.q0 < 0.0 and clearance > 0.0
+    coefs = co.cables(robot, ev)
+    lam_z = (coefs[0].lam[2], coefs[1].lam[2], coefs[2].lam[2])
+    in_sew = pl.q0 < 0.0 and min(lam_z) > 0.0
+    omega_n, stiffness = _natural(robot, pl.q0, lam_z)
+    reasons: List[Reason] = []
+    if not below:
+        reasons.append(_plane_reason(clearance, omega_n))
+    if not in_sew:
+        reasons.extend(_workspace_reasons(robot, lam_z, pl.q0))
+    ranges: Tuple[CableRange, ...] = ()
+    lo = hi = None
+    if not reasons:
+        ranges = tuple(_cable_range(i, c, ev) for i, c in enumerate(coefs))
+        lo, hi, why = _overall(ranges)
+        reasons.extend(why)
+    check = PeriodicCheck(robot, ellipse, omega, below, clearance, lam_z, in_sew, omega_n,
+                          stiffness, ranges, lo, hi, coefs, reasons)
+    if omega is not None and not reasons:
+        _check_omega(check, omega)
+    return check
+
+
+def natural_frequency(robot: Robot, center: Any) -> Tuple[float, Tuple[float, ...]]:
+    """omega_n and the virtual stiffnesses k_i [N/m] for a centre below the plane (eqs. 18-19)."""
+    ellipse_free = co.EllipseVectors(tuple(float(x) for x in center), (0.0,) * 3, (0.0,) * 3)
+    q0 = co.plane(robot, ellipse_free).q0
+    lam_z = tuple(co.cable(robot, ellipse_free, i).lam[2] for i in range(3))
+    omega_n, k = _natural(robot, q0, lam_z)
+    if omega_n is None:
+        raise ValueError('natural frequency undefined: the centre is not below the anchor plane')
+    return omega_n, k
+
+
+def _natural(robot: Robot, q0: float, lam_z: tuple) -> Tuple[Optional[float], Optional[tuple]]:
+    """eq. (18)-(19) in frame-free form: k_i = m g lambda_zi / |D(C)|, omega_n^2 = K / m."""
+    if q0 >= 0.0:
+        return None, None
+    det_c = robot.normal_norm * -q0
+    k = tuple(robot.mass * robot.gravity * lz / det_c for lz in lam_z)
+    return math.sqrt(sum(k) / robot.mass), k
+
+
+def _plane_reason(clearance: float, omega_n: Optional[float]) -> Reason:
+    text = (f'the ellipse reaches {-clearance:.6g} m above the anchor plane '
+            f'(eq. 12 requires it strictly below)')
+    if omega_n is not None:
+        text += f'; only omega_n = {omega_n:.6g} rad/s would keep finite tensions, with zero margin'
+    return Reason('plane', text, None, clearance)
+
+
+def _workspace_reasons(robot: Robot, lam_z: tuple, q0: float) -> List[Reason]:
+    if q0 >= 0.0:
+        return [Reason('static_workspace', f'the centre is {q0:.6g} m above the anchor plane, '
+                       'outside the static workspace', None, -q0)]
+    out = []
+    for i, lz in enumerate(lam_z):
+        if lz <= 0.0:
+            b = robot.b[i]
+            distance = lz / math.hypot(b[0], b[1])
+            _, j, k = co.CYCLIC[i]
+            out.append(Reason('static_workspace',
+                              f'the centre projects {-distance:.6g} m outside the anchors\' '
+                              f'triangle beyond edge A{j + 1}-A{k + 1} (lambda_z{i + 1} = '
+                              f'{lz:.6g} m^2 <= 0): cable {i + 1} cannot stay taut',
+                              i + 1, distance))
+    return out
+
+
+def _cable_range(i: int, c: co.CableCoefficients, ev: co.EllipseVectors) -> CableRange:
+    """Roots of alpha w^2 + 2 beta w + gamma (eq. 26), numerically stable, and cases A-C."""
+    lam2 = co.dot(c.lam, c.lam)
+    size2 = co.dot(ev.p_dc, ev.p_dc) + co.dot(ev.p_ds, ev.p_ds)
+    if c.alpha <= ALPHA_DEGENERATE * lam2 * size2:
+        if c.gamma < 0.0:
+            return CableRange(i + 1, -math.inf, math.inf, 0.0, math.inf, True)
+        return CableRange(i + 1, math.nan, math.nan, None, None, True)
+    delta = c.beta * c.beta - c.alpha * c.gamma
+    if delta < 0.0:
+        return CableRange(i + 1, math.nan, math.nan, None, None)
+    root = math.sqrt(delta)
+    if c.beta >= 0.0:
+        q = -(c.beta + root)
+        w_min, w_max = q / c.alpha, (c.gamma / q if q != 0.0 else 0.0)
+    else:
+        q = root - c.beta
+        w_min, w_max = c.gamma / q, q / c.alpha
+    if w_max <= 0.0:
+        return CableRange(i + 1, w_min, w_max, None, None)
+    return CableRange(i + 1, w_min, w_max, math.sqrt(max(w_min, 0.0)), math.sqrt(w_max))
+
+
+def _overall(ranges: Tuple[CableRange, ...]) -> Tuple[Optional[float], Optional[float], list]:
+    """eq. (27): intersect the per-cable ranges; explain an empty result."""
+    empty = [r for r in ranges if r.empty]
+    if empty:
+        return None, None, [Reason('range_empty', f'no frequency keeps cable {r.cable} taut '
+                                   '(eq. 24 has no positive solution)', r.cable)
+                            for r in empty]
+    low = max(ranges, key=lambda r: r.omega_min)
+    high = min(ranges, key=lambda r: r.omega_max)
+    if low.omega_min > high.omega_max:
+        return None, None, [Reason('range_empty', f'cable {low.cable} needs omega >= '
+                                   f'{low.omega_min:.6g} rad/s but cable {high.cable} needs '
+                                   f'omega <= {high.omega_max:.6g} rad/s', low.cable,
+                                   low.omega_min - high.omega_max)]
+    return low.omega_min, high.omega_max, []
+
+
+def _check_omega(check: PeriodicCheck, omega: float) -> None:
+    if not (omega > 0.0 and math.isfinite(omega)):
+        check.reasons.append(Reason('omega', f'omega {omega!r} rad/s is not a finite '
+                                    'number > 0', None, omega))
+        return
+    lo, hi = check.omega_min, check.omega_max
+    if lo <= omega <= hi:
+        return
+    value, cable, phase = check.mu_min(omega)
+    check.reasons.append(Reason(
+        'omega_outside', f'omega {omega:.6g} rad/s is outside the admissible range '
+        f'[{lo:.6g}, {hi:.6g}] rad/s: cable {cable} would go slack near psi = {phase:.3f} rad',
+        cable, omega - hi if omega > hi else omega - lo))
+
+
+@dataclass
+class BatchCheck:
+    """Vectorised results for N ellipses; NaN where a frequency is undefined."""
+
+    feasible: np.ndarray
+    code: np.ndarray
+    omega_n: np.ndarray
+    omega_min: np.ndarray
+    omega_max: np.ndarray
+
+
+def check_batch(robot: Robot, center: Any, amplitude: Any, phase: Any,
+                omega: Any = None, chunk: int = 16384) -> BatchCheck:
+    """check_periodic over N ellipses at once (arrays of shape (N, 3), omega (N,))."""
+    center, amplitude, phase = (np.asarray(x, dtype=float) for x in (center, amplitude, phase))
+    n = center.shape[0]
+    if center.shape != (n, 3) or amplitude.shape != (n, 3) or phase.shape != (n, 3):
+        raise ValueError('check_batch: center, amplitude and phase must have shape (N, 3), got '
+                         f'{center.shape}, {amplitude.shape}, {phase.shape}')
+    omegas = None if omega is None else np.broadcast_to(np.asarray(omega, dtype=float), (n,))
+    out = BatchCheck(np.zeros(n, bool), np.zeros(n, np.int8), *(np.full(n, np.nan)
+                                                                 for _ in range(3)))
+    for start in range(0, n, chunk):
+        part = slice(start, min(start + chunk, n))
+        _batch_chunk(robot, center[part], amplitude[part], phase[part],
+                     None if omegas is None else omegas[part], out, part)
+    return out
+
+
+def _batch_chunk(robot: Robot, center: np.ndarray, amplitude: np.ndarray, phase: np.ndarray,
+                 omega: Optional[np.ndarray], out: BatchCheck, part: slice) -> None:
+    ev = co.vectors_from_sinusoid(tuple(center.T), tuple(amplitude.T), tuple(phase.T),
+                                  np.sin, np.cos)
+    pl = co.plane(robot, ev)
+    below = (pl.q0 < 0.0) & (-pl.q0 > np.hypot(pl.qs, pl.qc))
+    coefs = co.cables(robot, ev)
+    in_sew = (pl.q0 < 0.0) & np.all([c.lam[2] > 0.0 for c in coefs], axis=0)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        det_c = robot.normal_norm * -pl.q0
+        omega_n = np.sqrt(robot.gravity * sum(c.lam[2] for c in coefs) / det_c)
+        omega_n = np.where(pl.q0 < 0.0, omega_n, np.nan)
+        size2 = co.dot(ev.p_dc, ev.p_dc) + co.dot(ev.p_ds, ev.p_ds)
+        lows, highs = zip(*(_batch_cable(c, size2) for c in coefs))
+    w_lo = np.maximum(np.max(lows, axis=0), 0.0)
+    w_hi = np.min(highs, axis=0)
+    has_range = below & in_sew & (w_hi > 0.0) & (w_lo <= w_hi)
+    code = np.where(~below, PLANE, np.where(~in_sew, WORKSPACE,
+                                            np.where(has_range, OK, EMPTY_RANGE)))
+    lo = np.where(has_range, np.sqrt(w_lo), np.nan)
+    hi = np.where(has_range, np.sqrt(w_hi), np.nan)
+    feasible = has_range
+    if omega is not None:
+        inside = (omega >= lo) & (omega <= hi)
+        code = np.where(has_range & ~inside, OMEGA_OUTSIDE, code)
+        feasible = has_range & inside
+    out.feasible[part], out.code[part] = feasible, code
+    out.omega_n[part], out.omega_min[part], out.omega_max[part] = omega_n, lo, hi
+
+
+def _batch_cable(c: co.CableCoefficients, size2: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Vectorised eq. (26) with the stable roots; empty ranges give (inf, -inf)."""
+    degenerate = c.alpha <= ALPHA_DEGENERATE * co.dot(c.lam, c.lam) * size2
+    delta = c.beta * c.beta - c.alpha * c.gamma
+    root = np.sqrt(np.maximum(delta, 0.0))
+    q = np.where(c.beta >= 0.0, -(c.beta + root), root - c.beta)
+    first, second = q / c.alpha, c.gamma / q
+    w_min = np.where(c.beta >= 0.0, first, second)
+    w_max = np.where(c.beta >= 0.0, second, first)
+    empty = (delta < 0.0) | ~(w_max > 0.0)
+    w_min = np.where(empty, np.inf, w_min)
+    w_max = np.where(empty, -np.inf, w_max)
+    w_min = np.where(degenerate, np.where(c.gamma < 0.0, -np.inf, np.inf), w_min)
+    w_max = np.where(degenerate, np.where(c.gamma < 0.0, np.inf, -np.inf), w_max)
+    return w_min, w_max

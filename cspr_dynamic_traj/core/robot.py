@@ -1,0 +1,156 @@
+"""The robot: three cable anchors, a point-mass end effector, gravity and actuator limits.
+
+Frames follow REP 103: z up, SI units, gravity (0, 0, -g). Anchors may be given in any
+order and at any heights; the orientation the paper assumes for eq. (13) (det M < 0) is
+handled here through ``sigma``, the sign of the anchor triangle's upward normal.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Any, Tuple
+
+import numpy as np
+
+from .errors import InvalidInput
+from .validate import array_of, finite_float, positive_float
+
+Vec = Tuple[float, float, float]
+
+# Cyclic cable triples (i, j, k): nu_i = (a_j - p) x (a_k - p).
+CYCLIC = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
+
+# The anchor triangle must have an area above this fraction of its squared size, and its
+# plane must be tilted less than acos(1e-6) from horizontal, else there is no workspace.
+_COLLINEAR_TOL = 1e-9
+_VERTICAL_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Actuator limits beyond the paper; the defaults are the paper's ideal robot."""
+
+    tension_min: float = 0.0
+    tension_max: float = math.inf
+    cable_speed_max: float = math.inf
+
+    def __post_init__(self) -> None:
+        """Validate: 0 <= tension_min < tension_max, cable_speed_max > 0."""
+        tmin = finite_float('tension_min', self.tension_min, 'a finite number >= 0 [N]')
+        if tmin < 0.0:
+            raise InvalidInput('tension_min', f'got {tmin}', 'a finite number >= 0 [N]')
+        tmax = _limit('tension_max', self.tension_max)
+        if tmax <= tmin:
+            raise InvalidInput('tension_max', f'got {tmax} <= tension_min {tmin}',
+                               'a number > tension_min [N], or inf / 0 for no limit')
+        vmax = _limit('cable_speed_max', self.cable_speed_max)
+        object.__setattr__(self, 'tension_min', tmin)
+        object.__setattr__(self, 'tension_max', tmax)
+        object.__setattr__(self, 'cable_speed_max', vmax)
+
+    @property
+    def active(self) -> bool:
+        """Whether any limit differs from the paper's ideal robot."""
+        return (self.tension_min > 0.0 or math.isfinite(self.tension_max)
+                or math.isfinite(self.cable_speed_max))
+
+
+def _limit(field: str, value: Any) -> float:
+    """Parse an upper limit: positive, with inf, None or 0 meaning no limit."""
+    if value is None:
+        return math.inf
+    if isinstance(value, bool):
+        raise InvalidInput(field, f'got {value!r}', 'a number > 0, or inf / 0 for no limit')
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInput(field, f'got {value!r}', 'a number > 0, or inf / 0 for no limit') \
+            from None
+    if math.isnan(number) or number < 0.0 or number == -math.inf:
+        raise InvalidInput(field, f'got {number}', 'a number > 0, or inf / 0 for no limit')
+    return math.inf if number == 0.0 else number
+
+
+class Robot:
+    """A three-cable suspended robot with a point-mass end effector (paper Sec. 2)."""
+
+    __slots__ = ('anchors', 'mass', 'gravity', 'limits', 'a', 'b', 'normal', 'normal_norm',
+                 'sigma', 'n_up')
+
+    def __init__(self, anchors: Any, mass: Any = 1.0, gravity: Any = 9.81,
+                 limits: Limits = Limits()) -> None:
+        accepted = 'three anchor points [[x, y, z], [x, y, z], [x, y, z]] in metres'
+        a = array_of('anchors', anchors, (3, 3), accepted)
+        self.mass = positive_float('mass', mass)
+        self.gravity = positive_float('gravity', gravity)
+        if not isinstance(limits, Limits):
+            raise InvalidInput('limits', f'got {type(limits).__name__}', 'a Limits object')
+        self.limits = limits
+        normal = np.cross(a[1] - a[0], a[2] - a[0])
+        size = max(np.max(np.linalg.norm(a - a.mean(axis=0), axis=1)), 1e-300)
+        norm = float(np.linalg.norm(normal))
+        if norm <= _COLLINEAR_TOL * size * size:
+            raise InvalidInput('anchors', 'the three anchors are collinear or coincident',
+                               'three anchors spanning a triangle')
+        if abs(normal[2]) <= _VERTICAL_TOL * norm:
+            raise InvalidInput('anchors', 'the anchor plane is vertical: no static workspace',
+                               'anchors whose triangle has a non-zero horizontal projection')
+        self.anchors = a
+        self.a = tuple(tuple(float(x) for x in row) for row in a)
+        self.b = tuple(_sub(self.a[k], self.a[j]) for _, j, k in CYCLIC)
+        self.normal = tuple(float(x) for x in normal)
+        self.normal_norm = norm
+        self.sigma = 1.0 if normal[2] > 0.0 else -1.0
+        self.n_up = tuple(self.sigma * x for x in self.normal)
+
+    @property
+    def gravity_vector(self) -> np.ndarray:
+        """Gravity acceleration (0, 0, -g) in m/s^2, REP 103."""
+        return np.array([0.0, 0.0, -self.gravity])
+
+    def with_limits(self, limits: Limits) -> 'Robot':
+        """Return the same robot with other limits."""
+        return Robot(self.anchors, self.mass, self.gravity, limits)
+
+    def height_above_plane(self, p: Any) -> np.ndarray:
+        """Signed distance [m] of points above the anchor plane (eq. 8), negative below."""
+        p = np.asarray(p, dtype=float)
+        return (p - self.anchors[0]) @ np.array(self.n_up) / self.normal_norm
+
+    def static_lambda_z(self, p: Any) -> np.ndarray:
+        """Oriented lambda_zi of eq. (4) at points p; all > 0 with p below the plane is the SEW."""
+        p = np.asarray(p, dtype=float)
+        a = self.anchors
+        lam = np.stack([np.cross(a[j] - p, a[k] - p) for _, j, k in CYCLIC], axis=-2)
+        return self.sigma * lam[..., 2]
+
+    def in_static_workspace(self, p: Any) -> np.ndarray:
+        """Whether points p are in the static equilibrium workspace (Sec. 3)."""
+        below = self.height_above_plane(p) < 0.0
+        return below & np.all(self.static_lambda_z(p) > 0.0, axis=-1)
+
+    def static_tensions(self, p: Any) -> np.ndarray:
+        """Tensions [N] holding the mass at rest at p (Newton's law, direct solve)."""
+        p = np.asarray(p, dtype=float)
+        u = self.anchors - p
+        u = u / np.linalg.norm(u, axis=1, keepdims=True)
+        return np.linalg.solve(u.T, -self.mass * self.gravity_vector)
+
+    def to_dict(self) -> dict:
+        """Plain-data form for reports and parameter files."""
+        limits = self.limits
+        return {
+            'anchors': self.anchors.tolist(), 'mass': self.mass, 'gravity': self.gravity,
+            'tension_min': limits.tension_min,
+            'tension_max': None if math.isinf(limits.tension_max) else limits.tension_max,
+            'cable_speed_max': (None if math.isinf(limits.cable_speed_max)
+                                else limits.cable_speed_max),
+        }
+
+    def __repr__(self) -> str:
+        """Readable form."""
+        return f'Robot(anchors={self.anchors.tolist()}, mass={self.mass}, ' \
+               f'gravity={self.gravity}, limits={self.limits})'
+
+
+def _sub(u: Vec, v: Vec) -> Vec:
+    return (u[0] - v[0], u[1] - v[1], u[2] - v[2])
