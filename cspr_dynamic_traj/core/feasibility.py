@@ -170,3 +170,41 @@ def _speed_bound(robot: Robot, ellipse: Ellipse, speed_max: float) -> Tuple[floa
 
     value, _, col = refine_max(slopes)
     return (speed_max / value if value > 0.0 else math.inf), col + 1
+
+
+def full_check(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None) -> dict:
+    """The paper's check plus the robot's limits and, at omega, the tension extremes [N]."""
+    # Local import keeps periodic (closed forms) and this module (numerics) one-directional.
+    from .periodic import check_periodic, Reason
+
+    check = check_periodic(robot, ellipse, omega)
+    report = check.to_dict()
+    reasons = list(check.reasons)
+    if check.range_ok and robot.limits.active:
+        limited = limited_range(robot, ellipse)
+        report['limited'] = limited.to_dict()
+        reasons.extend(_limit_reasons(limited, omega, Reason))
+    if omega is not None and check.below_plane and check.in_workspace and omega > 0.0 \
+            and math.isfinite(omega):
+        value, cable, psi = min_tension(robot, ellipse, omega)
+        high, high_cable, high_psi = max_tension(robot, ellipse, omega)
+        report['min_tension'] = {'value': value, 'cable': cable, 'psi': psi}
+        report['max_tension'] = {'value': high, 'cable': high_cable, 'psi': high_psi}
+    report['feasible'] = not reasons
+    report['reasons'] = [r.to_dict() for r in reasons]
+    return report
+
+
+def _limit_reasons(limited: LimitedRange, omega: Optional[float], reason_type: type) -> list:
+    if limited.empty:
+        return [reason_type('limits', 'no frequency meets the robot limits (bounded by '
+                            f'{limited.binding_min} from below and {limited.binding_max} '
+                            'from above)')]
+    if omega is None or limited.omega_min <= omega <= limited.omega_max:
+        return []
+    binding = limited.binding_min if omega < limited.omega_min else limited.binding_max
+    return [reason_type('limits', f'omega {omega:.6g} rad/s is outside the range '
+                        f'[{limited.omega_min:.6g}, {limited.omega_max:.6g}] rad/s that meets '
+                        f'the robot limits (bound by {binding})', None,
+                        omega - limited.omega_max if omega > limited.omega_max
+                        else omega - limited.omega_min)]

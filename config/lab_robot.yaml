@@ -1,0 +1,13 @@
+# A lab-sized three-cable robot: anchors on a 3 m frame at different heights (z up, metres),
+# a 2 kg end effector. Cables keep a 2 N preload (tension_min) as a real robot would.
+# Shared by trajectory_generator and winch_simulator:
+#   --ros-args --params-file config/lab_robot.yaml
+/**:
+  ros__parameters:
+    frame_id: world
+    anchors: [1.6, 0.0, 3.0,  -0.8, 1.4, 2.9,  -0.8, -1.4, 3.1]
+    mass: 2.0
+    gravity: 9.81
+    tension_min: 2.0
+    tension_max: 200.0
+    cable_speed_max: 4.0

@@ -1,0 +1,59 @@
+"""Human-readable renderings of check and plan reports (the JSON form is the dict itself)."""
+
+import json
+import math
+from typing import Any, Optional
+
+
+def fmt(value: Optional[float], unit: str = '', digits: int = 4) -> str:
+    """A number with its unit, or 'undefined'."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return 'undefined'
+    if isinstance(value, float) and math.isinf(value):
+        return 'inf'
+    return f'{value:.{digits}f}{(" " + unit) if unit else ""}'
+
+
+def check_text(report: dict) -> str:
+    """Readable report of a periodic check."""
+    lines = [('FEASIBLE' if report['feasible'] else 'INFEASIBLE')
+             + (f' at omega = {fmt(report["omega"], "rad/s")}' if report.get('omega') else '')]
+    lines.append(f'  natural frequency omega_n: {fmt(report["omega_n"], "rad/s")}')
+    lines.append(f'  admissible range (eq. 27): [{fmt(report["omega_min"])}, '
+                 f'{fmt(report["omega_max"])}] rad/s')
+    for cable in report.get('cables', []):
+        lines.append(f'    cable {cable["cable"]}: [{fmt(cable["omega_min"])}, '
+                     f'{fmt(cable["omega_max"])}] rad/s'
+                     + (' (degenerate, eq. 28)' if cable['degenerate'] else ''))
+    if 'limited' in report:
+        lim = report['limited']
+        lines.append(f'  range meeting the robot limits: [{fmt(lim["omega_min"])}, '
+                     f'{fmt(lim["omega_max"])}] rad/s')
+    lines.append(f'  below the anchor plane: {report["below_plane"]} '
+                 f'(clearance {fmt(report["plane_clearance"], "m")})')
+    lines.append(f'  centre in the static workspace: {report["in_static_workspace"]}')
+    for key, label in (('min_tension', 'minimum'), ('max_tension', 'maximum')):
+        if key in report:
+            item = report[key]
+            lines.append(f'  {label} tension over the period: {fmt(item["value"], "N")} '
+                         f'(cable {item["cable"]}, psi = {item["psi"]:.3f} rad)')
+    for reason in report['reasons']:
+        lines.append(f'  reason: {reason["message"]}')
+    return '\n'.join(lines)
+
+
+def to_json(report: Any) -> str:
+    """JSON with NaN/inf mapped to null (JSON has no such numbers)."""
+    return json.dumps(_clean(report), indent=2)
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if hasattr(value, 'item') and callable(value.item):
+        return _clean(value.item())
+    return value
