@@ -1,0 +1,9 @@
+"""Record runs to rosbag2 (MCAP) bags and replay them through ROS 2.
+
+The writer, reader and schema/QoS helpers import without rclpy; only the
+ROS adapters (``RunRecorder``, ``Replayer``) and ``deserialize`` need it.
+"""
+
+from cspr_dynamic_traj.bag.errors import BagError
+
+__all__ = ['BagError']
