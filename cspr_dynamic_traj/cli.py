@@ -29,7 +29,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every subcommand."""
+    """Build the argument parser with every subcommand."""
     parser = argparse.ArgumentParser(prog='cspr-traj', description=__doc__)
     sub = parser.add_subparsers(dest='command', required=True)
     check = sub.add_parser('check', help='check an ellipse request offline')

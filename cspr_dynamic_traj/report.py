@@ -6,7 +6,7 @@ from typing import Any, Optional
 
 
 def fmt(value: Optional[float], unit: str = '', digits: int = 4) -> str:
-    """A number with its unit, or 'undefined'."""
+    """Format a number with its unit, or 'undefined'."""
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return 'undefined'
     if isinstance(value, float) and math.isinf(value):

@@ -76,7 +76,7 @@ def optional_omega(value: Any, field: str = 'omega') -> Optional[float]:
 
 
 def robot_from_any(value: Any, base_dir: str = '.') -> Robot:
-    """A Robot from a mapping or a path (plain robot YAML or a ROS 2 parameter file)."""
+    """Build a Robot from a mapping or a path (robot YAML or a ROS 2 parameter file)."""
     if isinstance(value, str):
         return robot_from_file(resolve_path(value, base_dir))
     if isinstance(value, dict):
@@ -97,7 +97,7 @@ def resolve_path(path: str, base_dir: str) -> str:
 
 
 def config_dir() -> str:
-    """The shipped config/ folder: the source tree's, or the installed share/ copy."""
+    """Return the shipped config/ folder: the source tree's, or the installed share/ copy."""
     here = os.path.dirname(os.path.abspath(__file__))
     source = os.path.join(os.path.dirname(here), 'config')
     if os.path.isdir(source):
@@ -122,7 +122,7 @@ def robot_from_file(path: str) -> Robot:
 
 
 def ros_parameters(data: Any) -> Optional[dict]:
-    """The merged ros__parameters of a ROS 2 parameter file, or None if it is not one."""
+    """Return the merged ros__parameters of a ROS 2 parameter file, or None."""
     if not isinstance(data, dict):
         return None
     merged: dict = {}
@@ -135,7 +135,7 @@ def ros_parameters(data: Any) -> Optional[dict]:
 
 
 def robot_from_mapping(data: dict) -> Robot:
-    """A Robot from anchors (3x3 or 9 numbers), mass, gravity and optional limits."""
+    """Build a Robot from anchors (3x3 or 9 numbers), mass, gravity and optional limits."""
     unknown = sorted(set(data) - ROBOT_KEYS)
     if unknown:
         raise InvalidInput(f'robot.{unknown[0]}', 'unknown key', ', '.join(sorted(ROBOT_KEYS)))
@@ -151,4 +151,3 @@ def robot_from_mapping(data: dict) -> Robot:
         return Robot(anchors, data.get('mass', 1.0), data.get('gravity', 9.81), limits)
     except InvalidInput as err:
         raise InvalidInput(f'robot.{err.field}', err.problem, err.accepted) from None
-

@@ -60,7 +60,7 @@ def vectors_from_sinusoid(center: tuple, amplitude: tuple, phase: tuple, sin: An
 
 
 def plane(robot: Robot, ev: EllipseVectors) -> PlaneCoefficients:
-    """Q(psi) = Q_0 + Q_s sin(psi) + Q_c cos(psi): height above the anchor plane (eq. 10)."""
+    """Return Q_0, Q_s, Q_c: height above the anchor plane Q_0 + Q_s sin + Q_c cos (eq. 10)."""
     n = robot.n_up
     inv = 1.0 / robot.normal_norm
     a1 = robot.a[0]
@@ -96,7 +96,7 @@ def cable(robot: Robot, ev: EllipseVectors, i: int) -> CableCoefficients:
 
 
 def cables(robot: Robot, ev: EllipseVectors) -> tuple:
-    """The coefficients of the three cables."""
+    """Return the coefficients of the three cables."""
     return tuple(cable(robot, ev, i) for i in range(3))
 
 

@@ -27,7 +27,7 @@ def cable_lengths(robot: Robot, p: Any) -> np.ndarray:
 
 
 def cable_rates(robot: Robot, p: Any, v: Any) -> np.ndarray:
-    """d rho_i / dt = (p - a_i) . v / rho_i."""
+    """Return the cable rates d rho_i / dt = (p - a_i) . v / rho_i."""
     p = np.asarray(p, dtype=float)
     diff = p[..., None, :] - robot.anchors
     rho = np.linalg.norm(diff, axis=-1)

@@ -79,7 +79,7 @@ class Ellipse:
         return self.p_dc * np.sin(psi) + self.p_ds * np.cos(psi)
 
     def derivative(self, psi: Any) -> np.ndarray:
-        """d p_d / d psi, shape (..., 3)."""
+        """Return d p_d / d psi, shape (..., 3)."""
         psi = np.asarray(psi, dtype=float)[..., None]
         return self.p_dc * np.cos(psi) - self.p_ds * np.sin(psi)
 
@@ -88,14 +88,14 @@ class Ellipse:
         return np.array(self.center) + self.displacement(psi)
 
     def scaled(self, factor: float) -> 'Ellipse':
-        """The same ellipse with its amplitudes multiplied by factor > 0 (Sec. 6.1)."""
+        """Return the same ellipse with its amplitudes multiplied by factor > 0 (Sec. 6.1)."""
         factor = finite_float('factor', factor, 'a finite number > 0')
         if factor <= 0.0:
             raise InvalidInput('factor', f'got {factor}', 'a finite number > 0')
         return Ellipse(self.center, tuple(factor * a for a in self.amplitude), self.phase)
 
     def shifted(self, center: Any) -> 'Ellipse':
-        """The same ellipse moved to another centre (Sec. 6.2)."""
+        """Return the same ellipse moved to another centre (Sec. 6.2)."""
         return Ellipse(tuple(vector('center', center).tolist()), self.amplitude, self.phase)
 
     def to_geometric(self) -> 'GeometricEllipse':
@@ -130,7 +130,8 @@ class GeometricEllipse:
         axes = vector('semi_axes', semi_axes, 2)
         big, small = float(axes[0]), float(axes[1])
         if small < 0.0 or big < small or big <= 0.0:
-            raise InvalidInput('semi_axes', f'got {axes.tolist()}', '[A, B] with A >= B >= 0, A > 0')
+            raise InvalidInput('semi_axes', f'got {axes.tolist()}',
+                               '[A, B] with A >= B >= 0, A > 0')
         if rotation is not None:
             if normal is not None or major_axis is not None:
                 raise InvalidInput('rotation', 'given together with normal/major_axis',
@@ -221,7 +222,7 @@ def _rotation_from_axes(normal: Any, major_axis: Any, circle: bool) -> np.ndarra
 
 
 def _any_perpendicular(n: np.ndarray) -> np.ndarray:
-    """A unit vector perpendicular to n, chosen deterministically."""
+    """Return a unit vector perpendicular to n, chosen deterministically."""
     trial = np.eye(3)[int(np.argmin(np.abs(n)))]
     x = np.cross(n, trial)
     return x / np.linalg.norm(x)
@@ -238,8 +239,8 @@ def ellipse_from_mapping(data: Any, field: str = 'ellipse',
     geometric = {'center', 'semi_axes', 'normal', 'major_axis', 'rotation'}
     if 'amplitude' in keys or 'phase' in keys:
         _require(field, data, sinusoid, sinusoid)
-        return _field_errors(field, lambda: Ellipse(data['center'], data['amplitude'],
-                                                     data['phase']))
+        return _field_errors(
+            field, lambda: Ellipse(data['center'], data['amplitude'], data['phase']))
     if 'semi_axes' in keys:
         _require(field, data, {'center', 'semi_axes'}, geometric)
         return _field_errors(field, lambda: Ellipse.from_geometric(

@@ -67,7 +67,7 @@ def refine_max(func: Callable[[np.ndarray], np.ndarray], lo: float = 0.0,
 
 
 def _local_maxima(column: np.ndarray, keep: int = 2) -> list:
-    """Indices of the best `keep` grid maxima that are not neighbours of one another."""
+    """Return the best `keep` grid maxima that are not neighbours of one another."""
     order = np.argsort(column)[::-1]
     chosen: list = []
     for k in order[:8 * keep]:
@@ -118,7 +118,7 @@ def _affine_at(robot: Robot, ellipse: Ellipse, psi: np.ndarray, w: float) -> np.
 
 
 def limited_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
-    """The omega interval keeping tension_min <= tau_i <= tension_max and |rho_dot| <= max."""
+    """Return the omega interval keeping every tension and cable speed within the limits."""
     lim = robot.limits
     lows = [('tension_min', _bound(robot, ellipse, lim.tension_min, lower=True, at_min=True))]
     highs = [('tension_min', _bound(robot, ellipse, lim.tension_min, lower=False, at_min=True))]
@@ -161,7 +161,7 @@ def _bound(robot: Robot, ellipse: Ellipse, level: float, lower: bool,
 
 
 def _speed_bound(robot: Robot, ellipse: Ellipse, speed_max: float) -> Tuple[float, int]:
-    """omega <= speed_max / max |d rho_i / d psi|."""
+    """Bound omega <= speed_max / max |d rho_i / d psi|."""
     def slopes(psi: np.ndarray) -> np.ndarray:
         p = ellipse.position(psi)
         diff = p[:, None, :] - robot.anchors
@@ -173,7 +173,7 @@ def _speed_bound(robot: Robot, ellipse: Ellipse, speed_max: float) -> Tuple[floa
 
 
 def full_check(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None) -> dict:
-    """The paper's check plus the robot's limits and, at omega, the tension extremes [N]."""
+    """Run the paper's check plus the robot's limits and, at omega, the tension extremes [N]."""
     # Local import keeps periodic (closed forms) and this module (numerics) one-directional.
     from .periodic import check_periodic, Reason
 

@@ -174,7 +174,8 @@ def _plane_reason(clearance: float, omega_n: Optional[float]) -> Reason:
     text = (f'the ellipse reaches {-clearance:.6g} m above the anchor plane '
             f'(eq. 12 requires it strictly below)')
     if omega_n is not None:
-        text += f'; only omega_n = {omega_n:.6g} rad/s would keep finite tensions, with zero margin'
+        text += (f'; only omega_n = {omega_n:.6g} rad/s would keep finite tensions, '
+                 'with zero margin')
     return Reason('plane', text, None, clearance)
 
 
@@ -189,7 +190,7 @@ def _workspace_reasons(robot: Robot, lam_z: tuple, q0: float) -> List[Reason]:
             distance = lz / math.hypot(b[0], b[1])
             _, j, k = co.CYCLIC[i]
             out.append(Reason('static_workspace',
-                              f'the centre projects {-distance:.6g} m outside the anchors\' '
+                              f"the centre projects {-distance:.6g} m outside the anchors' "
                               f'triangle beyond edge A{j + 1}-A{k + 1} (lambda_z{i + 1} = '
                               f'{lz:.6g} m^2 <= 0): cable {i + 1} cannot stay taut',
                               i + 1, distance))
@@ -271,8 +272,8 @@ def check_batch(robot: Robot, center: Any, amplitude: Any, phase: Any,
         raise ValueError('check_batch: center, amplitude and phase must have shape (N, 3), got '
                          f'{center.shape}, {amplitude.shape}, {phase.shape}')
     omegas = None if omega is None else np.broadcast_to(np.asarray(omega, dtype=float), (n,))
-    out = BatchCheck(np.zeros(n, bool), np.zeros(n, np.int8), *(np.full(n, np.nan)
-                                                                 for _ in range(3)))
+    nan = (np.full(n, np.nan) for _ in range(3))
+    out = BatchCheck(np.zeros(n, bool), np.zeros(n, np.int8), *nan)
     for start in range(0, n, chunk):
         part = slice(start, min(start + chunk, n))
         _batch_chunk(robot, center[part], amplitude[part], phase[part],
@@ -299,8 +300,8 @@ def _batch_chunk(robot: Robot, center: np.ndarray, amplitude: np.ndarray, phase:
     has_range = below & in_sew & (w_hi > 0.0) & (w_lo <= w_hi)
     code = np.where(~below, PLANE, np.where(~in_sew, WORKSPACE,
                                             np.where(has_range, OK, EMPTY_RANGE)))
-    lo = np.where(has_range, np.sqrt(w_lo), np.nan)
-    hi = np.where(has_range, np.sqrt(w_hi), np.nan)
+    lo = np.where(has_range, np.sqrt(np.where(has_range, w_lo, 0.0)), np.nan)
+    hi = np.where(has_range, np.sqrt(np.where(has_range, w_hi, 0.0)), np.nan)
     feasible = has_range
     if omega is not None:
         inside = (omega >= lo) & (omega <= hi)

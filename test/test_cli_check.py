@@ -1,0 +1,110 @@
+"""cspr-traj check: reports, JSON, exit codes and one-line errors on bad input."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CONFIG = os.path.join(ROOT, 'config')
+
+
+def _run(*args, cwd=None):
+    return subprocess.run([sys.executable, '-m', 'cspr_dynamic_traj.cli', *args],
+                          capture_output=True, text=True, cwd=cwd or ROOT, timeout=120)
+
+
+def test_fig2_json():
+    """The shipped Fig. 2 example is feasible at omega = 2 with the expected range."""
+    out = _run('check', os.path.join(CONFIG, 'fig2_check.yaml'), '--json')
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    assert report['feasible'] is True
+    assert report['omega_n'] == pytest.approx(2.2147, abs=1e-4)
+    assert report['omega_min'] == pytest.approx(1.366, abs=5e-4)
+    assert report['omega_max'] == pytest.approx(2.713, abs=5e-4)
+    assert report['reasons'] == []
+
+
+def test_readable_report_and_infeasible_exit(tmp_path):
+    """Without --json a readable report; an omega outside the range exits 1 with numbers."""
+    request = tmp_path / 'r.yaml'
+    request.write_text(f'robot: {os.path.join(CONFIG, "fig2_robot.yaml")}\n'
+                       'ellipse: {center: [-1, 1, -2], semi_axes: [1.2, 1.2], '
+                       'normal: [1, 2, -3]}\nomega: 3.1\n')
+    out = _run('check', str(request))
+    assert out.returncode == 1
+    assert 'INFEASIBLE' in out.stdout
+    assert 'omega 3.1 rad/s is outside the admissible range [1.36593, 2.71304] rad/s' in out.stdout
+
+
+def test_issue_example_inline_robot(tmp_path):
+    """The issue's inline example request parses and reports null omega_min when undefined."""
+    request = tmp_path / 'r.yaml'
+    request.write_text('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], mass: 1.0, '
+                       'gravity: 9.81}\nellipse: {center: [-1, 1, -2], amplitude: [0.5, 0.4, '
+                       '0.3], phase: [0.0, 1.2, 2.0]}\nomega: 2.0\n')
+    out = _run('check', str(request), '--json')
+    report = json.loads(out.stdout)
+    assert out.returncode == (0 if report['feasible'] else 1)
+    assert set(report) >= {'feasible', 'omega_n', 'omega_min', 'omega_max', 'reasons'}
+
+
+@pytest.mark.parametrize('text, needle', [
+    ('robot: {anchors: [[0, 0, 0], [1, 1, 1], [2, 2, 2]]}\n'
+     'ellipse: {center: [0, 0, -1], amplitude: [1, 0, 0], phase: [0, 0, 0]}', 'collinear'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], mass: -1}\n'
+     'ellipse: {center: [0, 0, -1], amplitude: [1, 0, 0], phase: [0, 0, 0]}', 'robot.mass'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], gravity: .nan}\n'
+     'ellipse: {center: [0, 0, -1], amplitude: [1, 0, 0], phase: [0, 0, 0]}', 'robot.gravity'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+     'ellipse: {center: [0, 0, .inf], amplitude: [1, 0, 0], phase: [0, 0, 0]}', 'center'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+     'ellipse: {center: [0, 0], amplitude: [1, 0, 0], phase: [0, 0, 0]}', 'ellipse.center'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+     'ellipse: {center: [0, 0, -1], amplitude: [0, 0, 0], phase: [0, 0, 0]}', 'amplitude'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+     'ellipse: {center: [0, 0, -1], phase: [0, 0, 0]}', 'ellipse.amplitude: missing'),
+    ('ellipse: {center: [0, 0, -1], amplitude: [1, 0, 0], phase: [0, 0, 0]}', 'robot: missing'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+     'ellipse: {center: [0, 0, -1], amplitude: [1, 0, 0], phase: [0, 0, 0]}\nomega: -2',
+     'omega'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+     'ellipse: {center: [0, 0, -1], amplitude: [1, 0, 0], phase: [0, 0, 0]}\nspeed: 2',
+     'speed: unknown key'),
+    ('robot: [1, 2\n', 'malformed YAML'),
+    ('- just\n- a list\n', 'top level'),
+    ('robot: missing_robot_file.yaml\n'
+     'ellipse: {center: [0, 0, -1], amplitude: [1, 0, 0], phase: [0, 0, 0]}', 'no such file'),
+])
+def test_bad_input_exit_2_one_line(tmp_path, text, needle):
+    """Every malformed request: exit status 2, one line naming the field, no traceback."""
+    request = tmp_path / 'bad.yaml'
+    request.write_text(text)
+    out = _run('check', str(request))
+    assert out.returncode == 2, (out.stdout, out.stderr)
+    assert needle in out.stderr
+    assert 'Traceback' not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_centre_above_anchors_is_infeasible_with_reason(tmp_path):
+    """A centre above the anchor plane is well-formed but infeasible: exit 1 and why."""
+    request = tmp_path / 'r.yaml'
+    request.write_text('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+                       'ellipse: {center: [-1, 1, 1], amplitude: [0.2, 0, 0], '
+                       'phase: [0, 0, 0]}\n')
+    out = _run('check', str(request), '--json')
+    assert out.returncode == 1
+    report = json.loads(out.stdout)
+    assert report['omega_n'] is None
+    assert {r['condition'] for r in report['reasons']} >= {'plane', 'static_workspace'}
+
+
+def test_missing_request_file():
+    """A missing request file: exit 2 naming it."""
+    out = _run('check', '/nonexistent/request.yaml')
+    assert out.returncode == 2
+    assert '/nonexistent/request.yaml: no such file' in out.stderr
