@@ -5,7 +5,7 @@ import sys
 
 
 def ensure_ament_prefix_path() -> str:
-    """Default AMENT_PREFIX_PATH to this interpreter's prefix and return its value."""
+    """Set AMENT_PREFIX_PATH to sys.prefix when unset; return its value."""
     # A pip/venv install of the ROS wheels lays share/ under sys.prefix but sets no
     # environment, so ament_index would find no package at all without this default.
     value = os.environ.get('AMENT_PREFIX_PATH', '')

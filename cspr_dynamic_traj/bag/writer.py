@@ -41,7 +41,7 @@ def library_identifier() -> str:
     try:
         own = importlib_metadata.version(PACKAGE)
     except importlib_metadata.PackageNotFoundError:
-        own = 'dev'
+        from cspr_dynamic_traj import __version__ as own  # running from a source tree
     try:
         mcap = importlib_metadata.version('mcap')
     except importlib_metadata.PackageNotFoundError:
@@ -52,7 +52,7 @@ def library_identifier() -> str:
 @dataclass
 class _Topic:
     name: str
-    type: str
+    type_name: str
     qos_yaml: str
     type_hash: str
     channel_id: int
@@ -144,9 +144,9 @@ class BagWriter:
             self._check_open()
             known = self._topics.get(name)
             if known is not None:
-                if known.type != type_name:
+                if known.type_name != type_name:
                     raise BagError(
-                        f'{self.mcap_path}: topic {name} already added as {known.type}')
+                        f'{self.mcap_path}: topic {name} already added as {known.type_name}')
                 return
             profiles = bag_qos.from_yaml(qos_yaml)  # bad YAML must not reach the file
             type_hash = bag_schema.type_description_hash(type_name) \
@@ -274,7 +274,7 @@ class BagWriter:
     def _topic_info(entry: _Topic) -> dict[str, Any]:
         return {
             'topic_metadata': {
-                'name': entry.name, 'type': entry.type, 'serialization_format': 'cdr',
+                'name': entry.name, 'type': entry.type_name, 'serialization_format': 'cdr',
                 'offered_qos_profiles': entry.profiles,
                 'type_description_hash': entry.type_hash,
             },

@@ -1,0 +1,248 @@
+"""Replay a bag through ROS 2 with its original timing, like ``ros2 bag play``.
+
+Messages are published as the raw CDR bytes stored in the bag, on publishers whose
+QoS is rosbag2's adaptation of the recorded offers (a latched topic stays latched).
+Timing follows the recorded log times scaled by ``rate``: the player sleeps until
+shortly before each deadline and then yields the GIL in a tight loop, which keeps
+the spacing of published messages within a few tens of microseconds. With
+``clock=True`` it also publishes ``/clock`` (rosgraph_msgs/msg/Clock) at
+``clock_rate_hz`` with the bag time, for nodes running with ``use_sim_time``.
+
+This module imports rclpy only when a ``Replayer`` is built, so ``register_cli``
+costs nothing for commands that do not replay.
+"""
+
+import argparse
+import os
+import sys
+import threading
+import time
+from typing import Any, Callable, Iterable, Optional
+
+from cspr_dynamic_traj.bag import qos as bag_qos
+from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
+from cspr_dynamic_traj.bag.errors import BagError
+from cspr_dynamic_traj.bag.reader import Bag
+from cspr_dynamic_traj.bag.reader import get_message_class
+from cspr_dynamic_traj.bag.reader import open_bag
+
+NODE_NAME = 'bag_replayer'
+DEFAULT_CLOCK_RATE_HZ = 40.0
+_COARSE_MARGIN_NS = 300_000  # wake this early from time.sleep(), which overshoots
+_FINE_MARGIN_NS = 200_000
+
+
+def check_topics(bag: Bag, topics: Optional[Iterable[str]]) -> Optional[list[str]]:
+    """Return the requested topics, or raise BagError naming the bag's topics."""
+    if topics is None:
+        return None
+    wanted = list(dict.fromkeys(topics))
+    known = bag.topics
+    for name in wanted:
+        if name not in known:
+            listing = ', '.join(sorted(known)) or 'none'
+            raise BagError(f'{bag.path}: topic {name} is not in the bag (topics: {listing})')
+    return wanted
+
+
+class Replayer:
+    """Publish a bag's messages through ``node`` with the recorded timing and QoS."""
+
+    def __init__(
+        self, node: Any, bag: Bag | str | os.PathLike, *, rate: float = 1.0,
+        topics: Optional[Iterable[str]] = None, loop: bool = False, clock: bool = False,
+        clock_rate_hz: float = DEFAULT_CLOCK_RATE_HZ,
+        monotonic_ns: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        if not rate > 0:
+            raise BagError(f'rate must be positive, got {rate}')
+        if clock and not clock_rate_hz > 0:
+            raise BagError(f'clock rate must be positive, got {clock_rate_hz}')
+        self.node = node
+        self.bag = bag if isinstance(bag, Bag) else open_bag(bag)
+        self.topics = check_topics(self.bag, topics)
+        self.rate = float(rate)
+        self.loop = loop
+        self._now = monotonic_ns
+        self._stop = threading.Event()
+        self._clock_period_ns = int(1e9 / clock_rate_hz)
+        self.publishers = self._make_publishers()
+        self._clock_pub = self._make_clock_publisher() if clock else None
+        self._next_tick = 0
+        self._origin = (0, 0)  # (wall ns, bag ns) of the current pass
+
+    # -- setup -------------------------------------------------------------------------
+    def _make_publishers(self) -> dict[str, Any]:
+        publishers = {}
+        for name, info in self.bag.topics.items():
+            if self.topics is not None and name not in self.topics:
+                continue
+            offers = bag_qos.from_yaml(info.qos_yaml)
+            profile = bag_qos.to_qos_profile(bag_qos.adapt_offer_to_recorded_offers(offers))
+            publishers[name] = self.node.create_publisher(
+                get_message_class(info.type), name, profile)
+        return publishers
+
+    def _make_clock_publisher(self) -> Any:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        # Same QoS as rclcpp::ClockQoS and rclpy's TimeSource subscription.
+        return self.node.create_publisher(
+            Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+
+    def wait_for_subscribers(self, timeout_s: float, count: int = 1) -> bool:
+        """Wait until every topic publisher has ``count`` subscribers; False on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if all(p.get_subscription_count() >= count for p in self.publishers.values()):
+                return True
+            time.sleep(0.01)
+        return False
+
+    # -- playing -----------------------------------------------------------------------
+    def stop(self) -> None:
+        """Make ``play()`` return as soon as possible (thread-safe)."""
+        self._stop.set()
+
+    def _running(self) -> bool:
+        if self._stop.is_set():
+            return False
+        context = getattr(self.node, 'context', None)
+        return context is None or context.ok()
+
+    def play(self) -> int:
+        """Publish the bag (repeatedly if ``loop``) and return the number of messages."""
+        published = 0
+        while self._running():
+            count = self._play_once()
+            published += count
+            if not self.loop or count == 0:
+                break
+        return published
+
+    def _play_once(self) -> int:
+        published = 0
+        origin_wall = None
+        for message in self.bag.messages(self.topics):
+            if origin_wall is None:
+                origin_wall = self._now()
+                self._origin = (origin_wall, message.log_time_ns)
+                self._next_tick = origin_wall
+            target = origin_wall + int((message.log_time_ns - self._origin[1]) / self.rate)
+            if not self._wait_until(target):
+                break
+            self.publishers[message.topic].publish(message.data)
+            published += 1
+        return published
+
+    def _bag_time(self, wall_ns: int) -> int:
+        wall0, bag0 = self._origin
+        return bag0 + int((wall_ns - wall0) * self.rate)
+
+    def _publish_clock(self, wall_ns: int) -> None:
+        from rosgraph_msgs.msg import Clock
+        stamp = self._bag_time(wall_ns)
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(stamp, 1_000_000_000)
+        self._clock_pub.publish(msg)
+
+    def _wait_until(self, target_ns: int) -> bool:
+        while self._running():
+            now = self._now()
+            if self._clock_pub is not None and now >= self._next_tick:
+                self._publish_clock(now)
+                self._next_tick = max(self._next_tick + self._clock_period_ns, now)
+                continue
+            wake = target_ns if self._clock_pub is None else min(target_ns, self._next_tick)
+            delta = wake - now
+            if delta <= 0:
+                return True
+            if delta > _COARSE_MARGIN_NS:
+                time.sleep((delta - _FINE_MARGIN_NS) / 1e9)
+            else:
+                time.sleep(0)  # release the GIL, keep the deadline
+        return False
+
+
+def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``replay`` command's arguments to ``parser``."""
+    parser.add_argument('bag', metavar='BAG', help='bag directory or .mcap file')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
+    parser.add_argument('--topics', nargs='+', metavar='T', help='only these topics')
+    parser.add_argument('--loop', action='store_true', help='play again when done')
+    parser.add_argument('--clock', action='store_true',
+                        help=f'publish /clock at {DEFAULT_CLOCK_RATE_HZ:g} Hz (use_sim_time)')
+    parser.add_argument('--delay', type=float, default=0.0, metavar='S',
+                        help='seconds to wait after creating publishers (discovery)')
+
+
+def _open_for_replay(args: argparse.Namespace) -> Bag:
+    if not args.rate > 0:
+        raise BagError(f'--rate must be positive, got {args.rate}')
+    bag = open_bag(args.bag)
+    try:
+        check_topics(bag, args.topics)
+        if bag.message_count == 0:
+            reason = f' ({bag.problem})' if bag.problem else ''
+            raise BagError(f'{bag.path}: no complete message to replay{reason}')
+    except BagError:
+        bag.close()
+        raise
+    return bag
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    """Run the ``replay`` command from parsed arguments; return the exit status."""
+    try:
+        bag = _open_for_replay(args)
+    except BagError as err:
+        print(f'replay: error: {err}', file=sys.stderr)
+        return 2
+    if bag.truncated:
+        print(f'replay: warning: {bag.path}: {bag.problem}', file=sys.stderr)
+    with bag:
+        return _replay_with_ros(bag, args)
+
+
+def _replay_with_ros(bag: Bag, args: argparse.Namespace) -> int:
+    ensure_ament_prefix_path()
+    import rclpy
+    from rclpy.node import Node
+    rclpy.init()
+    node = Node(NODE_NAME)
+    try:
+        replayer = Replayer(node, bag, rate=args.rate, topics=args.topics, loop=args.loop,
+                            clock=args.clock)
+        time.sleep(max(args.delay, 0.0))
+        count = replayer.play()
+        print(f'replay: published {count} messages from {bag.path}', file=sys.stderr)
+    except KeyboardInterrupt:
+        pass
+    except BagError as err:
+        print(f'replay: error: {err}', file=sys.stderr)
+        return 2
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def register_cli(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``replay`` subcommand to an argparse subparsers object."""
+    parser = subparsers.add_parser(
+        'replay', help='replay a recorded bag through ROS 2',
+        description='Publish a rosbag2 MCAP bag with its original timing and QoS.')
+    add_replay_arguments(parser)
+    parser.set_defaults(func=run_replay)
+    return parser
+
+
+def replay_main(argv: list[str]) -> int:
+    """Run ``replay BAG [--rate R] [--topics T ...] [--loop] [--clock]``; return status."""
+    parser = argparse.ArgumentParser(prog='replay')
+    add_replay_arguments(parser)
+    return run_replay(parser.parse_args(argv))
+
+
+if __name__ == '__main__':
+    sys.exit(replay_main(sys.argv[1:]))

@@ -1,0 +1,162 @@
+"""The rclpy node ``run_recorder``: records topics raw into a rosbag2 bag.
+
+It subscribes with ``raw=True`` so messages are never deserialized, asks each topic's
+publishers for their offered QoS (``get_publishers_info_by_topic``), stores those
+offers in the bag and subscribes with rosbag2's adapted request, so a topic whose
+publishers are all transient-local is recorded latched.
+"""
+
+import functools
+import os
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+from cspr_dynamic_traj.bag import qos as bag_qos
+from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
+from cspr_dynamic_traj.bag.errors import BagError
+from cspr_dynamic_traj.bag.reader import get_message_class
+from cspr_dynamic_traj.bag.recorder import default_output_dir
+from cspr_dynamic_traj.bag.recorder import NODE_NAME
+from cspr_dynamic_traj.bag.recorder import parse_topic_spec
+from cspr_dynamic_traj.bag.recorder import Recorder
+
+ensure_ament_prefix_path()
+
+from rclpy.node import Node  # noqa: E402, I100 - needs AMENT_PREFIX_PATH set first
+
+DEFAULT_DISCOVERY_PERIOD_S = 0.25
+
+
+def _is_hidden(name: str) -> bool:
+    return any(part.startswith('_') for part in name.split('/'))
+
+
+class RunRecorder(Node):
+    """rclpy node ``run_recorder``: records topics raw, with their publishers' QoS."""
+
+    def __init__(
+        self, output_dir: Optional[str | os.PathLike] = None,
+        topics: Optional[Sequence[str]] = None, record_all: Optional[bool] = None,
+        *, node_name: str = NODE_NAME, compression: str = 'zstd',
+        discovery_period_s: float = DEFAULT_DISCOVERY_PERIOD_S, **node_kwargs: Any,
+    ) -> None:
+        super().__init__(node_name, **node_kwargs)
+        output = self._param_str('output', '' if output_dir is None else str(output_dir))
+        specs = self._param_list('topics', list(topics or []))
+        self._record_all = self._param_bool('all', bool(record_all))
+        self._wanted = dict(parse_topic_spec(s) for s in specs)
+        if not self._wanted and not self._record_all:
+            raise BagError('nothing to record: give topics (name:type) or set all')
+        self.recorder = Recorder(output or default_output_dir(), compression)
+        self._bag_subscriptions: dict[str, Any] = {}
+        self._warned: set[str] = set()
+        self._finished = False
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._discover()
+        self._discovery_timer = self.create_timer(discovery_period_s, self._on_timer)
+        self.get_logger().info(f'recording to {self.recorder.directory}')
+
+    # -- parameters ----------------------------------------------------------------------
+    def _param_str(self, name: str, default: str) -> str:
+        return str(self.declare_parameter(name, default).value)
+
+    def _param_bool(self, name: str, default: bool) -> bool:
+        return bool(self.declare_parameter(name, default).value)
+
+    def _param_list(self, name: str, default: list[str]) -> list[str]:
+        from rclpy.exceptions import ParameterUninitializedException
+        from rclpy.parameter import Parameter
+        if default:
+            return list(self.declare_parameter(name, default).value)
+        # An empty default would be declared as a byte array: declare the type alone.
+        self.declare_parameter(name, Parameter.Type.STRING_ARRAY)
+        try:
+            return list(self.get_parameter(name).value)
+        except ParameterUninitializedException:
+            return []
+
+    # -- public API ----------------------------------------------------------------------
+    @property
+    def bag_directory(self) -> Path:
+        """Return the directory of the bag being written."""
+        return self.recorder.directory
+
+    def recorded_topics(self) -> list[str]:
+        """Return the topics subscribed so far."""
+        return sorted(self._bag_subscriptions)
+
+    def finish(self) -> None:
+        """Stop subscribing and finish the bag (idempotent)."""
+        if self._finished:
+            return
+        self._finished = True
+        self.destroy_timer(self._discovery_timer)
+        for subscription in self._bag_subscriptions.values():
+            self.destroy_subscription(subscription)
+        self.recorder.close()
+        self.get_logger().info(
+            f'bag {self.recorder.directory} finished: {self.recorder.writer.message_count} '
+            'messages')
+
+    def destroy_node(self) -> None:
+        """Finish the bag, then destroy the node."""
+        self.finish()
+        super().destroy_node()
+
+    # -- discovery and recording ---------------------------------------------------------
+    def _on_timer(self) -> None:
+        self.recorder.tick()
+        self._discover()
+
+    def _candidates(self) -> dict[str, str]:
+        found = dict(self._wanted)
+        if self._record_all:
+            for name, types in self.get_topic_names_and_types():
+                if name in found or _is_hidden(name):
+                    continue
+                if len(types) == 1:
+                    found[name] = types[0]
+                else:
+                    self._warn_once(name, f'{name} has several types {types}: not recorded')
+        return found
+
+    def _discover(self) -> None:
+        if self._finished:
+            return
+        for name, type_name in self._candidates().items():
+            if name not in self._bag_subscriptions:
+                self._try_subscribe(name, type_name)
+
+    def _try_subscribe(self, name: str, type_name: str) -> None:
+        infos = self.get_publishers_info_by_topic(name)
+        offers = [bag_qos.normalize_profile(i.qos_profile) for i in infos
+                  if _same_type(i.topic_type, type_name)]
+        if not offers:
+            # The offered QoS is part of the recording, so wait for a publisher.
+            self._warn_once(name, f'waiting for a publisher of {name} ({type_name})')
+            return
+        msg_class = get_message_class(type_name)
+        request = bag_qos.to_qos_profile(bag_qos.adapt_request_to_offers(offers))
+        self.recorder.add_topic(name, type_name, bag_qos.to_yaml(offers))
+        self._bag_subscriptions[name] = self.create_subscription(
+            msg_class, name, functools.partial(self._on_message, name), request, raw=True)
+        self.get_logger().info(f'subscribed to {name} ({type_name}, {len(offers)} publishers)')
+
+    def _on_message(self, topic: str, data: bytes, info: Any) -> None:
+        stamp = int(info.get('received_timestamp', 0) or 0) if info else 0
+        if not stamp or self._sim_time:
+            stamp = self.get_clock().now().nanoseconds
+        source = int(info.get('source_timestamp', 0) or 0) if info else 0
+        self.recorder.record(topic, data, stamp, source or stamp)
+
+    def _warn_once(self, key: str, text: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            self.get_logger().info(text)
+
+
+def _same_type(offered: str, wanted: str) -> bool:
+    def full(name: str) -> str:
+        parts = name.split('/')
+        return '/'.join((parts[0], 'msg', parts[1])) if len(parts) == 2 else name
+    return full(offered) == full(wanted)
