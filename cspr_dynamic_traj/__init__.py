@@ -1,4 +1,5 @@
-"""Dynamically feasible elliptical trajectories for three-cable suspended parallel robots.
+"""
+Dynamically feasible elliptical trajectories for three-cable suspended parallel robots.
 
 Implements Mottola, Gosselin and Carricato, "Dynamically feasible periodic trajectories for
 generic spatial three-degree-of-freedom cable-suspended parallel robots", ASME Journal of

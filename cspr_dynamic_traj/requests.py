@@ -1,4 +1,5 @@
-"""Request files and parameter sets -> core objects, with one-line errors for bad input.
+"""
+Request files and parameter sets -> core objects, with one-line errors for bad input.
 
 A request is a mapping (from YAML, or from ``request.*`` parameters) with a ``robot`` (a
 mapping, or a path to a robot file which may be a ROS 2 parameter file), an ``ellipse`` in

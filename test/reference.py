@@ -21,7 +21,8 @@ def ellipse_points(center, amplitude, phase, psi):
 
 
 def omega_interval(anchors, mass, gravity, center, amplitude, phase, level=0.0, n=4096):
-    """[w_lo, w_hi] with tau_i >= level everywhere: tensions are affine in w = omega^2.
+    """
+    [w_lo, w_hi] with tau_i >= level everywhere: tensions are affine in w = omega^2.
 
     Dense direct solves at two values of w give slope and offset at every sample; the
     extreme sample is then refined by golden-section search on the same direct solve.

@@ -1,4 +1,5 @@
-"""The coefficients of mu_i (eqs. 20-22, 25) in a form shared by scalar and batch checks.
+"""
+The coefficients of mu_i (eqs. 20-22, 25) in a form shared by scalar and batch checks.
 
 Every function here uses only arithmetic on 3-tuples whose components are either Python
 floats (one ellipse: fast, no numpy overhead) or numpy arrays of shape (N,) (a batch).

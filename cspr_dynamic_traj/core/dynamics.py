@@ -1,4 +1,5 @@
-"""Kinematics and inverse dynamics along any sampled trajectory (direct solve, eqs. 6-7).
+"""
+Kinematics and inverse dynamics along any sampled trajectory (direct solve, eqs. 6-7).
 
 These functions are the physics ground truth: tensions come from solving Newton's law
 ``sum_i tau_i u_i = m (p_ddot - g)`` with ``u_i = (a_i - p) / rho_i``, never from the

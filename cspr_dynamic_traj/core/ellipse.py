@@ -1,4 +1,5 @@
-"""Elliptical trajectories in the sinusoid form of eq. (1) and the geometric form (App. A).
+"""
+Elliptical trajectories in the sinusoid form of eq. (1) and the geometric form (App. A).
 
 Sinusoid form: ``p = p_C + [x_A sin(psi + phi_x), y_A sin(psi + phi_y), z_A sin(psi + phi_z)]``,
 so ``p_d = p_dc sin(psi) + p_ds cos(psi)`` with ``p_dc = A cos(phi)`` and ``p_ds = A sin(phi)``
@@ -110,7 +111,8 @@ class Ellipse:
 
 @dataclass(frozen=True)
 class GeometricEllipse:
-    """Geometric form: centre, semi-axes A >= B >= 0 and rotation R = [major, minor, normal].
+    """
+    Geometric form: centre, semi-axes A >= B >= 0 and rotation R = [major, minor, normal].
 
     ``psi0`` relates the parameters: the sinusoid form at psi equals the geometric form at
     ``psi - psi0``.
@@ -160,12 +162,12 @@ class GeometricEllipse:
 
     @property
     def normal(self) -> np.ndarray:
-        """Unit normal of the ellipse's plane."""
+        """Return the unit normal of the ellipse plane."""
         return self.rotation[:, 2]
 
     @property
     def major_axis(self) -> np.ndarray:
-        """Unit direction of the major axis."""
+        """Return the unit direction of the major axis."""
         return self.rotation[:, 0]
 
     def to_sinusoid(self) -> Ellipse:

@@ -1,4 +1,5 @@
-"""Numerical feasibility beyond the paper: tension and cable-speed limits, minimum tension.
+"""
+Numerical feasibility beyond the paper: tension and cable-speed limits, minimum tension.
 
 No closed form exists once tensions must stay above a preload ``tension_min > 0`` or below
 ``tension_max``, or cable speeds below ``cable_speed_max``. But at a fixed point of the

@@ -1,4 +1,5 @@
-"""Periodic motion on an ellipse: plane and workspace conditions, omega_n, admissible range.
+"""
+Periodic motion on an ellipse: plane and workspace conditions, omega_n, admissible range.
 
 Closed forms of Secs. 2-4: the plane condition (eqs. 10-12), the static-workspace condition
 (lambda_zi > 0), the natural frequency and virtual stiffnesses (eqs. 18-19), the per-cable

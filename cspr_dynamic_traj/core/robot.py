@@ -1,4 +1,5 @@
-"""The robot: three cable anchors, a point-mass end effector, gravity and actuator limits.
+"""
+The robot: three cable anchors, a point-mass end effector, gravity and actuator limits.
 
 Frames follow REP 103: z up, SI units, gravity (0, 0, -g). Anchors may be given in any
 order and at any heights; the orientation the paper assumes for eq. (13) (det M < 0) is
