@@ -206,7 +206,7 @@ class SlackDetector:
 
     @property
     def any_open(self) -> bool:
-        """True while at least one cable has an open event."""
+        """Return True while at least one cable has an open event."""
         return any(event is not None for event in self._open)
 
     @property
@@ -527,7 +527,7 @@ class WinchSimulator:
     # ------------------------------------------------------------- read-out
     @property
     def time(self) -> float:
-        """Simulated time since the last reset (s)."""
+        """Return the time simulated since the last reset (s)."""
         self._require_ready()
         return self._time
 
