@@ -151,8 +151,8 @@ class SimStats:
     """Summary of a run since the last reset."""
 
     time: float
-    min_tension: Vec3  # N, per cable, over every substep
-    max_tension: Vec3  # N, per cable, over every substep
+    min_tension: Vec3  # N, per cable, over every substep (+inf before the first step)
+    max_tension: Vec3  # N, per cable, over every substep (-inf before the first step)
     slack_event_count: int
     slack_time: Vec3  # s, per cable, total time slack (open events included)
     max_position_error: float  # m, |p - p_ref|; nan if no p_ref was given
@@ -168,6 +168,7 @@ def static_tensions(anchors: np.ndarray, position: np.ndarray, mass: float,
     anchors = _as_array('anchors', anchors, (3, 3), 'one anchor per row, metres')
     p = _as_array('position', position, (3,), 'metres')
     g = _as_array('gravity', gravity, (3,), 'm/s^2')
+    _require_positive('mass', mass, 'kg')
     d = anchors - p
     rho = np.linalg.norm(d, axis=1)
     if np.any(rho <= 0.0):
