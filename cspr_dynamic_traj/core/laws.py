@@ -194,6 +194,13 @@ class PolynomialLaw:
         self.w_e = max(-self.w_min, self.w_max)
         self.uv_e = _abs_max_on_unit_interval(_product(u_poly, v_poly))
         self.integral_total = float(_value(self._polys[4], Fraction(1)))
+        self._table = np.zeros((len(self._polys[4]), 4))
+        for row, poly in enumerate((u_poly, v_poly, w_poly, self._polys[4])):
+            self._table[:len(poly), row] = [float(c) for c in poly]
+
+    def table(self, xi: np.ndarray) -> np.ndarray:
+        """Return U, V, W and the integral at xi in [0, 1], shape (..., 4), unchecked (fast)."""
+        return np.vander(np.ravel(xi), self._table.shape[0], increasing=True) @ self._table
 
     def _check_shape(self, u_poly: Poly, v_poly: Poly, w_poly: Poly) -> None:
         zero, one = Fraction(0), Fraction(1)
@@ -318,6 +325,11 @@ class LinearParabolicBlendLaw:
         """Return dw/ds, zero wherever defined (impulses at the blend joints are not sampled)."""
         x, _, _ = self._pieces(xi)
         return _output(np.zeros_like(x))
+
+    def table(self, xi: np.ndarray) -> np.ndarray:
+        """Return u, v, w and the integral at xi in [0, 1], shape (n, 4)."""
+        x = np.ravel(xi)
+        return np.stack([self.u(x), self.v(x), self.w(x), self.integral(x)], axis=-1)
 
     def integral(self, xi: npt.ArrayLike) -> FloatOrArray:
         """Return the integral of u from 0 to s, continued with slope 1 after s = 1."""

@@ -1,0 +1,260 @@
+"""
+A plan: one continuous timeline of segments, evaluated at any time.
+
+Appending plans the new segment from the exact state at the end of the previous one, so
+position, velocity and acceleration are continuous (C2) at every boundary, and so is the
+phase psi. The last segment may be open-ended (a rest or a periodic hold that lasts until
+the next request); ``close_at`` ends it when the next segment must start.
+"""
+
+import bisect
+import math
+from typing import Any, List, NamedTuple, Optional
+
+import numpy as np
+
+from . import transitions as tr
+from .dynamics import cable_lengths, cable_rates, tensions
+from .errors import InvalidInput
+from .robot import Robot
+from .segments import Segment
+
+
+class Sample(NamedTuple):
+    """The plan at times t: kinematics, cable lengths, rates and tensions, segment index."""
+
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    rho: np.ndarray
+    rho_dot: np.ndarray
+    tau: np.ndarray
+    index: np.ndarray
+    psi: np.ndarray
+
+
+class Plan:
+    """A timeline of segments starting at rest at a point, with the options that plan it."""
+
+    def __init__(self, robot: Robot, rest_at: Any, options: tr.Options = tr.Options(),
+                 t0: float = 0.0) -> None:
+        self.robot = robot
+        self.options = options
+        point = np.asarray(rest_at, dtype=float)
+        zero = np.zeros(3)
+        self.segments: List[Segment] = [Segment(
+            'rest', t0, math.inf, zero, zero, point, point, 0.0, 0.0, 0.0, 0.0, 0.0,
+            options.law, options.frequency_law)]
+        self._starts = [t0]
+
+    @property
+    def end_time(self) -> float:
+        """When the last finite segment ends (the start of an open-ended last segment)."""
+        last = self.segments[-1]
+        return last.t_start if math.isinf(last.duration) else last.t_end
+
+    @property
+    def at_rest(self) -> bool:
+        """Whether the plan ends at rest."""
+        return self.segments[-1].scale1 == 0.0
+
+    @property
+    def open_ended(self) -> bool:
+        """Whether the last segment lasts until the next request."""
+        return math.isinf(self.segments[-1].duration)
+
+    def end_state(self) -> tr.State:
+        """The exact state where the next segment will start."""
+        last = self.segments[-1]
+        if math.isinf(last.duration):
+            if last.kind != 'rest':
+                raise RuntimeError('close the open-ended hold before planning after it')
+            last = last.with_duration(0.0)
+        return tr.end_state(last)
+
+    def close_at(self, t: float) -> None:
+        """End an open-ended last segment at time t (not before its start)."""
+        last = self.segments[-1]
+        if not math.isinf(last.duration):
+            return
+        if t < last.t_start:
+            raise ValueError(f'cannot close the last segment at {t} < its start {last.t_start}')
+        self.segments[-1] = last.with_duration(t - last.t_start)
+
+    def append(self, segments: List[Segment], open_end: bool = True) -> None:
+        """Add planned segments, then an open-ended rest or hold from their end state."""
+        for segment in segments:
+            self._push(segment)
+        if open_end:
+            state = tr.end_state(self.segments[-1])
+            kind = 'hold' if state.moving else 'rest'
+            self._push(_static(kind, state, self.options))
+
+    def _push(self, segment: Segment) -> None:
+        last = self.segments[-1]
+        if math.isinf(last.duration):
+            self.segments[-1] = last.with_duration(segment.t_start - last.t_start)
+        self.segments.append(segment)
+        self._starts.append(segment.t_start)
+
+    def index_at(self, t: float) -> int:
+        """Index of the segment running at time t (the first one before the plan starts)."""
+        return max(bisect.bisect_right(self._starts, t) - 1, 0)
+
+    def sample(self, t: Any) -> Sample:
+        """Evaluate the plan at times t (any 1-D array or scalar)."""
+        times = np.atleast_1d(np.asarray(t, dtype=float))
+        index = np.maximum(np.searchsorted(self._starts, times, side='right') - 1, 0)
+        p, v, a = (np.empty((times.size, 3)) for _ in range(3))
+        psi = np.empty(times.size)
+        for k in np.unique(index):
+            mask = index == k
+            segment = self.segments[k]
+            local = times[mask] - segment.t_start
+            if math.isfinite(segment.duration):
+                local = np.minimum(local, segment.duration)
+            kin = segment.local(np.maximum(local, 0.0))
+            p[mask], v[mask], a[mask], psi[mask] = kin.p, kin.v, kin.a, kin.psi
+        return Sample(times, p, v, a, cable_lengths(self.robot, p),
+                      cable_rates(self.robot, p, v), tensions(self.robot, p, a), index, psi)
+
+    def reports(self) -> List[dict]:
+        """Each segment's plain-data description and feasibility report."""
+        return [s.to_dict() for s in self.segments]
+
+
+def _static(kind: str, state: tr.State, options: tr.Options) -> Segment:
+    scale = 1.0 if state.moving else 0.0
+    return Segment(kind, state.t, math.inf, state.p_dc, state.p_ds, state.center,
+                   state.center, scale, scale, state.omega, state.omega, state.psi,
+                   options.law, options.frequency_law)
+
+
+def hold(plan: Plan, duration: float) -> Segment:
+    """A periodic hold (or a rest) of the given duration from the end state."""
+    state = plan.end_state()
+    return _static('hold' if state.moving else 'rest', state, plan.options) \
+        .with_duration(duration)
+
+
+STEP_KEYS = {
+    'start': {'omega', 'duration'},
+    'hold': {'periods', 'duration'},
+    'change_frequency': {'omega', 'duration'},
+    'rescale': {'factor', 'duration'},
+    'move_center': {'center', 'omega', 'duration'},
+    'stop': {'duration'},
+}
+
+
+def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
+              default_omega: Optional[float] = None) -> List[Segment]:
+    """Plan one step from the plan's end state; raises InvalidInput or Infeasible."""
+    state = plan.end_state()
+    robot, options = plan.robot, plan.options
+    duration = params.get('duration')
+    if kind == 'start':
+        if state.moving:
+            raise tr.Infeasible('start: the robot is already moving; stop first')
+        if ellipse is None:
+            raise InvalidInput('ellipse', 'missing', 'an ellipse to start on')
+        omega = params.get('omega', default_omega)
+        if omega is None:
+            raise InvalidInput('omega', 'missing', 'an omega [rad/s] for start')
+        if np.any(np.abs(np.array(ellipse.center) - state.center) > 1e-9):
+            raise tr.Infeasible('start: the robot rests at '
+                                f'{np.round(state.center, 6).tolist()}, not at the ellipse '
+                                f'centre {list(ellipse.center)}')
+        return [tr.plan_start(robot, state, ellipse.p_dc, ellipse.p_ds, omega, options,
+                              duration)]
+    if not state.moving:
+        raise tr.Infeasible(f'{kind}: the robot is at rest; a start must come first')
+    if kind == 'hold':
+        periods = params.get('periods')
+        seconds = duration if periods is None else periods * 2 * math.pi / state.omega
+        return [hold(plan, seconds)]
+    if kind == 'change_frequency':
+        return [tr.plan_frequency(robot, state, params['omega'], options, duration)]
+    if kind == 'rescale':
+        return [tr.plan_rescale(robot, state, params['factor'], options, duration)]
+    if kind == 'move_center':
+        return _move_center(robot, state, np.asarray(params['center'], dtype=float),
+                            params.get('omega'), options, duration)
+    if kind == 'stop':
+        return [tr.plan_stop(robot, state, options, duration)]
+    raise InvalidInput('sequence', f'unknown step {kind!r}', ', '.join(STEP_KEYS))
+
+
+def _move_center(robot: Robot, state: tr.State, center: np.ndarray, omega: Optional[float],
+                 options: tr.Options, duration: Optional[float]) -> List[Segment]:
+    """A direct shift when omega suits both ellipses, else the three-step connection."""
+    target = state.omega if omega is None else omega
+    if target == state.omega:
+        ev_f = state.ellipse_vectors(center)
+        lo_s, hi_s, _ = tr.periodic_range(robot, state.ellipse_vectors())
+        lo_f, hi_f, why = tr.periodic_range(robot, ev_f)
+        if lo_f is None:
+            raise tr.Infeasible(f'move_center: the ellipse about {center.tolist()} is '
+                                f'infeasible: {why}')
+        if max(lo_s, lo_f) <= state.omega <= min(hi_s, hi_f):
+            return [tr.plan_shift(robot, state, center, options, duration)]
+    if duration is not None:
+        raise InvalidInput('move_center.duration', 'given for a three-step connection',
+                           'no duration: omega is outside the overlap of the two ranges, so '
+                           'the shift needs three steps whose durations the planner chooses')
+    return tr.connect(robot, state, center, target, options)
+
+
+def plan_sequence(robot: Robot, ellipse: Any, omega: Optional[float], steps: list,
+                  options: tr.Options = tr.Options()) -> Plan:
+    """Plan a whole request sequence from rest at the ellipse centre; all or nothing."""
+    plan = Plan(robot, ellipse.center, options)
+    for number, step in enumerate(steps, 1):
+        kind, params = parse_step(number, step)
+        try:
+            segments = plan_step(plan, kind, params, ellipse, omega)
+        except tr.Infeasible as err:
+            raise tr.Infeasible(f'step {number} ({kind}): {err}', err.report) from None
+        plan.append(segments, open_end=False)
+    if plan.segments[-1].kind != 'rest' or len(plan.segments) == 1:
+        plan.append([], open_end=True)
+    return plan
+
+
+def parse_step(number: int, step: Any) -> tuple:
+    """Validate one sequence entry {kind: {params}}: kind, parameters."""
+    where = f'sequence[{number}]'
+    if not isinstance(step, dict) or len(step) != 1:
+        raise InvalidInput(where, f'got {step!r}', 'a mapping with one step, e.g. {start: {}}')
+    kind, params = next(iter(step.items()))
+    if kind not in STEP_KEYS:
+        raise InvalidInput(where, f'unknown step {kind!r}', ', '.join(STEP_KEYS))
+    params = {} if params is None else params
+    if not isinstance(params, dict):
+        raise InvalidInput(f'{where}.{kind}', f'got {params!r}', 'a mapping of parameters')
+    unknown = sorted(set(params) - STEP_KEYS[kind])
+    if unknown:
+        raise InvalidInput(f'{where}.{kind}.{unknown[0]}', 'unknown key',
+                           ', '.join(sorted(STEP_KEYS[kind])) or 'no keys')
+    return kind, _step_values(f'{where}.{kind}', kind, params)
+
+
+def _step_values(where: str, kind: str, params: dict) -> dict:
+    from .validate import finite_float, vector
+    out = {}
+    for key, value in params.items():
+        if key == 'center':
+            out[key] = vector(f'{where}.center', value)
+            continue
+        number = finite_float(f'{where}.{key}', value, 'a finite number > 0')
+        if number <= 0.0:
+            raise InvalidInput(f'{where}.{key}', f'got {number}', 'a finite number > 0')
+        out[key] = number
+    required = {'change_frequency': 'omega', 'rescale': 'factor', 'move_center': 'center'}
+    if kind in required and required[kind] not in out:
+        raise InvalidInput(f'{where}.{required[kind]}', 'missing', 'see msg_docs/requests.md')
+    if kind == 'hold' and ('periods' in out) == ('duration' in out):
+        raise InvalidInput(where, 'needs exactly one of periods or duration',
+                           '{periods: N} or {duration: seconds}')
+    return out

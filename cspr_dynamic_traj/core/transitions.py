@@ -1,0 +1,463 @@
+"""
+Transitions of Secs. 5-6 with the paper's sufficient bounds and the exact minimum durations.
+
+Each planner takes the exact state at the end of the previous segment and returns the new
+segments with a report: ``bound``, the paper's certificate (eqs. 31, 43, 52; no sampling,
+extended here to certify a preload ``tension_min`` too), ``exact``, the smallest duration for
+which a dense direct tension solve keeps every limit of the robot, and ``duration``, the one
+used: ``exact * (1 + margin)`` (mode ``exact``), the bound (mode ``bound``) or the user's, each
+verified by the same dense solve before it is accepted.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Callable, List, Optional
+
+import numpy as np
+
+from . import coefficients as co
+from .feasibility import limited_range
+from .laws import get_frequency_law, get_law
+from .periodic import check_periodic
+from .robot import Robot
+from .segments import margins, Segment
+
+MODES = ('exact', 'bound')
+SCAN_RATIO = 1.3
+SCAN_SPAN = 32.0
+BISECT_REL = 1e-3
+MAX_DURATION = 600.0
+
+
+class Infeasible(Exception):
+    """A well-formed request that no duration (or not the given one) makes safe."""
+
+    def __init__(self, message: str, report: Optional[dict] = None) -> None:
+        super().__init__(message)
+        self.report = report or {}
+
+
+@dataclass(frozen=True)
+class State:
+    """The exact state where the next segment starts: on an ellipse, or at rest at a centre."""
+
+    t: float
+    center: np.ndarray
+    p_dc: np.ndarray
+    p_ds: np.ndarray
+    omega: float
+    psi: float
+    moving: bool
+
+    def ellipse_vectors(self, center: Optional[np.ndarray] = None) -> co.EllipseVectors:
+        """The current ellipse as coefficient vectors (optionally at another centre)."""
+        c = self.center if center is None else center
+        return co.EllipseVectors(tuple(c), tuple(self.p_dc), tuple(self.p_ds))
+
+
+@dataclass(frozen=True)
+class Options:
+    """How durations are chosen: mode, safety margin and motion laws."""
+
+    mode: str = 'exact'
+    margin: float = 0.10
+    law: str = 'quintic'
+    frequency_law: str = 'lspb'
+
+    def __post_init__(self) -> None:
+        """Validate the mode, margin and laws."""
+        from .errors import InvalidInput
+        if self.mode not in MODES:
+            raise InvalidInput('duration_mode', f'got {self.mode!r}', 'exact, bound')
+        if not (math.isfinite(self.margin) and 0.0 <= self.margin <= 10.0):
+            raise InvalidInput('safety_margin', f'got {self.margin!r}', 'a number in [0, 10]')
+        get_law(self.law)
+        get_frequency_law(self.frequency_law)
+
+
+# ---------------------------------------------------------------------------- the bounds
+
+def preload_factor(robot: Robot, ev: co.EllipseVectors, s_max: float, i: int,
+                   centers: tuple) -> float:
+    """Upper bound H_i of |D(p)| / (m rho_i) over the motion: tau_i >= t iff mu_i >= t h_i."""
+    if robot.limits.tension_min == 0.0:
+        return 0.0
+    reach = s_max * math.sqrt(co.dot(ev.p_dc, ev.p_dc) + co.dot(ev.p_ds, ev.p_ds))
+    depth = max(-co.plane(robot, co.EllipseVectors(tuple(c), ev.p_dc, ev.p_ds)).q0
+                for c in centers)
+    pl = co.plane(robot, ev)
+    depth += s_max * math.hypot(pl.qs, pl.qc)
+    distance = _point_segment_distance(np.array(robot.a[i]), centers[0], centers[-1]) - reach
+    if distance <= 0.0:
+        return math.inf
+    return robot.normal_norm * depth / (robot.mass * distance)
+
+
+def _point_segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    length2 = float(ab @ ab)
+    t = 0.0 if length2 == 0.0 else min(max(float((point - a) @ ab) / length2, 0.0), 1.0)
+    return float(np.linalg.norm(point - (a + t * ab)))
+
+
+def ramp_bound(robot: Robot, ev: co.EllipseVectors, omega: float, s0: float, s1: float,
+               law_name: str) -> float:
+    """Sufficient duration for a scale change s0 -> s1 at constant omega (eqs. 34-43)."""
+    law = get_law(law_name)
+    delta, s_max = abs(s1 - s0), max(s0, s1)
+    to_rest = s0 == 0.0 or s1 == 0.0
+    uv = law.uv_e * delta * delta if to_rest else s_max * delta * law.v_e
+    w = omega * omega
+    worst = 0.0
+    for i, c in enumerate(co.cables(robot, ev)):
+        phi = math.hypot(c.c_a, c.d_a)
+        q_uv = 2.0 * omega * c.e_a
+        h = preload_factor(robot, ev, s_max, i, (np.array(ev.center),))
+        mu_t2 = c.e_c - s_max * math.hypot(c.c_v * w + c.c_c, c.d_v * w + c.d_c) \
+            - robot.limits.tension_min * h
+        mu_c = -delta * phi * law.w_e
+        mu_t = -delta * 2.0 * omega * phi * law.v_e
+        if q_uv * (s1 - s0) < 0.0:
+            mu_t -= abs(q_uv) * uv
+        if not mu_t2 > 0.0:
+            return math.inf
+        worst = max(worst, (-mu_t + math.sqrt(mu_t * mu_t - 4.0 * mu_t2 * mu_c)) / (2 * mu_t2))
+    return worst
+
+
+def shift_bound(robot: Robot, ev_s: co.EllipseVectors, center_f: np.ndarray, omega: float,
+                law_name: str) -> float:
+    """Sufficient duration for a centre shift at constant omega (eqs. 44-52)."""
+    law = get_law(law_name)
+    c_s = np.array(ev_s.center)
+    delta = tuple(center_f - c_s)
+    ev_f = co.EllipseVectors(tuple(center_f), ev_s.p_dc, ev_s.p_ds)
+    w, s = omega * omega, robot.sigma
+    worst = 0.0
+    for i, (cs, cf) in enumerate(zip(co.cables(robot, ev_s), co.cables(robot, ev_f))):
+        b = robot.b[i]
+        c_sf = s * co.dot(co.cross(b, ev_s.p_ds), delta)
+        d_sf = s * co.dot(co.cross(b, ev_s.p_dc), delta)
+        e_sf = co.dot(cs.lam, delta)
+        radius = math.hypot(c_sf, d_sf)
+        mu_c = min(law.w_min * (e_sf + radius), law.w_max * (e_sf - radius), 0.0)
+        mu2 = [c.e_c - math.hypot(c.c_v * w + c.c_c, c.d_v * w + c.d_c) for c in (cs, cf)]
+        h = preload_factor(robot, ev_s, 1.0, i, (c_s, np.asarray(center_f)))
+        mu_t2 = min(mu2) - robot.limits.tension_min * h
+        if not mu_t2 > 0.0:
+            return math.inf
+        worst = max(worst, math.sqrt(-mu_c / mu_t2))
+    return worst
+
+
+def psi_ddot_max(robot: Robot, ev: co.EllipseVectors, omega_i: float, omega_f: float) -> float:
+    """eq. (31): the largest |psi_ddot| keeping both corners of R_psi inside every Omega_i."""
+    best = math.inf
+    for i, c in enumerate(co.cables(robot, ev)):
+        h = preload_factor(robot, ev, 1.0, i, (np.array(ev.center),))
+        e_c = c.e_c - robot.limits.tension_min * h
+        if not e_c > 0.0:
+            return 0.0
+        if c.e_a != 0.0:
+            best = min(best, e_c / abs(c.e_a))
+        for omega in (omega_i, omega_f):
+            best = min(best, _corner_limit(c, e_c, omega * omega))
+    return best
+
+
+def _corner_limit(c: co.CableCoefficients, e_c: float, w: float) -> float:
+    """Half-width in psi_ddot of Omega_i at w: E^2 - C^2 - D^2 > 0, affine in psi_ddot."""
+    c0, d0 = c.c_v * w + c.c_c, c.d_v * w + c.d_c
+    a2 = c.e_a * c.e_a - c.c_a * c.c_a - c.d_a * c.d_a
+    a1 = 2.0 * (c.e_a * e_c - c.c_a * c0 - c.d_a * d0)
+    a0 = e_c * e_c - c0 * c0 - d0 * d0
+    if not a0 > 0.0:
+        return 0.0
+    if a2 >= 0.0:
+        if a2 == 0.0 and a1 != 0.0:
+            return abs(a0 / a1)
+        disc = a1 * a1 - 4.0 * a2 * a0
+        if a2 == 0.0 or disc < 0.0:
+            return math.inf
+        roots = [(-a1 - math.sqrt(disc)) / (2 * a2), (-a1 + math.sqrt(disc)) / (2 * a2)]
+        return min(abs(r) for r in roots)
+    disc = math.sqrt(a1 * a1 - 4.0 * a2 * a0)
+    return min(abs((-a1 - disc) / (2 * a2)), abs((-a1 + disc) / (2 * a2)))
+
+
+def frequency_bound(robot: Robot, ev: co.EllipseVectors, omega_i: float, omega_f: float,
+                    law_name: str) -> float:
+    """Sufficient duration for omega_i -> omega_f: |delta omega| V_e / psi_ddot_max (Sec. 5)."""
+    limit = psi_ddot_max(robot, ev, omega_i, omega_f)
+    if not limit > 0.0:
+        return math.inf
+    return abs(omega_f - omega_i) * get_frequency_law(law_name).v_e / limit
+
+
+# ------------------------------------------------------------------ exact minimum duration
+
+def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
+                  hint: float) -> float:
+    """
+    Smallest duration whose dense direct solve keeps every limit; inf if none <= 600 s.
+
+    Feasibility need not be monotone in the duration, so the search scans upward from far
+    below the certified (or first found) feasible duration and bisects the first crossing.
+    """
+    def ok(big_t: float) -> bool:
+        return margins(robot, build(big_t), early_exit=True).feasible(robot)
+
+    upper = bound if math.isfinite(bound) and bound > 0.0 else _first_feasible(ok, hint)
+    if not math.isfinite(upper):
+        return math.inf
+    if not ok(upper):
+        # A certificate that does not hold means the tension_max or speed limits bind.
+        upper = _first_feasible(ok, upper)
+        if not math.isfinite(upper):
+            return math.inf
+    low = upper / SCAN_SPAN
+    while ok(low) and low > 1e-3:
+        low *= 0.5
+    previous, t = low, low
+    while t < upper:
+        t = min(t * SCAN_RATIO, upper)
+        if ok(t):
+            break
+        previous = t
+    lo, hi = previous, t
+    while hi - lo > BISECT_REL * hi:
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            hi = mid
+        else:
+            lo = mid
+    # The search samples coarsely; the answer is verified with the refined solve.
+    while not margins(robot, build(hi)).feasible(robot) and hi < MAX_DURATION:
+        hi *= 1.0 + BISECT_REL
+    return hi
+
+
+def _first_feasible(ok: Callable[[float], bool], start: float) -> float:
+    t = max(start, 1e-2)
+    while t <= MAX_DURATION:
+        if ok(t):
+            return t
+        t *= 1.5
+    return math.inf
+
+
+def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: float,
+                    hint: float, options: Options, duration: Optional[float],
+                    label: str) -> Segment:
+    """Pick and verify the duration; attach bound/exact/duration and margins to the report."""
+    exact = exact_minimum(robot, build, bound, hint)
+    report = {'bound': bound if math.isfinite(bound) else None,
+              'exact': exact if math.isfinite(exact) else None, 'mode': options.mode}
+    if duration is not None:
+        chosen = duration
+        report['mode'] = 'given'
+    elif options.mode == 'bound':
+        if not math.isfinite(bound):
+            raise Infeasible(f'{label}: the paper\'s bound gives no finite duration here '
+                             '(a range end or a limit binds); use duration_mode exact', report)
+        chosen = bound
+    else:
+        if not math.isfinite(exact):
+            raise Infeasible(f'{label}: no duration up to {MAX_DURATION:.0f} s keeps every '
+                             'cable within the limits', report)
+        chosen = exact * (1.0 + options.margin)
+    segment = build(chosen)
+    m = margins(robot, segment)
+    if not m.feasible(robot) and duration is None and options.mode == 'exact':
+        # Non-monotone feasibility: step up until a verified duration is found.
+        while not m.feasible(robot) and chosen < MAX_DURATION:
+            chosen *= 1.02
+            segment = build(chosen)
+            m = margins(robot, segment)
+    report.update(_margin_report(m, chosen))
+    if not m.feasible(robot):
+        raise Infeasible(_violation(robot, m, chosen, label, report), report)
+    segment.report.update(report)
+    return segment
+
+
+def _margin_report(m, chosen: float) -> dict:
+    return {'duration': chosen, 'min_tension': m.tension_min,
+            'min_tension_cable': m.tension_min_cable, 'min_tension_time': m.tension_min_t,
+            'max_tension': m.tension_max, 'max_cable_speed': m.speed_max}
+
+
+def _violation(robot: Robot, m, chosen: float, label: str, report: dict) -> str:
+    lim = robot.limits
+    exact = report.get('exact')
+    hint = f'; the exact minimum is {exact:.4g} s' if exact else ''
+    if m.tension_min < lim.tension_min:
+        return (f'{label}: duration {chosen:.4g} s is unsafe: cable {m.tension_min_cable} '
+                f'tension falls to {m.tension_min:.4g} N < tension_min {lim.tension_min:.4g} N '
+                f'at t = {m.tension_min_t:.4g} s{hint}')
+    if m.tension_max > lim.tension_max:
+        return (f'{label}: duration {chosen:.4g} s is unsafe: a tension reaches '
+                f'{m.tension_max:.4g} N > tension_max {lim.tension_max:.4g} N{hint}')
+    return (f'{label}: duration {chosen:.4g} s is unsafe: a cable speed reaches '
+            f'{m.speed_max:.4g} m/s > cable_speed_max {lim.cable_speed_max:.4g} m/s{hint}')
+
+
+# ---------------------------------------------------------------------- the planners
+
+def periodic_range(robot: Robot, ev: co.EllipseVectors) -> tuple:
+    """(omega_min, omega_max, why) of an ellipse under the robot's limits; None when empty."""
+    from .ellipse import Ellipse
+    ellipse = Ellipse.from_vectors(ev.center, ev.p_dc, ev.p_ds)
+    check = check_periodic(robot, ellipse)
+    if not check.range_ok:
+        return None, None, '; '.join(r.message for r in check.reasons)
+    if robot.limits.active:
+        lim = limited_range(robot, ellipse)
+        if lim.empty:
+            return None, None, 'no frequency meets the robot limits'
+        return lim.omega_min, lim.omega_max, ''
+    return check.omega_min, check.omega_max, ''
+
+
+def require_omega(robot: Robot, ev: co.EllipseVectors, omega: float, what: str) -> tuple:
+    """Raise Infeasible unless omega is in the (limited) admissible range of an ellipse."""
+    lo, hi, why = periodic_range(robot, ev)
+    if lo is None:
+        raise Infeasible(f'{what} is infeasible: {why}')
+    if not lo <= omega <= hi:
+        raise Infeasible(f'omega {omega:.4g} rad/s is outside the admissible range '
+                         f'[{lo:.4g}, {hi:.4g}] rad/s of {what}')
+    return lo, hi
+
+
+def _segment(kind: str, state: State, duration: float, options: Options, **kw) -> Segment:
+    base = dict(kind=kind, t_start=state.t, duration=duration, p_dc=state.p_dc,
+                p_ds=state.p_ds, center0=state.center, center1=state.center, scale0=1.0,
+                scale1=1.0, omega0=state.omega, omega1=state.omega, psi0=state.psi,
+                law=options.law, frequency_law=options.frequency_law)
+    base.update(kw)
+    return Segment(**base)
+
+
+def plan_start(robot: Robot, state: State, p_dc: np.ndarray, p_ds: np.ndarray, omega: float,
+               options: Options, duration: Optional[float] = None) -> Segment:
+    """Rest -> ellipse about the rest position at omega (Sec. 6.1, U: 0 -> 1)."""
+    target = State(state.t, state.center, p_dc, p_ds, omega, state.psi, True)
+    ev = target.ellipse_vectors()
+    require_omega(robot, ev, omega, 'the target ellipse')
+    bound = ramp_bound(robot, ev, omega, 0.0, 1.0, options.law)
+    return choose_duration(
+        robot, lambda t: _segment('start', target, t, options, scale0=0.0), bound,
+        2 * math.pi / omega, options, duration, 'start')
+
+
+def plan_stop(robot: Robot, state: State, options: Options,
+              duration: Optional[float] = None) -> Segment:
+    """Ellipse -> rest at its centre (Sec. 6.1, U: 1 -> 0)."""
+    ev = state.ellipse_vectors()
+    bound = ramp_bound(robot, ev, state.omega, 1.0, 0.0, options.law)
+    return choose_duration(
+        robot, lambda t: _segment('stop', state, t, options, scale1=0.0), bound,
+        2 * math.pi / state.omega, options, duration, 'stop')
+
+
+def plan_rescale(robot: Robot, state: State, factor: float, options: Options,
+                 duration: Optional[float] = None) -> Segment:
+    """Ellipse -> the same ellipse scaled by factor, same centre and phases (Sec. 6.1)."""
+    target = state.ellipse_vectors()
+    scaled = co.EllipseVectors(target.center, tuple(factor * x for x in state.p_dc),
+                               tuple(factor * x for x in state.p_ds))
+    require_omega(robot, scaled, state.omega, f'the ellipse scaled by {factor:.4g}')
+    bound = ramp_bound(robot, target, state.omega, 1.0, factor, options.law)
+    return choose_duration(
+        robot, lambda t: _segment('rescale', state, t, options, scale1=factor), bound,
+        2 * math.pi / state.omega, options, duration, 'rescale')
+
+
+def plan_frequency(robot: Robot, state: State, omega_f: float, options: Options,
+                   duration: Optional[float] = None) -> Segment:
+    """omega -> omega_f along the same ellipse (Sec. 5)."""
+    ev = state.ellipse_vectors()
+    lo, hi = require_omega(robot, ev, omega_f, 'the ellipse')
+    bound = frequency_bound(robot, ev, state.omega, omega_f, options.frequency_law)
+    segment = choose_duration(
+        robot, lambda t: _segment('change_frequency', state, t, options, omega1=omega_f),
+        bound, 2 * math.pi / max(state.omega, omega_f), options, duration, 'change_frequency')
+    segment.report['psi_ddot_max'] = psi_ddot_max(robot, ev, state.omega, omega_f)
+    segment.report['range'] = [lo, hi]
+    return segment
+
+
+def plan_shift(robot: Robot, state: State, center_f: np.ndarray, options: Options,
+               duration: Optional[float] = None) -> Segment:
+    """Centre shift of the same ellipse at constant omega (Sec. 6.2)."""
+    ev = state.ellipse_vectors()
+    require_omega(robot, co.EllipseVectors(tuple(center_f), ev.p_dc, ev.p_ds), state.omega,
+                  'the shifted ellipse')
+    bound = shift_bound(robot, ev, np.asarray(center_f), state.omega, options.law)
+    return choose_duration(
+        robot, lambda t: _segment('move_center', state, t, options,
+                                  center1=np.asarray(center_f, dtype=float)),
+        bound, 2 * math.pi / state.omega, options, duration, 'move_center')
+
+
+def end_state(segment: Segment) -> State:
+    """The exact state at the end of a finite segment."""
+    factor = segment.scale1
+    return State(segment.t_end, segment.center1, factor * segment.p_dc if factor else
+                 segment.p_dc, factor * segment.p_ds if factor else segment.p_ds,
+                 segment.omega1, segment.end_phase(), factor != 0.0)
+
+
+def connect(robot: Robot, state: State, center_f: np.ndarray, omega_f: float,
+            options: Options) -> List[Segment]:
+    """
+    Three-step connection of two ellipses (Sec. 6.2): frequency, shift, frequency.
+
+    The common omega is the middle of the overlap of the two ranges; without overlap, an
+    intermediate centre on the segment between them whose range overlaps both is sought.
+    """
+    ev_s = state.ellipse_vectors()
+    ev_f = state.ellipse_vectors(np.asarray(center_f, dtype=float))
+    require_omega(robot, ev_f, omega_f, 'the target ellipse')
+    lo_s, hi_s, _ = periodic_range(robot, ev_s)
+    lo_f, hi_f, _ = periodic_range(robot, ev_f)
+    if max(lo_s, lo_f) <= min(hi_s, hi_f):
+        return _three_steps(robot, state, center_f, omega_f, options,
+                            0.5 * (max(lo_s, lo_f) + min(hi_s, hi_f)))
+    middle = _intermediate(robot, state, np.asarray(center_f, dtype=float), (lo_s, hi_s),
+                           (lo_f, hi_f))
+    if middle is None:
+        raise Infeasible(f'the ranges [{lo_s:.4g}, {hi_s:.4g}] and [{lo_f:.4g}, {hi_f:.4g}] '
+                         'rad/s of the two ellipses do not overlap and no intermediate centre '
+                         'between them overlaps both')
+    center_m, omega_m = middle
+    first = connect(robot, state, center_m, omega_m, options)
+    return first + connect(robot, end_state(first[-1]), center_f, omega_f, options)
+
+
+def _three_steps(robot: Robot, state: State, center_f: np.ndarray, omega_f: float,
+                 options: Options, omega_sf: float) -> List[Segment]:
+    out: List[Segment] = []
+    if abs(state.omega - omega_sf) > 1e-12:
+        out.append(plan_frequency(robot, state, omega_sf, options))
+        state = end_state(out[-1])
+    out.append(plan_shift(robot, state, center_f, options))
+    state = end_state(out[-1])
+    if abs(omega_f - omega_sf) > 1e-12:
+        out.append(plan_frequency(robot, state, omega_f, options))
+    return out
+
+
+def _intermediate(robot: Robot, state: State, center_f: np.ndarray, range_s: tuple,
+                  range_f: tuple) -> Optional[tuple]:
+    """A centre between the two whose range overlaps both ranges: (centre, its mid omega)."""
+    for fraction in np.linspace(0.5, 0.05, 10).tolist() + np.linspace(0.55, 0.95, 9).tolist():
+        center = state.center + fraction * (center_f - state.center)
+        lo, hi, _ = periodic_range(robot, state.ellipse_vectors(center))
+        if lo is None:
+            continue
+        if max(lo, range_s[0]) <= min(hi, range_s[1]) and \
+                max(lo, range_f[0]) <= min(hi, range_f[1]):
+            return center, 0.5 * (lo + hi)
+    return None

@@ -1,0 +1,119 @@
+"""``cspr-traj plan``: plan a request sequence offline, report it, sample it to CSV."""
+
+import argparse
+import csv
+import math
+import sys
+from typing import List
+
+import numpy as np
+
+from .core.errors import InvalidInput
+from .core.plan import Plan, plan_sequence
+from .core.transitions import Infeasible, Options
+from .report import fmt, to_json
+from .requests import load_request
+
+PLAN_KEYS = {'robot', 'ellipse', 'omega', 'sequence', 'duration_mode', 'safety_margin'}
+CSV_COLUMNS = ['t', 'x', 'y', 'z', 'vx', 'vy', 'vz', 'ax', 'ay', 'az', 'rho1', 'rho2', 'rho3',
+               'rhodot1', 'rhodot2', 'rhodot3', 'tau1', 'tau2', 'tau3', 'segment']
+
+
+def register_cli(sub: argparse._SubParsersAction) -> None:
+    """Add the plan subcommand."""
+    parser = sub.add_parser('plan', help='plan a sequence of transitions offline')
+    parser.add_argument('request', help='request YAML with robot, ellipse, omega, sequence')
+    parser.add_argument('--json', action='store_true', help='print one JSON object')
+    parser.add_argument('--csv', metavar='OUT.csv', help='write the plan sampled at --rate')
+    parser.add_argument('--rate', type=float, default=1000.0, help='CSV sample rate [Hz]')
+    parser.add_argument('--duration-mode', choices=('exact', 'bound'), default=None,
+                        help='how transition durations are chosen (default: exact)')
+    parser.set_defaults(func=run)
+
+
+def load_plan_request(path: str, mode: str = None) -> tuple:
+    """Parse a plan request file: robot, ellipse, omega, steps and options."""
+    request = load_request(path, PLAN_KEYS)
+    steps = request.get('sequence')
+    if not isinstance(steps, list) or not steps:
+        raise InvalidInput('sequence', 'missing or empty', 'a list of steps, e.g. [{start: {}}]')
+    options = Options(mode or request.get('duration_mode', 'exact'),
+                      float(request.get('safety_margin', 0.10)))
+    return request, steps, options
+
+
+def run(args: argparse.Namespace) -> int:
+    """Plan the request; print the report; optionally write the CSV."""
+    if not (math.isfinite(args.rate) and 1.0 <= args.rate <= 100000.0):
+        raise InvalidInput('--rate', f'got {args.rate}', 'a rate in [1, 100000] Hz')
+    request, steps, options = load_plan_request(args.request, args.duration_mode)
+    try:
+        plan = plan_sequence(request['robot'], request['ellipse'], request['omega'], steps,
+                             options)
+    except Infeasible as err:
+        report = {'feasible': False, 'reason': str(err), 'segments': []}
+        print(to_json(report) if args.json else f'INFEASIBLE: {err}')
+        return 1
+    report = plan_report(plan)
+    print(to_json(report) if args.json else plan_text(report))
+    if args.csv:
+        write_csv(plan, args.csv, args.rate)
+        if not args.json:
+            print(f'wrote {args.csv}')
+    return 0
+
+
+def plan_report(plan: Plan) -> dict:
+    """The plan as plain data: segments with durations, bounds and minimum tensions."""
+    segments = []
+    for segment in plan.segments:
+        if segment.kind == 'rest' and segment.duration == 0.0:
+            continue
+        item = segment.to_dict()
+        item.setdefault('bound', None)
+        item.setdefault('exact', None)
+        if 'min_tension' not in item and math.isfinite(segment.duration):
+            item['min_tension'] = float(plan.sample(np.linspace(
+                segment.t_start, segment.t_end, 64)).tau.min())
+        segments.append(item)
+    return {'feasible': True, 'duration': plan.end_time, 'segments': segments,
+            'robot': plan.robot.to_dict(),
+            'options': {'duration_mode': plan.options.mode,
+                        'safety_margin': plan.options.margin}}
+
+
+def plan_text(report: dict) -> str:
+    """Readable table of the plan."""
+    lines = [f'PLANNED: {len(report["segments"])} segments, {report["duration"]:.3f} s',
+             f'{"kind":<17}{"t_start":>9}{"duration":>10}{"bound":>10}{"exact":>10}'
+             f'{"min tau [N]":>13}']
+    for s in report['segments']:
+        lines.append(f'{s["kind"]:<17}{s["t_start"]:>9.3f}{fmt(s["duration"], "", 3):>10}'
+                     f'{fmt(s["bound"], "", 3):>10}{fmt(s["exact"], "", 3):>10}'
+                     f'{fmt(s.get("min_tension"), "", 3):>13}')
+    return '\n'.join(lines)
+
+
+def write_csv(plan: Plan, path: str, rate: float) -> None:
+    """Sample the plan at rate [Hz] and write the CSV columns of msg_docs/plan.md."""
+    t = np.arange(0.0, plan.end_time + 0.5 / rate, 1.0 / rate)
+    sample = plan.sample(t)
+    kinds = [plan.segments[i].kind for i in sample.index]
+    try:
+        stream = open(path, 'w', newline='', encoding='utf-8')
+    except OSError as err:
+        raise InvalidInput('--csv', f'cannot write {path} ({err.strerror})',
+                           'a writable file path') from None
+    with stream:
+        writer = csv.writer(stream)
+        writer.writerow(CSV_COLUMNS)
+        data = np.column_stack([sample.t, sample.p, sample.v, sample.a, sample.rho,
+                                sample.rho_dot, sample.tau])
+        for row, kind in zip(data, kinds):
+            writer.writerow([f'{x:.9g}' for x in row] + [kind])
+
+
+def main(argv: List[str] = None) -> int:
+    """Run as ``python -m cspr_dynamic_traj.plan_cli``."""
+    from .cli import main as cli_main
+    return cli_main(['plan'] + list(sys.argv[1:] if argv is None else argv))
