@@ -124,16 +124,12 @@ class Bag:
         self.path = mcap_path
         self.directory = directory
         try:
-            self._stream = open(mcap_path, 'rb')
+            with open(mcap_path, 'rb') as stream:
+                _check_header(mcap_path, stream)
+                self._summary = self._read_summary(stream)
         except OSError as err:
-            raise _error(mcap_path, f'cannot open: {err.strerror}') from None
-        try:
-            _check_header(mcap_path, self._stream)
-            self._summary = self._read_summary()
-            self._scan = self._index() if self._summary is not None else self._linear_scan()
-        except BaseException:
-            self._stream.close()
-            raise
+            raise _error(mcap_path, f'cannot read: {err.strerror}') from None
+        self._scan = self._index() if self._summary is not None else self._linear_scan()
         self.truncated = bool(self._scan.problem)
         self.problem = self._scan.problem
 
@@ -195,8 +191,7 @@ class Bag:
         return self.messages()
 
     def close(self) -> None:
-        """Close the file."""
-        self._stream.close()
+        """Release the bag (each iteration opens and closes its own file handle)."""
 
     def __enter__(self) -> 'Bag':
         return self
@@ -205,10 +200,11 @@ class Bag:
         self.close()
 
     # -- indexed reading ---------------------------------------------------------------
-    def _read_summary(self):
+    @staticmethod
+    def _read_summary(stream: io.BufferedReader):
         from mcap.reader import SeekingReader
         try:
-            summary = SeekingReader(self._stream).get_summary()
+            summary = SeekingReader(stream).get_summary()
         except Exception:  # no footer, cut summary, bad offsets: read the file linearly
             summary = None
         if summary is None or summary.statistics is None:
@@ -225,33 +221,36 @@ class Bag:
 
     def _indexed_messages(self, wanted: Optional[set]) -> Iterator[BagMessage]:
         from mcap.reader import SeekingReader
-        reader = SeekingReader(self._stream)
         topics = None if wanted is None else sorted(wanted)
-        try:
-            for schema, channel, message in reader.iter_messages(topics, log_time_order=True):
-                yield BagMessage(channel.topic, schema.name if schema else '',
-                                 message.data, message.log_time)
-        except Exception as err:  # mcap, zstd and lz4 raise their own error types
-            raise _error(self.path, f'corrupt data: {_first_line(err)}') from None
+        # A handle per iteration, so that several iterations can run side by side.
+        with open(self.path, 'rb') as stream:
+            try:
+                reader = SeekingReader(stream)
+                reader._summary = self._summary  # read once at open; saves a re-read
+                for schema, channel, message in reader.iter_messages(
+                        topics, log_time_order=True):
+                    yield BagMessage(channel.topic, schema.name if schema else '',
+                                     message.data, message.log_time)
+            except Exception as err:  # mcap, zstd and lz4 raise their own error types
+                raise _error(self.path, f'corrupt data: {_first_line(err)}') from None
 
     # -- linear reading (no summary) ---------------------------------------------------
     def _records(self, scan: _Scan) -> Iterator[Any]:
         """Yield top-level records, stopping cleanly where the file is cut short."""
         from mcap.records import Footer
         from mcap.stream_reader import StreamReader
-        self._stream.seek(0)
-        reader = StreamReader(self._stream, emit_chunks=True, validate_crcs=True)
-        try:
-            for record in reader.records:
-                yield record
-                if isinstance(record, Footer):
-                    return
-        except Exception as err:  # EndOfFile, CRC or length errors: the file ends here
-            offset = self._stream.tell()
-            scan.problem = (f'truncated or corrupt after byte {offset} '
-                            f'({type(err).__name__}); read {scan.chunks} complete chunks')
-        else:
-            scan.problem = 'file ends without a footer'
+        with open(self.path, 'rb') as stream:
+            reader = StreamReader(stream, emit_chunks=True, validate_crcs=True)
+            try:
+                for record in reader.records:
+                    yield record
+                    if isinstance(record, Footer):
+                        return
+            except Exception as err:  # EndOfFile, CRC or length errors: the file ends here
+                scan.problem = (f'cut short or corrupt at byte {stream.tell()} '
+                                f'({type(err).__name__}): kept {scan.chunks} complete chunks')
+            else:
+                scan.problem = 'file ends without a footer'
 
     def _chunk_messages(self, chunk: Any, scan: _Scan) -> list:
         from mcap.records import Channel, Message, Schema

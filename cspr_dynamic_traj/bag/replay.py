@@ -2,9 +2,11 @@
 
 Messages are published as the raw CDR bytes stored in the bag, on publishers whose
 QoS is rosbag2's adaptation of the recorded offers (a latched topic stays latched).
-Timing follows the recorded log times scaled by ``rate``: the player sleeps until
-shortly before each deadline and then yields the GIL in a tight loop, which keeps
-the spacing of published messages within a few tens of microseconds. With
+Timing follows the recorded log times scaled by ``rate``, against absolute deadlines
+so that no delay accumulates. The player sleeps until ``spin_window_s`` before a
+deadline and busy-waits the rest: a sleeping thread can wake milliseconds late (tens
+of milliseconds on a loaded VM), a spinning one is on time to a few microseconds, at
+the cost of one busy core while messages are less than ``spin_window_s`` apart. With
 ``clock=True`` it also publishes ``/clock`` (rosgraph_msgs/msg/Clock) at
 ``clock_rate_hz`` with the bag time, for nodes running with ``use_sim_time``.
 
@@ -28,8 +30,7 @@ from cspr_dynamic_traj.bag.reader import open_bag
 
 NODE_NAME = 'bag_replayer'
 DEFAULT_CLOCK_RATE_HZ = 40.0
-_COARSE_MARGIN_NS = 300_000  # wake this early from time.sleep(), which overshoots
-_FINE_MARGIN_NS = 200_000
+DEFAULT_SPIN_WINDOW_S = 0.05
 
 
 def check_topics(bag: Bag, topics: Optional[Iterable[str]]) -> Optional[list[str]]:
@@ -52,6 +53,7 @@ class Replayer:
         self, node: Any, bag: Bag | str | os.PathLike, *, rate: float = 1.0,
         topics: Optional[Iterable[str]] = None, loop: bool = False, clock: bool = False,
         clock_rate_hz: float = DEFAULT_CLOCK_RATE_HZ,
+        spin_window_s: float = DEFAULT_SPIN_WINDOW_S,
         monotonic_ns: Callable[[], int] = time.monotonic_ns,
     ) -> None:
         if not rate > 0:
@@ -66,6 +68,7 @@ class Replayer:
         self._now = monotonic_ns
         self._stop = threading.Event()
         self._clock_period_ns = int(1e9 / clock_rate_hz)
+        self._spin_window_ns = int(max(spin_window_s, 0.0) * 1e9)
         self.publishers = self._make_publishers()
         self._clock_pub = self._make_clock_publisher() if clock else None
         self._next_tick = 0
@@ -157,10 +160,9 @@ class Replayer:
             delta = wake - now
             if delta <= 0:
                 return True
-            if delta > _COARSE_MARGIN_NS:
-                time.sleep((delta - _FINE_MARGIN_NS) / 1e9)
-            else:
-                time.sleep(0)  # release the GIL, keep the deadline
+            if delta > self._spin_window_ns:
+                # Bounded so that stop() and context shutdown are noticed promptly.
+                time.sleep(min(delta - self._spin_window_ns, 100_000_000) / 1e9)
         return False
 
 
@@ -174,6 +176,9 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f'publish /clock at {DEFAULT_CLOCK_RATE_HZ:g} Hz (use_sim_time)')
     parser.add_argument('--delay', type=float, default=0.0, metavar='S',
                         help='seconds to wait after creating publishers (discovery)')
+    parser.add_argument('--spin-window', type=float, default=DEFAULT_SPIN_WINDOW_S,
+                        metavar='S', help='busy-wait this long before each message '
+                        '(precise timing; 0 sleeps only, saving CPU)')
 
 
 def _open_for_replay(args: argparse.Namespace) -> Bag:
@@ -212,7 +217,7 @@ def _replay_with_ros(bag: Bag, args: argparse.Namespace) -> int:
     node = Node(NODE_NAME)
     try:
         replayer = Replayer(node, bag, rate=args.rate, topics=args.topics, loop=args.loop,
-                            clock=args.clock)
+                            clock=args.clock, spin_window_s=args.spin_window)
         time.sleep(max(args.delay, 0.0))
         count = replayer.play()
         print(f'replay: published {count} messages from {bag.path}', file=sys.stderr)
