@@ -15,6 +15,7 @@ costs nothing for commands that do not replay.
 """
 
 import argparse
+from dataclasses import dataclass
 import os
 import sys
 import threading
@@ -31,6 +32,17 @@ from cspr_dynamic_traj.bag.reader import open_bag
 NODE_NAME = 'bag_replayer'
 DEFAULT_CLOCK_RATE_HZ = 40.0
 DEFAULT_SPIN_WINDOW_S = 0.05
+DEFAULT_MAX_LATENESS_S = 0.002
+
+
+@dataclass
+class ReplayStats:
+    """What a replay did: messages, worst lateness, schedule slips after stalls."""
+
+    published: int = 0
+    max_lateness_ns: int = 0
+    slips: int = 0
+    slipped_ns: int = 0
 
 
 def check_topics(bag: Bag, topics: Optional[Iterable[str]]) -> Optional[list[str]]:
@@ -54,6 +66,7 @@ class Replayer:
         topics: Optional[Iterable[str]] = None, loop: bool = False, clock: bool = False,
         clock_rate_hz: float = DEFAULT_CLOCK_RATE_HZ,
         spin_window_s: float = DEFAULT_SPIN_WINDOW_S,
+        max_lateness_s: Optional[float] = DEFAULT_MAX_LATENESS_S,
         monotonic_ns: Callable[[], int] = time.monotonic_ns,
     ) -> None:
         if not rate > 0:
@@ -69,6 +82,8 @@ class Replayer:
         self._stop = threading.Event()
         self._clock_period_ns = int(1e9 / clock_rate_hz)
         self._spin_window_ns = int(max(spin_window_s, 0.0) * 1e9)
+        self._max_lateness_ns = None if max_lateness_s is None else int(max_lateness_s * 1e9)
+        self.stats = ReplayStats()
         self.publishers = self._make_publishers()
         self._clock_pub = self._make_clock_publisher() if clock else None
         self._next_tick = 0
@@ -96,11 +111,12 @@ class Replayer:
     def wait_for_subscribers(self, timeout_s: float, count: int = 1) -> bool:
         """Wait until every topic publisher has ``count`` subscribers; False on timeout."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        while True:
             if all(p.get_subscription_count() >= count for p in self.publishers.values()):
                 return True
+            if time.monotonic() >= deadline:
+                return False
             time.sleep(0.01)
-        return False
 
     # -- playing -----------------------------------------------------------------------
     def stop(self) -> None:
@@ -125,18 +141,28 @@ class Replayer:
 
     def _play_once(self) -> int:
         published = 0
-        origin_wall = None
         for message in self.bag.messages(self.topics):
-            if origin_wall is None:
-                origin_wall = self._now()
-                self._origin = (origin_wall, message.log_time_ns)
-                self._next_tick = origin_wall
-            target = origin_wall + int((message.log_time_ns - self._origin[1]) / self.rate)
+            if published == 0:
+                self._origin = (self._now(), message.log_time_ns)
+                self._next_tick = self._origin[0]
+            target = self._origin[0] + int((message.log_time_ns - self._origin[1]) / self.rate)
             if not self._wait_until(target):
                 break
+            self._account_lateness(self._now() - target)
             self.publishers[message.topic].publish(message.data)
             published += 1
+        self.stats.published += published
         return published
+
+    def _account_lateness(self, lateness_ns: int) -> None:
+        self.stats.max_lateness_ns = max(self.stats.max_lateness_ns, lateness_ns)
+        if self._max_lateness_ns is not None and lateness_ns > self._max_lateness_ns:
+            # Slip the schedule rather than burst the backlog: one stretched gap instead
+            # of many squeezed ones, and every later gap as recorded.
+            wall0, bag0 = self._origin
+            self._origin = (wall0 + lateness_ns, bag0)
+            self.stats.slips += 1
+            self.stats.slipped_ns += lateness_ns
 
     def _bag_time(self, wall_ns: int) -> int:
         wall0, bag0 = self._origin
@@ -176,6 +202,9 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f'publish /clock at {DEFAULT_CLOCK_RATE_HZ:g} Hz (use_sim_time)')
     parser.add_argument('--delay', type=float, default=0.0, metavar='S',
                         help='seconds to wait after creating publishers (discovery)')
+    parser.add_argument('--catch-up', action='store_true',
+                        help='after a stall, publish the backlog at once instead of '
+                        'slipping the schedule')
     parser.add_argument('--spin-window', type=float, default=DEFAULT_SPIN_WINDOW_S,
                         metavar='S', help='busy-wait this long before each message '
                         '(precise timing; 0 sleeps only, saving CPU)')
@@ -217,10 +246,13 @@ def _replay_with_ros(bag: Bag, args: argparse.Namespace) -> int:
     node = Node(NODE_NAME)
     try:
         replayer = Replayer(node, bag, rate=args.rate, topics=args.topics, loop=args.loop,
-                            clock=args.clock, spin_window_s=args.spin_window)
+                            clock=args.clock, spin_window_s=args.spin_window,
+                            max_lateness_s=None if args.catch_up else DEFAULT_MAX_LATENESS_S)
         time.sleep(max(args.delay, 0.0))
         count = replayer.play()
-        print(f'replay: published {count} messages from {bag.path}', file=sys.stderr)
+        stats = replayer.stats
+        print(f'replay: published {count} messages from {bag.path} (worst lateness '
+              f'{stats.max_lateness_ns / 1e6:.2f} ms, {stats.slips} slips)', file=sys.stderr)
     except KeyboardInterrupt:
         pass
     except BagError as err:

@@ -25,6 +25,9 @@ ensure_ament_prefix_path()
 from rclpy.node import Node  # noqa: E402, I100 - needs AMENT_PREFIX_PATH set first
 
 DEFAULT_DISCOVERY_PERIOD_S = 0.25
+# rosbag2 subscribes keep-last 10; a Python callback can be held up for tens of
+# milliseconds (GIL, a loaded machine), so keep a deeper reader queue to lose nothing.
+SUBSCRIPTION_DEPTH = 1000
 
 
 def _is_hidden(name: str) -> bool:
@@ -136,10 +139,12 @@ class RunRecorder(Node):
             self._warn_once(name, f'waiting for a publisher of {name} ({type_name})')
             return
         msg_class = get_message_class(type_name)
-        request = bag_qos.to_qos_profile(bag_qos.adapt_request_to_offers(offers))
+        request = bag_qos.adapt_request_to_offers(offers)
+        request['depth'] = SUBSCRIPTION_DEPTH
         self.recorder.add_topic(name, type_name, bag_qos.to_yaml(offers))
         self._bag_subscriptions[name] = self.create_subscription(
-            msg_class, name, functools.partial(self._on_message, name), request, raw=True)
+            msg_class, name, functools.partial(self._on_message, name),
+            bag_qos.to_qos_profile(request), raw=True)
         self.get_logger().info(f'subscribed to {name} ({type_name}, {len(offers)} publishers)')
 
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:

@@ -132,6 +132,10 @@ class BagWriter:
         """Return the names of the topics added so far."""
         return list(self._topics)
 
+    def topic_counts(self) -> dict[str, int]:
+        """Return the messages written so far per topic (flushed or not)."""
+        return {name: t.count + t.pending for name, t in self._topics.items()}
+
     def has_topic(self, name: str) -> bool:
         """Whether ``name`` was added."""
         return name in self._topics

@@ -1,0 +1,164 @@
+"""A recorder killed with SIGKILL, or stopped by SIGINT/SIGTERM, leaves a readable bag."""
+
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import sys
+import time
+
+from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
+from cspr_dynamic_traj.bag.reader import deserialize
+from cspr_dynamic_traj.bag.reader import open_bag
+from cspr_dynamic_traj.bag.yamlio import load as yaml_load
+import pytest
+
+ensure_ament_prefix_path()
+
+ROOT = Path(__file__).resolve().parents[1]
+JOINTS = '/cspr/cable_setpoints'
+CONFIG = '/cspr/config'
+
+# Writes JointState messages as fast as it can until a signal ends it; message i has
+# position[0] == i, so a read-back can tell that no message is missing or reordered.
+CORE_RECORDER = '''
+import sys
+from cspr_dynamic_traj.bag.memcheck import joint_state_cdr
+from cspr_dynamic_traj.bag.recorder import Recorder
+recorder = Recorder(sys.argv[1], chunk_size=4096, flush_interval_s=0.05)
+recorder.add_topic('/cspr/cable_setpoints', 'sensor_msgs/msg/JointState', '')
+with recorder.handle_signals():
+    i = 0
+    while not recorder.stop_requested.is_set():
+        stamp = 1_000_000_000 + i * 1_000_000
+        recorder.record('/cspr/cable_setpoints', joint_state_cdr(stamp, (i, 0.0, 0.0)), stamp)
+        i += 1
+print(i, flush=True)
+'''
+
+
+def _env(domain_id=None):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(ROOT)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    return env
+
+
+def _metadata_count(directory: Path) -> int:
+    try:
+        text = (directory / 'metadata.yaml').read_text()
+        return int(yaml_load(text)['rosbag2_bagfile_information']['message_count'])
+    except (OSError, TypeError, KeyError):
+        return -1
+
+
+def _wait_for_count(directory: Path, at_least: int, proc, timeout_s: float = 20.0) -> int:
+    """Poll metadata.yaml (rewritten after every flushed chunk) for a message count."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        count = _metadata_count(directory)
+        if count >= at_least:
+            return count
+        assert proc.poll() is None, f'recorder exited early: {proc.returncode}'
+        time.sleep(0.02)
+    raise AssertionError(f'metadata.yaml never counted {at_least} messages')
+
+
+def _start_core(out: Path):
+    return subprocess.Popen([sys.executable, '-c', CORE_RECORDER, str(out)], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_sigkill_leaves_metadata_and_complete_chunks(tmp_path):
+    from rosbags.rosbag2 import Reader
+    out = tmp_path / 'killed'
+    proc = _start_core(out)
+    try:
+        _wait_for_count(out, 3000, proc)
+    finally:
+        proc.kill()
+        proc.communicate(timeout=10)
+    assert proc.returncode == -signal.SIGKILL
+    in_metadata = _metadata_count(out)
+    with open_bag(out) as bag:
+        assert bag.truncated and not bag.indexed, 'a killed writer leaves no summary'
+        assert bag.topics[JOINTS].count == bag.message_count >= in_metadata > 0
+        positions = [deserialize(m.type, m.data).position[0] for m in bag.messages()]
+    # Every message of every complete chunk, in order, none missing.
+    assert positions == [float(i) for i in range(len(positions))]
+    # rosbags finds the summary through the footer, which only close() writes: it cannot
+    # open a killed bag (ros2 bag reindex / our reader can), so say so rather than skip.
+    with pytest.raises(Exception, match='magic|footer|summary'):
+        with Reader(out) as reader:
+            list(reader.messages())
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_signal_finishes_the_bag_with_a_summary(tmp_path, sig):
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader
+    out = tmp_path / 'stopped'
+    proc = _start_core(out)
+    _wait_for_count(out, 500, proc)
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=20)
+    assert proc.returncode == 0, stderr
+    written = int(stdout.split()[-1])
+    with open(next(out.glob('*.mcap')), 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics.message_count == written
+    assert summary.chunk_indexes and summary.statistics.chunk_count == len(summary.chunk_indexes)
+    assert _metadata_count(out) == written
+    with Reader(out) as reader:
+        assert [c.msgcount for c in reader.connections] == [written]
+    with open_bag(out) as bag:
+        assert bag.indexed and not bag.truncated and bag.message_count == written
+
+
+def test_run_recorder_main_stops_cleanly_on_sigint(tmp_path):
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    domain_id = random.SystemRandom().randint(1, 100)
+    out = tmp_path / 'ros_run'
+    topics = f"topics:=['{JOINTS}:sensor_msgs/msg/JointState','{CONFIG}:std_msgs/msg/String']"
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = rclpy.create_node('crash_test_publisher', context=context)
+    proc = None
+    try:
+        joints = node.create_publisher(JointState, JOINTS, 1000)  # no drop if it lags
+        latched = node.create_publisher(
+            String, CONFIG, QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        latched.publish(String(data='published before the recorder started'))
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'cspr_dynamic_traj.bag.recorder', '--ros-args',
+             '-p', f'output:={out}', '-p', topics], env=_env(domain_id),
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 20
+        while joints.get_subscription_count() < 1 or latched.get_subscription_count() < 1:
+            assert time.monotonic() < deadline and proc.poll() is None, 'recorder never subscribed'
+            time.sleep(0.01)
+        for i in range(200):
+            joints.publish(JointState(name=['c1'], position=[float(i)], effort=[0.0]))
+            time.sleep(0.001)
+        _wait_for_count(out, 201, proc)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=20)
+        assert proc.returncode == 0, stderr
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    with open_bag(out) as bag:
+        assert bag.indexed and not bag.truncated
+        assert {n: t.count for n, t in bag.topics.items()} == {JOINTS: 200, CONFIG: 1}
+        assert 'transient_local' in bag.topics[CONFIG].qos_yaml
+        config = next(bag.messages([CONFIG]))
+    assert deserialize(config.type, config.data).data == 'published before the recorder started'
