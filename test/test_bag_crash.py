@@ -22,7 +22,7 @@ CONFIG = '/cspr/config'
 
 # Writes JointState messages as fast as it can until a signal ends it; message i has
 # position[0] == i, so a read-back can tell that no message is missing or reordered.
-CORE_RECORDER = '''
+CORE_RECORDER = """
 import sys
 from cspr_dynamic_traj.bag.memcheck import joint_state_cdr
 from cspr_dynamic_traj.bag.recorder import Recorder
@@ -35,7 +35,7 @@ with recorder.handle_signals():
         recorder.record('/cspr/cable_setpoints', joint_state_cdr(stamp, (i, 0.0, 0.0)), stamp)
         i += 1
 print(i, flush=True)
-'''
+"""
 
 
 def _env(domain_id=None):

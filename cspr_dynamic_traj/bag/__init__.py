@@ -1,4 +1,5 @@
-"""Record runs to rosbag2 (MCAP) bags and replay them through ROS 2.
+"""
+Record runs to rosbag2 (MCAP) bags and replay them through ROS 2.
 
 The writer, reader and schema/QoS helpers import without rclpy; only the
 ROS adapters (``RunRecorder``, ``Replayer``) and ``deserialize`` need it.

@@ -1,4 +1,5 @@
-"""Measure the recorder's memory over a long simulated run (no ROS needed).
+"""
+Measure the recorder's memory over a long simulated run (no ROS needed).
 
 ``python -m cspr_dynamic_traj.bag.memcheck [--minutes 10] [--rate 1000] [OUT_DIR]``
 pushes ``minutes * 60 * rate`` JointState messages (three cables, as the robot's
@@ -103,7 +104,7 @@ def simulate_run(out_dir: str, minutes: float = 10.0, rate_hz: float = 1000.0,
 
 def main(argv: Optional[list[str]] = None) -> int:
     """Print the memory figures of a simulated run."""
-    parser = argparse.ArgumentParser(prog='memcheck', description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog='memcheck', description=__doc__.strip().splitlines()[0])
     parser.add_argument('out_dir', nargs='?', help='bag directory (default: a temp dir)')
     parser.add_argument('--minutes', type=float, default=10.0)
     parser.add_argument('--rate', type=float, default=1000.0)

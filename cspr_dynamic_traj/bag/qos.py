@@ -1,4 +1,5 @@
-"""QoS profiles to and from rosbag2's ``offered_qos_profiles`` YAML (metadata version 9).
+"""
+QoS profiles to and from rosbag2's ``offered_qos_profiles`` YAML (metadata version 9).
 
 Jazzy's rosbag2 (metadata version 9) writes each policy as the lowercase rmw string
 (``keep_last``, ``reliable``, ``transient_local``, ``automatic``, ...) and each

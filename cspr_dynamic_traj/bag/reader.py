@@ -1,4 +1,5 @@
-"""Read rosbag2 MCAP bags, including ones cut short by a crash.
+"""
+Read rosbag2 MCAP bags, including ones cut short by a crash.
 
 ``open_bag`` takes a bag directory or an ``.mcap`` file. A complete file is read
 through its summary (chunk index, Statistics). A file without a usable summary,

@@ -1,4 +1,5 @@
-"""Record ROS 2 topics to a rosbag2 MCAP bag.
+"""
+Record ROS 2 topics to a rosbag2 MCAP bag.
 
 ``Recorder`` is the ROS-free core: it takes raw (CDR) messages, writes them with
 ``BagWriter`` and, inside ``handle_signals()``, turns SIGINT/SIGTERM into a clean
@@ -151,7 +152,7 @@ def main(args: Optional[list[str]] = None) -> int:
     return _run_node(args, {})
 
 
-def _run_node(ros_args: Optional[list[str]], kwargs: dict) -> int:
+def _run_node(ros_args: Optional[list[str]], kwargs: dict, prog: str = NODE_NAME) -> int:
     ensure_ament_prefix_path()
     import rclpy
     rclpy.init(args=ros_args)
@@ -161,7 +162,7 @@ def _run_node(ros_args: Optional[list[str]], kwargs: dict) -> int:
         node = RunRecorder(**kwargs)
         _spin(node)
     except BagError as err:
-        print(f'{NODE_NAME}: error: {err}', file=sys.stderr)
+        print(f'{prog}: error: {err}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         pass
@@ -193,7 +194,7 @@ def run_record(args: argparse.Namespace) -> int:
         print(f'record: error: {err}', file=sys.stderr)
         return 2
     return _run_node(None, {'output_dir': args.out_dir, 'topics': args.topics,
-                            'record_all': args.all, 'compression': args.compression})
+                            'record_all': args.all, 'compression': args.compression}, 'record')
 
 
 def register_cli(subparsers: Any) -> argparse.ArgumentParser:

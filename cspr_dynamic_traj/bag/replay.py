@@ -1,4 +1,5 @@
-"""Replay a bag through ROS 2 with its original timing, like ``ros2 bag play``.
+"""
+Replay a bag through ROS 2 with its original timing, like ``ros2 bag play``.
 
 Messages are published as the raw CDR bytes stored in the bag, on publishers whose
 QoS is rosbag2's adaptation of the recorded offers (a latched topic stays latched).

@@ -1,4 +1,5 @@
-"""The rclpy node ``run_recorder``: records topics raw into a rosbag2 bag.
+"""
+The rclpy node ``run_recorder``: records topics raw into a rosbag2 bag.
 
 It subscribes with ``raw=True`` so messages are never deserialized, asks each topic's
 publishers for their offered QoS (``get_publishers_info_by_topic``), stores those

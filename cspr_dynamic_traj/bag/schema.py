@@ -1,4 +1,5 @@
-"""Message definitions (MCAP schemas) built exactly as rosbag2 builds them.
+"""
+Message definitions (MCAP schemas) built exactly as rosbag2 builds them.
 
 rosbag2's ``LocalMessageDefinitionSource`` stores the root type's own ``.msg`` text,
 then, depth first and each at most once, every type it depends on as an 80 ``=``

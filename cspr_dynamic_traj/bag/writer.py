@@ -1,4 +1,5 @@
-"""Write rosbag2 bags (MCAP storage, metadata version 9) without ROS.
+"""
+Write rosbag2 bags (MCAP storage, metadata version 9) without ROS.
 
 A bag is a directory holding ``<name>_0.mcap`` and ``metadata.yaml``, laid out as
 ``ros2 bag record -s mcap`` on Jazzy lays it out, so ``ros2 bag play``, Foxglove and

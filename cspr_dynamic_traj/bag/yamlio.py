@@ -1,4 +1,5 @@
-"""A small block-style YAML emitter matching yaml-cpp's layout, plus a safe loader.
+"""
+A small block-style YAML emitter matching yaml-cpp's layout, plus a safe loader.
 
 rosbag2 writes ``metadata.yaml`` and the ``offered_qos_profiles`` strings with
 yaml-cpp; emitting the same layout keeps our files diffable against real bags.
