@@ -38,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     check.set_defaults(func=_check)
     bench = sub.add_parser('bench', help='measure speed of the core')
     bench.add_argument('--quick', action='store_true', help='fewer repetitions')
+    bench.add_argument('--json', action='store_true', help='print one JSON object')
     bench.set_defaults(func=_bench)
     _register_optional(sub)
     return parser

@@ -1,0 +1,631 @@
+"""
+``cspr-traj bench``: speed of the closed-form core and of the transition planners.
+
+Every figure comes from the run that prints it; only the targets are constants. The machine
+is assumed shared and noisy, so each figure is a median over repetitions and each ratio is
+formed from figures of the same run.
+
+Extension point: ``SECTIONS`` lists ``(name, function)`` pairs run in order. A section
+function takes a ``Context`` and returns a JSON-ready dict of its figures; it prints its
+lines with ``ctx.say`` (silent under ``--json``), records each target with ``ctx.target``
+(which returns ``'PASS'`` or ``'FAIL'`` to print next to the figure) and reads its effort
+from ``ctx.quick``. A section that cannot run here (say rclpy is missing for the ROS
+streaming benchmark) raises ``SectionSkipped`` with the reason. The exit code is 0 when
+every recorded target passes, 1 otherwise.
+"""
+
+import argparse
+import gc
+import itertools
+import json
+import math
+import os
+import platform
+import sys
+import time
+from typing import Any, Callable, Dict, List, NamedTuple, Optional, Tuple
+
+import numpy as np
+
+from .core import transitions as tr
+from .core.ellipse import Ellipse
+from .core.periodic import check_batch, check_periodic
+from .core.robot import Robot
+
+# Targets (issue 2 section 5, issue 3 section 7).
+CHECK_TARGET_US = 20.0
+BATCH_TARGET_PER_S = 1.0e6
+BRUTE_RATIO_TARGET = 100.0
+PLAN_TARGET_MS = 5.0
+
+BATCH_SIZE = 1_000_000
+BRUTE_SAMPLES = 1000
+SEED = 2018
+KINDS = ('start', 'stop', 'rescale', 'change_frequency', 'move_center')
+
+
+class Effort(NamedTuple):
+    """Repetition counts of one run (full or --quick)."""
+
+    check_repeat: int
+    check_number: int
+    random_cases: int
+    random_repeat: int
+    random_number: int
+    batch_repeat: int
+    chunk_sweep: Tuple[int, ...]
+    brute_repeat: int
+    brute_number: int
+    brute_cases: int
+    transition_cases: int
+    plan_repeat: int
+    bound_number: int
+
+
+FULL = Effort(check_repeat=9, check_number=2000, random_cases=300, random_repeat=5,
+              random_number=100, batch_repeat=5, chunk_sweep=(4096, 65536, 262144),
+              brute_repeat=9, brute_number=100, brute_cases=100, transition_cases=20,
+              plan_repeat=21, bound_number=200)
+QUICK = Effort(check_repeat=5, check_number=500, random_cases=40, random_repeat=3,
+               random_number=20, batch_repeat=2, chunk_sweep=(), brute_repeat=5,
+               brute_number=20, brute_cases=10, transition_cases=5, plan_repeat=3,
+               bound_number=20)
+
+
+class SectionSkipped(Exception):
+    """A section whose prerequisites are missing on this machine; the message says which."""
+
+
+class Context:
+    """What a section gets: effort, a seeded generator, printing and target recording."""
+
+    def __init__(self, quick: bool, text: bool, seed: int = SEED) -> None:
+        self.quick = quick
+        self.effort = QUICK if quick else FULL
+        self.text = text
+        self.seed = seed
+        self.section = ''
+        self.targets: List[dict] = []
+
+    def rng(self, stream: int = 0) -> np.random.Generator:
+        """Return a generator of its own for each use, so sections do not share streams."""
+        return np.random.default_rng([self.seed, stream])
+
+    def say(self, line: str = '') -> None:
+        """Print one line of the text report (nothing under --json)."""
+        if self.text:
+            print(line, flush=True)
+
+    def target(self, name: str, value: float, op: str, limit: float, unit: str) -> str:
+        """Record a target of the current section; return PASS or FAIL."""
+        passed = bool(value <= limit if op == '<=' else value >= limit)
+        self.targets.append({'section': self.section, 'name': name, 'value': value,
+                             'op': op, 'limit': limit, 'unit': unit, 'pass': passed})
+        return 'PASS' if passed else 'FAIL'
+
+
+# ---------------------------------------------------------------------------- timing
+
+def time_calls(func: Callable, args: tuple, number: int, repeat: int) -> List[float]:
+    """Seconds per call of func(*args): `repeat` samples, each the mean of `number` calls."""
+    func(*args)
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        out = []
+        for _ in range(repeat):
+            loop = itertools.repeat(None, number)
+            start = time.perf_counter()
+            for _ in loop:
+                func(*args)
+            out.append((time.perf_counter() - start) / number)
+        return out
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def spread(values: Any) -> dict:
+    """Min, median and max of a sequence."""
+    values = np.asarray(values, dtype=float)
+    return {'min': float(values.min()), 'median': float(np.median(values)),
+            'max': float(values.max()), 'count': int(values.size)}
+
+
+# ------------------------------------------------------------------------ the examples
+
+def fig2_example() -> Tuple[Robot, Ellipse, float]:
+    """Return the paper's Fig. 2 robot and circle in a z-up frame, at omega = 2 rad/s."""
+    robot = Robot([[2.0, 1.0, 0.0], [-3.0, -2.0, 0.0], [-1.0, 3.0, 0.0]], 1.0, 9.81)
+    return robot, Ellipse.from_geometric([-1.0, 1.0, -2.0], [1.2, 1.2], normal=[1, 2, -3]), 2.0
+
+
+def random_robot(rng: np.random.Generator) -> Robot:
+    """Anchors at different heights in random order (triangle area > 1 m^2), random mass."""
+    while True:
+        xy = rng.uniform(-3.0, 3.0, (3, 2))
+        e1, e2 = xy[1] - xy[0], xy[2] - xy[0]
+        if 0.5 * abs(e1[0] * e2[1] - e1[1] * e2[0]) > 1.0:
+            break
+    anchors = np.column_stack([xy, rng.uniform(2.0, 4.0, 3)])
+    return Robot(anchors, float(rng.uniform(0.5, 5.0)), float(rng.choice([9.81, 3.71])))
+
+
+def random_center(rng: np.random.Generator, anchors: np.ndarray,
+                  depth: Tuple[float, float] = (0.5, 3.0)) -> np.ndarray:
+    """Return a point below the anchor plane that projects inside the anchor triangle."""
+    point = rng.dirichlet([2.0, 2.0, 2.0]) @ anchors
+    point[2] -= rng.uniform(*depth)
+    return point
+
+
+def random_check_cases(rng: np.random.Generator, count: int) -> List[tuple]:
+    """(robot, ellipse, omega) like the core tests: mostly feasible, some not, omega anywhere."""
+    cases = []
+    while len(cases) < count:
+        robot = random_robot(rng)
+        center = random_center(rng, robot.anchors)
+        if rng.uniform() < 0.12:
+            center[:2] += 1.5 * (robot.anchors[int(rng.integers(3)), :2]
+                                 - robot.anchors[:, :2].mean(0))
+        amplitude = rng.uniform(0.0, 1.8, 3) * rng.choice([0.0, 1.0, 1.0, 1.0], 3)
+        if not amplitude.any():
+            amplitude[0] = 0.7
+        ellipse = Ellipse(center, amplitude, rng.uniform(-math.pi, math.pi, 3))
+        free = check_periodic(robot, ellipse)
+        if free.range_ok and math.isfinite(free.omega_max):
+            # inside the range most of the time, outside (the slack explanation) sometimes
+            omega = rng.uniform(0.8 * free.omega_min, 1.2 * free.omega_max)
+            omega = max(omega, 0.05 * free.omega_max)
+        else:
+            omega = free.omega_n if free.omega_n else 2.0
+        cases.append((robot, ellipse, float(omega)))
+    return cases
+
+
+# ----------------------------------------------------------------- the brute force
+
+class BruteForce:
+    """
+    The omega range from direct tension solves at fixed phase samples, without refinement.
+
+    At each sample psi_k the acceleration is ``-w p_d(psi_k)`` with ``w = omega^2``, so
+    ``tau = slope w + offset``: one solve with two right-hand sides gives both, and the
+    range is the intersection of the half-lines ``tau_i >= 0`` (test/reference.py without
+    its golden-section refinement). The sample grid is computed once, as a real checker
+    would. ``method`` is ``cramer`` (all samples and cables as stacked component arrays,
+    explicit 3x3 inverse) or ``solve`` (batched ``numpy.linalg.solve``).
+    """
+
+    def __init__(self, samples: int = BRUTE_SAMPLES) -> None:
+        psi = np.linspace(0.0, 2.0 * math.pi, samples, endpoint=False)
+        self.samples = samples
+        self.sin, self.cos = np.sin(psi), np.cos(psi)
+
+    def range_cramer(self, robot: Robot, center: np.ndarray, p_dc: np.ndarray,
+                     p_ds: np.ndarray) -> Tuple[Any, Any]:
+        """
+        Return (w_min, w_max) via explicit 3x3 inverses over stacked component arrays.
+
+        The inputs have shape (..., 3): one ellipse, or a batch of them for a throughput
+        comparison with ``check_batch``; the outputs have the leading shape.
+        """
+        d = p_dc[..., :, None] * self.sin + p_ds[..., :, None] * self.cos
+        # u[..., i, :, n]: unit vector from the end effector to anchor i at sample n
+        u = (robot.anchors - center[..., None, :])[..., None] - d[..., None, :, :]
+        u *= 1.0 / np.sqrt((u * u).sum(axis=-2))[..., None, :]
+        uj, uk = u[..., [1, 2, 0], :, :], u[..., [2, 0, 1], :, :]
+        c = np.empty_like(u)
+        for k, (m, n) in enumerate(((1, 2), (2, 0), (0, 1))):
+            np.multiply(uj[..., m, :], uk[..., n, :], out=c[..., k, :])
+            c[..., k, :] -= uj[..., n, :] * uk[..., m, :]
+        inv_det = 1.0 / (u[..., 0, :, :] * c[..., 0, :, :]).sum(axis=-2)
+        # m (acc - g): offset m (0, 0, g), slope -m p_d; tau_i = c_i . rhs / det
+        offset = c[..., 2, :] * (robot.mass * robot.gravity * inv_det)[..., None, :]
+        slope = (c * d[..., None, :, :]).sum(axis=-2) * (-robot.mass * inv_det)[..., None, :]
+        return half_lines(slope, offset)
+
+    def range_solve(self, robot: Robot, center: np.ndarray, p_dc: np.ndarray,
+                    p_ds: np.ndarray) -> Tuple[float, float]:
+        """Return (w_min, w_max) via one batched numpy.linalg.solve with two right sides."""
+        d = self.sin[:, None] * p_dc + self.cos[:, None] * p_ds
+        u = robot.anchors[None] - (center + d)[:, None, :]
+        u /= np.linalg.norm(u, axis=2, keepdims=True)
+        rhs = np.empty((self.samples, 3, 2))
+        rhs[:, :, 0] = (0.0, 0.0, robot.mass * robot.gravity)
+        rhs[:, :, 1] = -robot.mass * d
+        tau = np.linalg.solve(np.swapaxes(u, 1, 2), rhs)
+        return half_lines(tau[:, :, 1], tau[:, :, 0])
+
+
+def half_lines(slope: np.ndarray, offset: np.ndarray) -> Tuple[Any, Any]:
+    """
+    Intersect slope w + offset >= 0 over the last two axes: (w_min >= 0, w_max).
+
+    NaN where a zero slope meets a negative offset (no w at all); floats for 2-D inputs.
+    """
+    pos = slope > 0.0
+    neg = slope < 0.0
+    sloped = pos | neg
+    ratio = np.divide(offset, slope, out=np.zeros_like(slope), where=sloped)
+    w_min = np.maximum(-ratio.min(axis=(-2, -1), initial=np.inf, where=pos), 0.0)
+    w_max = -ratio.max(axis=(-2, -1), initial=-np.inf, where=neg)
+    if not sloped.all():
+        dead = ((offset < 0.0) & ~sloped).any(axis=(-2, -1))
+        w_min, w_max = np.where(dead, np.nan, w_min), np.where(dead, np.nan, w_max)
+    if slope.ndim == 2:
+        return float(w_min), float(w_max)
+    return w_min, w_max
+
+
+def relative_errors(check: Any, w_min: float, w_max: float) -> List[float]:
+    """Relative errors of the sampled omega bounds against the closed form (finite ones)."""
+    out = []
+    for exact, sampled in ((check.omega_min, w_min), (check.omega_max, w_max)):
+        if exact and math.isfinite(exact) and sampled >= 0.0:
+            out.append(abs(math.sqrt(sampled) - exact) / exact)
+    return out
+
+
+# ------------------------------------------------------------------------ core section
+
+def bench_core(ctx: Context) -> dict:
+    """Issue 2 section 5: one check, the batch throughput and the brute-force ratio."""
+    eff = ctx.effort
+    robot, ellipse, omega = fig2_example()
+    ctx.say('core: check_periodic(robot, ellipse, omega), one full call '
+            '(Robot and Ellipse built beforehand)')
+    fig2 = time_calls(check_periodic, (robot, ellipse, omega), eff.check_number,
+                      eff.check_repeat)
+    fig2_us = 1e6 * float(np.median(fig2))
+    verdict = ctx.target('check_periodic_fig2_median_us', fig2_us, '<=', CHECK_TARGET_US, 'us')
+    ctx.say(f'  Fig. 2 circle, omega 2      median {fig2_us:8.2f} us   '
+            f'(min {1e6 * min(fig2):.2f}, max {1e6 * max(fig2):.2f}; {eff.check_repeat} x '
+            f'{eff.check_number} calls)   target <= {CHECK_TARGET_US:g} us  {verdict}')
+
+    cases = random_check_cases(ctx.rng(1), eff.random_cases)
+    per_case = [float(np.median(time_calls(check_periodic, case, eff.random_number,
+                                           eff.random_repeat))) for case in cases]
+    checks = [check_periodic(*case) for case in cases]
+    tally = _tally(checks)
+    ranged = [t for t, c in zip(per_case, checks) if c.range_ok]
+    random_us = 1e6 * float(np.median(per_case))
+    verdict = ctx.target('check_periodic_random_median_us', random_us, '<=', CHECK_TARGET_US,
+                         'us')
+    ctx.say(f'  random sample ({len(cases)})          median {random_us:8.2f} us   '
+            f'(per-case medians {1e6 * min(per_case):.2f} .. {1e6 * max(per_case):.2f}; '
+            f'range computed {len(ranged)}: median {1e6 * float(np.median(ranged)):.2f} us)'
+            f'   target <= {CHECK_TARGET_US:g} us  {verdict}')
+    ctx.say('    outcomes: ' + ', '.join(f'{k} {v}' for k, v in tally.items()))
+
+    batch = _bench_batch(ctx, robot)
+    brute = _bench_brute(ctx, robot, ellipse, fig2_us, cases, checks, per_case)
+    brute['over_batch'] = brute['fig2_median_us'] * 1e-6 * batch['median_per_s']
+    ctx.say(f'  for scale: brute per ellipse / check_batch per ellipse '
+            f'{brute["over_batch"]:.0f} x (information, no target)')
+    return {
+        'check_periodic': {
+            'fig2': {'median_us': fig2_us, 'min_us': 1e6 * min(fig2),
+                     'max_us': 1e6 * max(fig2), 'repeat': eff.check_repeat,
+                     'number': eff.check_number, 'omega': omega},
+            'random': {'median_us': random_us, 'cases': len(cases),
+                       'per_case_us': spread(1e6 * np.array(per_case)),
+                       'range_computed_median_us': 1e6 * float(np.median(ranged)),
+                       'outcomes': tally, 'repeat': eff.random_repeat,
+                       'number': eff.random_number},
+        },
+        'batch': batch,
+        'brute_force': brute,
+    }
+
+
+def _tally(checks: list) -> Dict[str, int]:
+    out = {'feasible': 0, 'omega_outside': 0, 'range_empty': 0, 'plane': 0,
+           'static_workspace': 0}
+    for check in checks:
+        key = 'feasible' if check.feasible else check.reasons[0].condition
+        out[key if key in out else 'range_empty'] += 1
+    return out
+
+
+def _batch_inputs(rng: np.random.Generator, robot: Robot, n: int) -> tuple:
+    """N random ellipses for one robot about the Fig. 2 centre, random omega."""
+    center = np.array([-1.0, 1.0, -2.0]) + rng.uniform(-1.0, 1.0, (n, 3))
+    amplitude = rng.uniform(0.0, 1.5, (n, 3))
+    phase = rng.uniform(-math.pi, math.pi, (n, 3))
+    return center, amplitude, phase, rng.uniform(1.0, 3.0, n)
+
+
+def _bench_batch(ctx: Context, robot: Robot) -> dict:
+    import inspect
+    eff = ctx.effort
+    chunk = inspect.signature(check_batch).parameters['chunk'].default
+    inputs = _batch_inputs(ctx.rng(2), robot, BATCH_SIZE)
+    check_batch(robot, *(x[:1000] for x in inputs))
+
+    def rate(size: int, repeat: int) -> List[float]:
+        return [BATCH_SIZE / t for t in time_calls(
+            lambda: check_batch(robot, *inputs, chunk=size), (), 1, repeat)]
+
+    rates = rate(chunk, eff.batch_repeat)
+    result = check_batch(robot, *inputs)
+    median = float(np.median(rates))
+    verdict = ctx.target('check_batch_per_s', median, '>=', BATCH_TARGET_PER_S, 'ellipses/s')
+    ctx.say(f'core: check_batch, {BATCH_SIZE:,} ellipses with omega (Fig. 2 robot), default '
+            f'chunk {chunk}')
+    ctx.say(f'  throughput                  median {median:12,.0f} ellipses/s   '
+            f'({eff.batch_repeat} runs, {BATCH_SIZE / median:.3f} s each; '
+            f'{100.0 * float(result.feasible.mean()):.1f} % feasible)   '
+            f'target >= {BATCH_TARGET_PER_S:,.0f}/s  {verdict}')
+    sweep = {}
+    for size in eff.chunk_sweep:
+        sweep[str(size)] = float(np.median(rate(size, 3)))
+    if sweep:
+        ctx.say('  other chunk sizes (median of 3): ' + ', '.join(
+            f'{k}: {v:,.0f}/s' for k, v in sweep.items()))
+    return {'ellipses': BATCH_SIZE, 'chunk': chunk, 'median_per_s': median,
+            'runs_per_s': rates, 'feasible_fraction': float(result.feasible.mean()),
+            'chunk_sweep_per_s': sweep}
+
+
+def _bench_brute(ctx: Context, robot: Robot, ellipse: Ellipse, fig2_us: float,
+                 cases: list, checks: list, per_case: list) -> dict:
+    eff = ctx.effort
+    brute = BruteForce()
+    args = (robot, np.array(ellipse.center), ellipse.p_dc, ellipse.p_ds)
+    times = {}
+    for method in ('cramer', 'solve'):
+        func = getattr(brute, f'range_{method}')
+        times[method] = 1e6 * float(np.median(time_calls(func, args, eff.brute_number,
+                                                         eff.brute_repeat)))
+    method = min(times, key=times.get)
+    func = getattr(brute, f'range_{method}')
+    check = check_periodic(robot, ellipse)
+    fig2_errors = relative_errors(check, *func(*args))
+    ratio = times[method] / fig2_us
+    ctx.say(f'core: brute-force sampled check, {BRUTE_SAMPLES} direct solves per period, '
+            'half-lines in w = omega^2, no refinement')
+    ctx.say(f'  Fig. 2 circle               median {times[method]:8.2f} us with {method} '
+            f'(' + ', '.join(f'{k} {v:.1f} us' for k, v in times.items()) + ')')
+    ctx.say(f'  accuracy vs closed form     max rel. error {max(fig2_errors):.2e} on the '
+            'omega range ends (sampling misses the extremes: range too wide)')
+    verdict = ctx.target('brute_over_closed_fig2', ratio, '>=', BRUTE_RATIO_TARGET, 'x')
+    ctx.say(f'  ratio brute / closed form   {ratio:8.1f} x   target >= '
+            f'{BRUTE_RATIO_TARGET:g} x  {verdict}')
+
+    ratios, errors = [], []
+    chosen = [k for k, c in enumerate(checks) if c.range_ok][:eff.brute_cases]
+    for k in chosen:
+        robot_k, ellipse_k, _ = cases[k]
+        case_args = (robot_k, np.array(ellipse_k.center), ellipse_k.p_dc, ellipse_k.p_ds)
+        t = float(np.median(time_calls(func, case_args, max(eff.brute_number // 5, 5),
+                                       eff.brute_repeat)))
+        ratios.append(t / per_case[k])
+        errors.extend(relative_errors(checks[k], *func(*case_args)))
+    random_ratio = float(np.median(ratios))
+    verdict = ctx.target('brute_over_closed_random', random_ratio, '>=', BRUTE_RATIO_TARGET,
+                         'x')
+    ctx.say(f'  random sample ({len(chosen)} with a range) median ratio {random_ratio:.1f} x '
+            f'({min(ratios):.1f} .. {max(ratios):.1f}); rel. error median '
+            f'{float(np.median(errors)):.1e}, max {max(errors):.1e}   target >= '
+            f'{BRUTE_RATIO_TARGET:g} x  {verdict}')
+    return {'samples': BRUTE_SAMPLES, 'method': method, 'fig2_us': times,
+            'fig2_median_us': times[method], 'fig2_ratio': ratio,
+            'fig2_rel_error_max': max(fig2_errors),
+            'random': {'cases': len(chosen), 'ratio': spread(ratios),
+                       'rel_error': spread(errors)}}
+
+
+# ---------------------------------------------------------------- transitions section
+
+class TransitionCase(NamedTuple):
+    """One feasible robot and ellipse with a target for every transition kind."""
+
+    label: str
+    robot: Robot
+    rest: tr.State
+    moving: tr.State
+    p_dc: np.ndarray
+    p_ds: np.ndarray
+    omega: float
+    omega_f: float
+    factor: float
+    center_f: np.ndarray
+
+
+def _planners(case: TransitionCase, options: tr.Options) -> Dict[str, Callable]:
+    robot, moving = case.robot, case.moving
+    return {
+        'start': lambda: tr.plan_start(robot, case.rest, case.p_dc, case.p_ds, case.omega,
+                                       options),
+        'stop': lambda: tr.plan_stop(robot, moving, options),
+        'rescale': lambda: tr.plan_rescale(robot, moving, case.factor, options),
+        'change_frequency': lambda: tr.plan_frequency(robot, moving, case.omega_f, options),
+        'move_center': lambda: tr.plan_shift(robot, moving, case.center_f, options),
+    }
+
+
+def _bounds(case: TransitionCase, options: tr.Options) -> Dict[str, Callable]:
+    """Time the bound alone: each kind's bound with the arguments its planner passes."""
+    robot, omega, law = case.robot, case.omega, options.law
+    ev = case.moving.ellipse_vectors()
+    return {
+        'start': lambda: tr.ramp_bound(robot, ev, omega, 0.0, 1.0, law),
+        'stop': lambda: tr.ramp_bound(robot, ev, omega, 1.0, 0.0, law),
+        'rescale': lambda: tr.ramp_bound(robot, ev, omega, 1.0, case.factor, law),
+        'change_frequency': lambda: tr.frequency_bound(robot, ev, omega, case.omega_f,
+                                                       options.frequency_law),
+        'move_center': lambda: tr.shift_bound(robot, ev, case.center_f, omega, law),
+    }
+
+
+def make_case(label: str, robot: Robot, ellipse: Ellipse, omega: float, omega_f: float,
+              factor: float, center_f: Any, options: tr.Options) -> Optional[TransitionCase]:
+    """Build a case and plan each kind once; None if any kind is infeasible."""
+    rest = tr.State(0.0, np.array(ellipse.center), np.zeros(3), np.zeros(3), 0.0, 0.0, False)
+    try:
+        start = tr.plan_start(robot, rest, ellipse.p_dc, ellipse.p_ds, omega, options)
+        case = TransitionCase(label, robot, rest, tr.end_state(start), ellipse.p_dc,
+                              ellipse.p_ds, omega, omega_f, factor,
+                              np.asarray(center_f, dtype=float))
+        for plan in _planners(case, options).values():
+            plan()
+    except tr.Infeasible:
+        return None
+    return case
+
+
+def random_transition_case(rng: np.random.Generator, label: str,
+                           options: tr.Options) -> Optional[TransitionCase]:
+    """Draw a random robot and ellipse, omega mid-range, targets inside their ranges."""
+    robot = random_robot(rng)
+    center = random_center(rng, robot.anchors, (0.8, 2.5))
+    ellipse = Ellipse(center, rng.uniform(0.15, 0.8, 3), rng.uniform(-math.pi, math.pi, 3))
+    check = check_periodic(robot, ellipse)
+    if not check.range_ok or not math.isfinite(check.omega_max):
+        return None
+    lo, hi = check.omega_min, check.omega_max
+    omega = 0.5 * (lo + hi)
+    omega_f = lo + (hi - lo) * float(rng.choice([0.2, 0.8]))
+    factor = float(rng.choice([0.8, 1.2]))
+    direction = rng.normal(size=3)
+    center_f = center + direction / np.linalg.norm(direction) * rng.uniform(0.05, 0.3)
+    for other in (ellipse.scaled(factor), ellipse.shifted(center_f)):
+        other_check = check_periodic(robot, other)
+        if not (other_check.range_ok and other_check.omega_min <= omega
+                <= other_check.omega_max):
+            return None
+    return make_case(label, robot, ellipse, omega, omega_f, factor, center_f, options)
+
+
+def transition_cases(ctx: Context, options: tr.Options) -> List[TransitionCase]:
+    """Return the Fig. 2 example (the shipped plan's steps) plus random feasible cases."""
+    robot, ellipse, omega = fig2_example()
+    cases = [make_case('fig2', robot, ellipse, omega, 2.5, 1.2, [-0.8, 1.1, -2.1], options)]
+    rng = ctx.rng(3)
+    wanted = ctx.effort.transition_cases + 1
+    for _ in range(40 * wanted):
+        if len(cases) >= wanted:
+            break
+        case = random_transition_case(rng, f'random{len(cases)}', options)
+        if case is not None:
+            cases.append(case)
+    return [c for c in cases if c is not None]
+
+
+def bench_transitions(ctx: Context) -> dict:
+    """Issue 3 section 7: planning time of each kind with its exact minimum; bound/exact."""
+    eff = ctx.effort
+    options = tr.Options()
+    cases = transition_cases(ctx, options)
+    ctx.say(f'transitions: {len(cases)} cases (Fig. 2 + {len(cases) - 1} random feasible), '
+            f'mode {options.mode}, law {options.law}, frequency law {options.frequency_law}; '
+            f'{eff.plan_repeat} repetitions, kinds interleaved')
+    planners = [_planners(case, options) for case in cases]
+    samples = {kind: [[] for _ in cases] for kind in KINDS}
+    gc.disable()
+    try:
+        for _ in range(eff.plan_repeat):
+            for k, plans in enumerate(planners):
+                for kind in KINDS:
+                    start = time.perf_counter()
+                    plans[kind]()
+                    samples[kind][k].append(time.perf_counter() - start)
+    finally:
+        gc.enable()
+    reports = {kind: [planners[k][kind]().report for k in range(len(cases))] for kind in KINDS}
+    out: Dict[str, Any] = {'cases': len(cases), 'labels': [c.label for c in cases],
+                           'repeat': eff.plan_repeat, 'mode': options.mode, 'kinds': {}}
+    ctx.say(f'  {"kind":17s} {"plan median":>11s} {"per-case range":>20s} '
+            f'{"fastest":>8s} {"bound alone":>11s}   {"bound/exact min / median / max":>30s}')
+    for kind in KINDS:
+        per_case = [1e3 * float(np.median(s)) for s in samples[kind]]
+        best = float(np.median([1e3 * min(s) for s in samples[kind]]))
+        bound_us = [1e6 * float(np.median(time_calls(func, (), eff.bound_number, 3)))
+                    for func in (_bounds(case, options)[kind] for case in cases)]
+        ratios = [r['bound'] / r['exact'] for r in reports[kind]
+                  if r.get('bound') is not None and r.get('exact')]
+        median = float(np.median(per_case))
+        verdict = ctx.target(f'plan_{kind}_median_ms', median, '<=', PLAN_TARGET_MS, 'ms')
+        ratio = spread(ratios) if ratios else None
+        ratio_text = (f'{ratio["min"]:.2f} / {ratio["median"]:.2f} / {ratio["max"]:.2f}'
+                      if ratio else 'no finite bound')
+        ctx.say(f'  {kind:17s} {median:8.2f} ms  ({min(per_case):6.2f} .. '
+                f'{max(per_case):6.2f} ms) {best:5.2f} ms {float(np.median(bound_us)):8.1f} us   '
+                f'{ratio_text:>30s}   target <= {PLAN_TARGET_MS:g} ms  {verdict}')
+        out['kinds'][kind] = {
+            'plan_median_ms': median, 'plan_per_case_ms': spread(per_case),
+            'plan_fastest_ms': best,
+            'bound_median_us': float(np.median(bound_us)), 'bound_per_case_us': spread(bound_us),
+            'bound_over_exact': ratio, 'infinite_bounds': len(cases) - len(ratios),
+            'exact_s': spread([r['exact'] for r in reports[kind] if r.get('exact')]),
+        }
+    worst = max(KINDS, key=lambda kind: out['kinds'][kind]['plan_median_ms'])
+    out['slowest_kind'] = worst
+    return out
+
+
+# ------------------------------------------------------------------------------ runner
+
+# (name, function) run in order; see the module docstring. Planned additions: the ROS
+# streaming benchmark (issue 4 section 4, 1000 Hz between two processes) and the
+# recorder's memory figure.
+SECTIONS: List[Tuple[str, Callable[[Context], dict]]] = [
+    ('core', bench_core),
+    ('transitions', bench_transitions),
+]
+
+
+def environment() -> dict:
+    """Where the figures were measured."""
+    load = os.getloadavg() if hasattr(os, 'getloadavg') else None
+    return {'python': platform.python_version(), 'numpy': np.__version__,
+            'machine': platform.machine(), 'system': platform.system(),
+            'cpus': os.cpu_count(), 'loadavg_start': list(load) if load else None}
+
+
+def finite_json(value: Any) -> Any:
+    """Replace non-finite floats by None, recursively, so the output is strict JSON."""
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_json(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run every section; print the text report or one JSON object; 1 if a target fails."""
+    quick = bool(getattr(args, 'quick', False))
+    as_json = bool(getattr(args, 'json', False))
+    ctx = Context(quick, text=not as_json)
+    command = 'cspr-traj bench' + (' --quick' if quick else '') + (' --json' if as_json else '')
+    env = environment()
+    ctx.say(f'{command}: python {env["python"]}, numpy {env["numpy"]}, {env["cpus"]} cpus, '
+            f'load {env["loadavg_start"]}; medians of this run')
+    began = time.perf_counter()
+    sections: Dict[str, Any] = {}
+    for name, func in SECTIONS:
+        ctx.section = name
+        ctx.say()
+        try:
+            sections[name] = func(ctx)
+        except SectionSkipped as why:
+            sections[name] = {'skipped': str(why)}
+            ctx.say(f'{name}: skipped: {why}')
+    failed = [t for t in ctx.targets if not t['pass']]
+    elapsed = time.perf_counter() - began
+    ctx.say()
+    ctx.say(f'{len(ctx.targets) - len(failed)}/{len(ctx.targets)} targets pass'
+            + (': FAIL ' + ', '.join(t['name'] for t in failed) if failed else '')
+            + f' ({elapsed:.1f} s)')
+    if as_json:
+        report = {'command': command, 'quick': quick, 'environment': env, 'seed': ctx.seed,
+                  'elapsed_s': elapsed, 'sections': sections, 'targets': ctx.targets,
+                  'all_pass': not failed}
+        print(json.dumps(finite_json(report), indent=1, allow_nan=False))
+    sys.stdout.flush()
+    return 1 if failed else 0

@@ -1,0 +1,101 @@
+"""cspr-traj bench --quick --json: the report's structure, every figure positive and finite."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+from cspr_dynamic_traj.bench import KINDS, SECTIONS
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope='module')
+def bench():
+    """Run the quick benchmark once for every test of this module."""
+    out = subprocess.run([sys.executable, '-m', 'cspr_dynamic_traj.cli', 'bench', '--quick',
+                          '--json'], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    # Exit 1 only says that a target failed: timing targets are not asserted here.
+    assert out.returncode in (0, 1), out.stderr
+    assert 'Traceback' not in out.stderr, out.stderr
+    return out.returncode, json.loads(out.stdout)
+
+
+def _positive(value, name):
+    assert isinstance(value, (int, float)) and not isinstance(value, bool), (name, value)
+    assert math.isfinite(value) and value > 0.0, (name, value)
+
+
+def _spread(value, name):
+    assert set(value) >= {'min', 'median', 'max', 'count'}, name
+    for key in ('min', 'median', 'max'):
+        _positive(value[key], f'{name}.{key}')
+    assert value['min'] <= value['median'] <= value['max'], (name, value)
+    assert value['count'] >= 1, name
+
+
+def test_top_level(bench):
+    """One JSON object with the environment, every section and a verdict per target."""
+    rc, report = bench
+    assert report['quick'] is True
+    assert report['command'] == 'cspr-traj bench --quick --json'
+    assert list(report['sections']) == [name for name, _ in SECTIONS]
+    assert report['environment']['python'] and report['environment']['numpy']
+    _positive(report['elapsed_s'], 'elapsed_s')
+    names = [t['name'] for t in report['targets']]
+    assert len(names) == len(set(names)) >= 4 + len(KINDS)
+    for target in report['targets']:
+        assert target['section'] in report['sections']
+        assert target['op'] in ('<=', '>=') and target['unit']
+        _positive(target['value'], target['name'])
+        _positive(target['limit'], target['name'])
+        assert isinstance(target['pass'], bool)
+        expected = (target['value'] <= target['limit'] if target['op'] == '<='
+                    else target['value'] >= target['limit'])
+        assert target['pass'] == expected, target
+    assert report['all_pass'] == all(t['pass'] for t in report['targets'])
+    assert rc == (0 if report['all_pass'] else 1)
+
+
+def test_core_figures(bench):
+    """Check time, batch throughput with its chunk, the brute force and its accuracy."""
+    core = bench[1]['sections']['core']
+    check = core['check_periodic']
+    _positive(check['fig2']['median_us'], 'fig2.median_us')
+    _positive(check['random']['median_us'], 'random.median_us')
+    _spread(check['random']['per_case_us'], 'random.per_case_us')
+    assert sum(check['random']['outcomes'].values()) == check['random']['cases'] > 0
+    batch = core['batch']
+    assert batch['ellipses'] == 1_000_000
+    assert isinstance(batch['chunk'], int) and batch['chunk'] > 0
+    _positive(batch['median_per_s'], 'batch.median_per_s')
+    assert 0.0 < batch['feasible_fraction'] < 1.0
+    brute = core['brute_force']
+    assert brute['samples'] == 1000 and brute['method'] in brute['fig2_us']
+    for method, value in brute['fig2_us'].items():
+        _positive(value, f'brute.{method}')
+    for key in ('fig2_median_us', 'fig2_ratio', 'over_batch'):
+        _positive(brute[key], f'brute.{key}')
+    _spread(brute['random']['ratio'], 'brute.random.ratio')
+    # Accuracy, not speed: 1000 samples find the range ends to well under 1e-3.
+    error = brute['fig2_rel_error_max']
+    assert math.isfinite(error) and 0.0 <= error < 1e-3
+    assert 0.0 <= brute['random']['rel_error']['max'] < 1e-3
+
+
+def test_transition_figures(bench):
+    """Each kind: planning time, the bound alone, and bound/exact as min <= median <= max."""
+    section = bench[1]['sections']['transitions']
+    assert section['cases'] >= 2 and section['labels'][0] == 'fig2'
+    assert list(section['kinds']) == list(KINDS)
+    for kind, figures in section['kinds'].items():
+        _positive(figures['plan_median_ms'], f'{kind}.plan_median_ms')
+        _positive(figures['plan_fastest_ms'], f'{kind}.plan_fastest_ms')
+        _spread(figures['plan_per_case_ms'], f'{kind}.plan_per_case_ms')
+        _positive(figures['bound_median_us'], f'{kind}.bound_median_us')
+        _spread(figures['bound_per_case_us'], f'{kind}.bound_per_case_us')
+        _spread(figures['exact_s'], f'{kind}.exact_s')
+        _spread(figures['bound_over_exact'], f'{kind}.bound_over_exact')
+        assert figures['infinite_bounds'] >= 0
