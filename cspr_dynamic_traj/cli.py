@@ -60,6 +60,8 @@ def _register_optional(sub: argparse._SubParsersAction) -> None:
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point of ``cspr-traj``."""
+    from .bag.ament_env import ensure_ament_prefix_path
+    ensure_ament_prefix_path()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

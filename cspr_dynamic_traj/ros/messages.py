@@ -1,0 +1,106 @@
+"""
+ROS message builders: the only place where core numbers become messages.
+
+Topic names and types are documented in ``msg_docs/interfaces.md``.
+"""
+
+from typing import Iterable, Sequence
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import AccelStamped, Point, PointStamped, TwistStamped
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+CABLE_NAMES = ('cable_1', 'cable_2', 'cable_3')
+
+
+def stamp(nanoseconds: int) -> Time:
+    """Return a builtin_interfaces/Time for an integer time in nanoseconds."""
+    sec, nsec = divmod(int(nanoseconds), 1_000_000_000)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def to_nanoseconds(time: Time) -> int:
+    """Return the integer nanoseconds of a builtin_interfaces/Time."""
+    return int(time.sec) * 1_000_000_000 + int(time.nanosec)
+
+
+def header(nanoseconds: int, frame_id: str) -> Header:
+    """Return a Header stamped at the given time."""
+    return Header(stamp=stamp(nanoseconds), frame_id=frame_id)
+
+
+def cable_state(nanoseconds: int, rho: Sequence[float], rho_dot: Sequence[float],
+                tau: Sequence[float], frame_id: str = '') -> JointState:
+    """Return a JointState of cable_1..3: length [m], rate [m/s], tension [N]."""
+    msg = JointState(header=header(nanoseconds, frame_id), name=list(CABLE_NAMES))
+    msg.position = [float(x) for x in rho]
+    msg.velocity = [float(x) for x in rho_dot]
+    msg.effort = [float(x) for x in tau]
+    return msg
+
+
+def reference(nanoseconds: int, frame_id: str, p: Sequence[float], v: Sequence[float],
+              a: Sequence[float]) -> tuple:
+    """Return the reference position, velocity and acceleration messages."""
+    h = header(nanoseconds, frame_id)
+    position = PointStamped(header=h)
+    position.point.x, position.point.y, position.point.z = (float(x) for x in p)
+    velocity = TwistStamped(header=h)
+    velocity.twist.linear.x, velocity.twist.linear.y, velocity.twist.linear.z = \
+        (float(x) for x in v)
+    accel = AccelStamped(header=h)
+    accel.accel.linear.x, accel.accel.linear.y, accel.accel.linear.z = (float(x) for x in a)
+    return position, velocity, accel
+
+
+def float_array(values: Iterable[float]) -> Float64MultiArray:
+    """Return a Float64MultiArray (the forward_command_controller input)."""
+    return Float64MultiArray(data=[float(x) for x in values])
+
+
+def diagnostic(name: str, hardware_id: str, level: bytes, message: str,
+               values: dict) -> DiagnosticStatus:
+    """Return a DiagnosticStatus (level DiagnosticStatus.OK/WARN/ERROR) with key-values."""
+    return DiagnosticStatus(level=level, name=name, message=message,
+                            hardware_id=hardware_id,
+                            values=[KeyValue(key=str(k), value=_text(v))
+                                    for k, v in values.items()])
+
+
+def _text(value: object) -> str:
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    return str(value)
+
+
+def markers(frame_id: str, nanoseconds: int, anchors: np.ndarray, position: np.ndarray,
+            path: np.ndarray) -> MarkerArray:
+    """Return anchors (spheres), cables (lines to the end effector) and the planned path."""
+    h = header(nanoseconds, frame_id)
+    out = MarkerArray()
+    spheres = Marker(header=h, ns='anchors', id=0, type=Marker.SPHERE_LIST,
+                     action=Marker.ADD)
+    spheres.scale.x = spheres.scale.y = spheres.scale.z = 0.08
+    spheres.color.r, spheres.color.g, spheres.color.b, spheres.color.a = 0.2, 0.4, 1.0, 1.0
+    spheres.points = [_point(a) for a in anchors]
+    cables = Marker(header=h, ns='cables', id=1, type=Marker.LINE_LIST, action=Marker.ADD)
+    cables.scale.x = 0.01
+    cables.color.r, cables.color.g, cables.color.b, cables.color.a = 0.9, 0.9, 0.9, 1.0
+    for a in anchors:
+        cables.points += [_point(a), _point(position)]
+    line = Marker(header=h, ns='planned_path', id=2, type=Marker.LINE_STRIP,
+                  action=Marker.ADD)
+    line.scale.x = 0.01
+    line.color.r, line.color.g, line.color.b, line.color.a = 1.0, 0.5, 0.0, 1.0
+    line.points = [_point(p) for p in path]
+    out.markers = [spheres, cables, line]
+    return out
+
+
+def _point(p: Sequence[float]) -> Point:
+    return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
