@@ -44,8 +44,6 @@ setup(
         ('share/' + PACKAGE + '/config', _data('config/*')),
         ('share/' + PACKAGE + '/msg_docs', _data('msg_docs/*')),
     ],
-    package_data={PACKAGE: ['examples/*.yaml']},
-    include_package_data=True,
     python_requires='>=3.10',
     install_requires=['setuptools', 'numpy', 'PyYAML'],
     extras_require={
@@ -62,6 +60,8 @@ setup(
     entry_points={
         'console_scripts': [
             'cspr-traj = cspr_dynamic_traj.cli:main',
+            'trajectory_generator = cspr_dynamic_traj.ros.trajectory_generator:main',
+            'run_recorder = cspr_dynamic_traj.bag.recorder:main',
         ],
     },
 )
