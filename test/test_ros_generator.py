@@ -1,0 +1,145 @@
+"""Node trajectory_generator: services, parameters, setpoint stream, latched status."""
+
+import time
+
+from cspr_dynamic_traj.client import GeneratorClient
+from cspr_dynamic_traj.core.errors import InvalidInput
+from cspr_dynamic_traj.ros.trajectory_generator import TrajectoryGenerator
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+import yaml
+
+LAB = [Parameter('anchors', value=[1.6, 0.0, 3.0, -0.8, 1.4, 2.9, -0.8, -1.4, 3.1]),
+       Parameter('mass', value=2.0), Parameter('tension_min', value=2.0),
+       Parameter('tension_max', value=200.0), Parameter('cable_speed_max', value=4.0),
+       Parameter('rest_position', value=[0.0, 0.0, 1.5])]
+ELLIPSE = {'center': [0.0, 0.0, 1.5], 'amplitude': [1.1, 0.9, 0.25],
+           'phase': [0.0, 1.5707963267948966, 0.6]}
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@pytest.fixture
+def ros():
+    """A private context with a generator, a client node and one executor."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    extra = [Parameter('length_command_topic', value='/cspr/lengths'),
+             Parameter('tension_command_topic', value='/cspr/tensions')]
+    gen = TrajectoryGenerator(context=context, parameter_overrides=LAB + extra)
+    node = rclpy.create_node('test_client', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(gen)
+    executor.add_node(node)
+    client = GeneratorClient(node, executor=executor)
+    assert client.wait(10.0)
+    yield gen, node, executor, client
+    executor.shutdown()
+    gen.destroy_node()
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def _spin_until(executor, condition, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.01)
+    return condition()
+
+
+def test_check_start_stop_round_trip(ros):
+    """check is feasible and never moves; start moves; stop returns to rest."""
+    gen, _, _, client = ros
+    before = list(gen.core.plan.segments)
+    ok, message = client.request('check', omega=2.6, **ELLIPSE)
+    assert ok and message.startswith('feasible: range [1.2743, 3.1890] rad/s')
+    report = yaml.safe_load(message.split('\n', 1)[1])
+    assert report['omega_n'] == pytest.approx(2.5573, abs=1e-4)
+    assert gen.core.plan.segments == before
+    ok, message = client.request('start', omega=2.6, **ELLIPSE)
+    assert ok, message
+    assert 'bound' in message.splitlines()[0] and 'exact' in message.splitlines()[0]
+    assert [s.kind for s in gen.core.plan.segments][-2:] == ['start', 'hold']
+    ok, message = client.request('stop')
+    assert ok, message
+
+
+def test_rejections_say_why_and_change_nothing(ros):
+    """Wrong phase, no ellipse, infeasible omega: success false, motion unchanged."""
+    gen, _, _, client = ros
+    ok, message = client.request('change_frequency', omega=2.2)
+    assert not ok and 'at rest' in message
+    ok, message = client.request('start', omega=2.6)
+    assert not ok and 'no ellipse' in message
+    ok, message = client.request('start', omega=3.5, **ELLIPSE)
+    assert not ok and 'outside the admissible range' in message
+    assert [s.kind for s in gen.core.plan.segments] == ['rest']
+    ok, message = client.request('check', omega=3.5, **ELLIPSE)
+    assert not ok and message.startswith('infeasible')
+
+
+def test_parameter_callback_refuses_bad_values(ros):
+    """NaN, wrong sizes and wrong types are refused before any trigger sees them."""
+    gen, _, _, client = ros
+    for values in ({'center': [0.0, float('nan'), 1.0]}, {'omega': float('inf')}):
+        ok, reason = client.set_request(**values)
+        assert not ok and 'finite' in reason
+    result = gen.set_parameters([Parameter('request.center', value=[1.0, 2.0])])
+    assert not result[0].successful and '3 numbers' in result[0].reason
+    result = gen.set_parameters([Parameter('request.omega', value='fast')])
+    assert not result[0].successful
+    result = gen.set_parameters([Parameter('mass', value=3.0)])
+    assert not result[0].successful
+
+
+def test_setpoint_stream_on_the_grid(ros):
+    """Setpoints: cable_1..3, finite, stamped on the control grid; ros2_control arrays too."""
+    gen, node, executor, _ = ros
+    got, lengths, tensions = [], [], []
+    node.create_subscription(JointState, '/cspr/cable_setpoints', got.append, 10)
+    node.create_subscription(Float64MultiArray, '/cspr/lengths', lengths.append, 10)
+    node.create_subscription(Float64MultiArray, '/cspr/tensions', tensions.append, 10)
+    assert _spin_until(executor, lambda: len(got) >= 20 and tensions and lengths)
+    for msg in got:
+        assert list(msg.name) == ['cable_1', 'cable_2', 'cable_3']
+        assert np.all(np.isfinite(msg.position)) and np.all(np.isfinite(msg.effort))
+        t = msg.header.stamp.sec * 1e9 + msg.header.stamp.nanosec - gen.origin_ns
+        assert abs(t * gen.rate / 1e9 - round(t * gen.rate / 1e9)) < 1e-3
+    stamps = [m.header.stamp.sec * 1e9 + m.header.stamp.nanosec for m in got]
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert len(lengths[-1].data) == 3 and len(tensions[-1].data) == 3
+    static = gen.robot.static_tensions([0.0, 0.0, 1.5])
+    np.testing.assert_allclose(got[-1].effort, static, rtol=1e-9)
+
+
+def test_status_is_latched(ros):
+    """A late subscriber to ~/status gets the phase; it changes after start."""
+    gen, node, executor, client = ros
+    status = []
+    node.create_subscription(String, '/cspr/trajectory_generator/status', status.append,
+                             LATCHED)
+    assert _spin_until(executor, lambda: status)
+    assert yaml.safe_load(status[-1].data)['phase'] == 'REST'
+    ok, _ = client.request('start', omega=2.6, **ELLIPSE)
+    assert ok
+    assert _spin_until(executor, lambda: yaml.safe_load(status[-1].data)['pending'])
+
+
+def test_bad_robot_parameters_refuse_to_start():
+    """Collinear anchors or a negative mass: the node does not start, naming the parameter."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        for params, needle in (
+                ([Parameter('anchors', value=[0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0])], 'collinear'),
+                ([Parameter('mass', value=-1.0)], 'mass')):
+            with pytest.raises(InvalidInput, match=needle):
+                TrajectoryGenerator(context=context, parameter_overrides=params)
+    finally:
+        rclpy.shutdown(context=context)
