@@ -123,7 +123,7 @@ class Generator:
         self.plan = trial
         new = trial.segments[before:]
         report = {'request': kind, 'starts_at': t_switch,
-                  'segments': [s.to_dict() for s in new]}
+                  'segments': [segment_dict(s) for s in new]}
         return Verdict(True, _accepted_summary(kind, new), report)
 
     def _trial(self, kind: str, now: float) -> tuple:
@@ -194,11 +194,18 @@ class Generator:
         return self.plan.segments[self.plan.index_at(t)].phase
 
     def status(self, t: float) -> dict:
-        """Phase, active segment and pending segments at time t."""
+        """Phase, active and pending segments at time t, with the robot they are for."""
         k = self.plan.index_at(t)
         segments = self.plan.segments
-        return {'time': t, 'phase': segments[k].phase, 'active': segments[k].to_dict(),
-                'pending': [s.to_dict() for s in segments[k + 1:]]}
+        return {'time': t, 'phase': segments[k].phase, 'robot': self.robot.to_dict(),
+                'active': segment_dict(segments[k]),
+                'pending': [segment_dict(s) for s in segments[k + 1:]]}
+
+
+def segment_dict(segment: Segment) -> dict:
+    """A segment's report plus its ellipse shape vectors, enough to rebuild it."""
+    return {**segment.to_dict(), 'p_dc': segment.p_dc.tolist(), 'p_ds': segment.p_ds.tolist(),
+            'phase': segment.phase}
 
 
 def _params(request: Request, keys: tuple) -> dict:

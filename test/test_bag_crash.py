@@ -11,6 +11,7 @@ import time
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.reader import deserialize
 from cspr_dynamic_traj.bag.reader import open_bag
+from cspr_dynamic_traj.bag.repair import repair_bag
 from cspr_dynamic_traj.bag.yamlio import load as yaml_load
 import pytest
 
@@ -90,10 +91,13 @@ def test_sigkill_leaves_metadata_and_complete_chunks(tmp_path):
     # Every message of every complete chunk, in order, none missing.
     assert positions == [float(i) for i in range(len(positions))]
     # rosbags finds the summary through the footer, which only close() writes: it cannot
-    # open a killed bag (ros2 bag reindex / our reader can), so say so rather than skip.
+    # open a killed bag, so say so rather than skip; repair_bag makes one it can open.
     with pytest.raises(Exception, match='magic|footer|summary'):
         with Reader(out) as reader:
             list(reader.messages())
+    assert repair_bag(out, tmp_path / 'repaired') == len(positions)
+    with Reader(tmp_path / 'repaired') as reader:
+        assert [c.msgcount for c in reader.connections] == [len(positions)]
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])

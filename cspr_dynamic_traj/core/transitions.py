@@ -202,7 +202,8 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
     Smallest duration whose dense direct solve keeps every limit; inf if none <= 600 s.
 
     Feasibility need not be monotone in the duration, so the search scans upward from far
-    below the certified (or first found) feasible duration and bisects the first crossing.
+    below both the certified (or first found) feasible duration and the hint (a period: the
+    bound may be orders of magnitude loose) and bisects the first crossing.
     """
     def ok(big_t: float) -> bool:
         return margins(robot, build(big_t), early_exit=True).feasible(robot)
@@ -215,7 +216,7 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
         upper = _first_feasible(ok, upper)
         if not math.isfinite(upper):
             return math.inf
-    low = upper / SCAN_SPAN
+    low = min(upper, hint) / SCAN_SPAN
     while ok(low) and low > 1e-3:
         low *= 0.5
     previous, t = low, low
