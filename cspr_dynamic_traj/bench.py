@@ -106,20 +106,36 @@ class Context:
 
 # ---------------------------------------------------------------------------- timing
 
-def time_calls(func: Callable, args: tuple, number: int, repeat: int) -> List[float]:
-    """Seconds per call of func(*args): `repeat` samples, each the mean of `number` calls."""
+class Timing(NamedTuple):
+    """Seconds per call, one entry per repetition: wall clock, and this process's CPU time."""
+
+    wall: List[float]
+    cpu: List[float]
+
+    def median(self, scale: float = 1.0) -> float:
+        """Median wall time per call, times scale (1e6 for microseconds)."""
+        return scale * float(np.median(self.wall))
+
+    def median_cpu(self, scale: float = 1.0) -> float:
+        """Median CPU time per call, times scale: close to wall time unless descheduled."""
+        return scale * float(np.median(self.cpu))
+
+
+def time_calls(func: Callable, args: tuple, number: int, repeat: int) -> Timing:
+    """Time func(*args): `repeat` samples, each the mean of `number` calls, gc off."""
     func(*args)
     enabled = gc.isenabled()
     gc.disable()
     try:
-        out = []
+        wall, cpu = [], []
         for _ in range(repeat):
             loop = itertools.repeat(None, number)
-            start = time.perf_counter()
+            cpu0, start = time.process_time(), time.perf_counter()
             for _ in loop:
                 func(*args)
-            out.append((time.perf_counter() - start) / number)
-        return out
+            wall.append((time.perf_counter() - start) / number)
+            cpu.append((time.process_time() - cpu0) / number)
+        return Timing(wall, cpu)
     finally:
         if enabled:
             gc.enable()
@@ -277,39 +293,43 @@ def bench_core(ctx: Context) -> dict:
             '(Robot and Ellipse built beforehand)')
     fig2 = time_calls(check_periodic, (robot, ellipse, omega), eff.check_number,
                       eff.check_repeat)
-    fig2_us = 1e6 * float(np.median(fig2))
+    fig2_us = fig2.median(1e6)
     verdict = ctx.target('check_periodic_fig2_median_us', fig2_us, '<=', CHECK_TARGET_US, 'us')
-    ctx.say(f'  Fig. 2 circle, omega 2      median {fig2_us:8.2f} us   '
-            f'(min {1e6 * min(fig2):.2f}, max {1e6 * max(fig2):.2f}; {eff.check_repeat} x '
-            f'{eff.check_number} calls)   target <= {CHECK_TARGET_US:g} us  {verdict}')
+    ctx.say(f'  Fig. 2 circle, omega 2        median {fig2_us:8.2f} us   (cpu '
+            f'{fig2.median_cpu(1e6):.2f}; min {1e6 * min(fig2.wall):.2f}, max '
+            f'{1e6 * max(fig2.wall):.2f}; {eff.check_repeat} x {eff.check_number} calls)   '
+            f'target <= {CHECK_TARGET_US:g} us  {verdict}')
 
     cases = random_check_cases(ctx.rng(1), eff.random_cases)
-    per_case = [float(np.median(time_calls(check_periodic, case, eff.random_number,
-                                           eff.random_repeat))) for case in cases]
+    timings = [time_calls(check_periodic, case, eff.random_number, eff.random_repeat)
+               for case in cases]
+    per_case = [t.median() for t in timings]
     checks = [check_periodic(*case) for case in cases]
     tally = _tally(checks)
     ranged = [t for t, c in zip(per_case, checks) if c.range_ok]
     random_us = 1e6 * float(np.median(per_case))
+    random_cpu = 1e6 * float(np.median([t.median_cpu() for t in timings]))
     verdict = ctx.target('check_periodic_random_median_us', random_us, '<=', CHECK_TARGET_US,
                          'us')
-    ctx.say(f'  random sample ({len(cases)})          median {random_us:8.2f} us   '
-            f'(per-case medians {1e6 * min(per_case):.2f} .. {1e6 * max(per_case):.2f}; '
-            f'range computed {len(ranged)}: median {1e6 * float(np.median(ranged)):.2f} us)'
-            f'   target <= {CHECK_TARGET_US:g} us  {verdict}')
+    label = f'random sample ({len(cases)})'
+    ctx.say(f'  {label:29s} median {random_us:8.2f} us   (cpu {random_cpu:.2f}; per-case '
+            f'medians {1e6 * min(per_case):.2f} .. {1e6 * max(per_case):.2f}; with a range '
+            f'{len(ranged)}: {1e6 * float(np.median(ranged)):.2f})   '
+            f'target <= {CHECK_TARGET_US:g} us  {verdict}')
     ctx.say('    outcomes: ' + ', '.join(f'{k} {v}' for k, v in tally.items()))
 
     batch = _bench_batch(ctx, robot)
-    brute = _bench_brute(ctx, robot, ellipse, fig2_us, cases, checks, per_case)
+    brute = _bench_brute(ctx, (robot, ellipse, omega), cases, checks)
     brute['over_batch'] = brute['fig2_median_us'] * 1e-6 * batch['median_per_s']
     ctx.say(f'  for scale: brute per ellipse / check_batch per ellipse '
             f'{brute["over_batch"]:.0f} x (information, no target)')
     return {
         'check_periodic': {
-            'fig2': {'median_us': fig2_us, 'min_us': 1e6 * min(fig2),
-                     'max_us': 1e6 * max(fig2), 'repeat': eff.check_repeat,
-                     'number': eff.check_number, 'omega': omega},
-            'random': {'median_us': random_us, 'cases': len(cases),
-                       'per_case_us': spread(1e6 * np.array(per_case)),
+            'fig2': {'median_us': fig2_us, 'cpu_median_us': fig2.median_cpu(1e6),
+                     'min_us': 1e6 * min(fig2.wall), 'max_us': 1e6 * max(fig2.wall),
+                     'repeat': eff.check_repeat, 'number': eff.check_number, 'omega': omega},
+            'random': {'median_us': random_us, 'cpu_median_us': random_cpu,
+                       'cases': len(cases), 'per_case_us': spread(1e6 * np.array(per_case)),
                        'range_computed_median_us': 1e6 * float(np.median(ranged)),
                        'outcomes': tally, 'repeat': eff.random_repeat,
                        'number': eff.random_number},
@@ -343,64 +363,81 @@ def _bench_batch(ctx: Context, robot: Robot) -> dict:
     inputs = _batch_inputs(ctx.rng(2), robot, BATCH_SIZE)
     check_batch(robot, *(x[:1000] for x in inputs))
 
-    def rate(size: int, repeat: int) -> List[float]:
-        return [BATCH_SIZE / t for t in time_calls(
-            lambda: check_batch(robot, *inputs, chunk=size), (), 1, repeat)]
+    def rate(size: int, repeat: int) -> Timing:
+        return time_calls(lambda: check_batch(robot, *inputs, chunk=size), (), 1, repeat)
 
-    rates = rate(chunk, eff.batch_repeat)
+    timing = rate(chunk, eff.batch_repeat)
     result = check_batch(robot, *inputs)
-    median = float(np.median(rates))
+    median = BATCH_SIZE / timing.median()
     verdict = ctx.target('check_batch_per_s', median, '>=', BATCH_TARGET_PER_S, 'ellipses/s')
     ctx.say(f'core: check_batch, {BATCH_SIZE:,} ellipses with omega (Fig. 2 robot), default '
             f'chunk {chunk}')
-    ctx.say(f'  throughput                  median {median:12,.0f} ellipses/s   '
-            f'({eff.batch_repeat} runs, {BATCH_SIZE / median:.3f} s each; '
-            f'{100.0 * float(result.feasible.mean()):.1f} % feasible)   '
-            f'target >= {BATCH_TARGET_PER_S:,.0f}/s  {verdict}')
+    ctx.say(f'  throughput                    median {median:12,.0f} ellipses/s   '
+            f'(cpu {BATCH_SIZE / timing.median_cpu():,.0f}/s; {eff.batch_repeat} runs, '
+            f'{timing.median():.3f} s each; {100.0 * float(result.feasible.mean()):.1f} % '
+            f'feasible)   target >= {BATCH_TARGET_PER_S:,.0f}/s  {verdict}')
     sweep = {}
     for size in eff.chunk_sweep:
-        sweep[str(size)] = float(np.median(rate(size, 3)))
+        sweep[str(size)] = BATCH_SIZE / rate(size, 3).median()
     if sweep:
         ctx.say('  other chunk sizes (median of 3): ' + ', '.join(
             f'{k}: {v:,.0f}/s' for k, v in sweep.items()))
     return {'ellipses': BATCH_SIZE, 'chunk': chunk, 'median_per_s': median,
-            'runs_per_s': rates, 'feasible_fraction': float(result.feasible.mean()),
-            'chunk_sweep_per_s': sweep}
+            'cpu_median_per_s': BATCH_SIZE / timing.median_cpu(),
+            'runs_per_s': [BATCH_SIZE / t for t in timing.wall],
+            'feasible_fraction': float(result.feasible.mean()), 'chunk_sweep_per_s': sweep}
 
 
-def _bench_brute(ctx: Context, robot: Robot, ellipse: Ellipse, fig2_us: float,
-                 cases: list, checks: list, per_case: list) -> dict:
+def _paired(closed: tuple, brute: Callable, brute_args: tuple, number: int,
+            repeat: int) -> Tuple[Timing, Timing, List[float]]:
+    """Alternate closed-form and brute-force blocks so both see the same machine load."""
+    closed_t, brute_t = Timing([], []), Timing([], [])
+    ratios = []
+    for _ in range(repeat):
+        c = time_calls(check_periodic, closed, 10 * number, 1)
+        b = time_calls(brute, brute_args, number, 1)
+        for whole, part in ((closed_t, c), (brute_t, b)):
+            whole.wall.extend(part.wall)
+            whole.cpu.extend(part.cpu)
+        ratios.append(b.wall[0] / c.wall[0])
+    return closed_t, brute_t, ratios
+
+
+def _bench_brute(ctx: Context, fig2: tuple, cases: list, checks: list) -> dict:
     eff = ctx.effort
+    robot, ellipse, omega = fig2
     brute = BruteForce()
     args = (robot, np.array(ellipse.center), ellipse.p_dc, ellipse.p_ds)
     times = {}
     for method in ('cramer', 'solve'):
         func = getattr(brute, f'range_{method}')
-        times[method] = 1e6 * float(np.median(time_calls(func, args, eff.brute_number,
-                                                         eff.brute_repeat)))
+        times[method] = time_calls(func, args, eff.brute_number, eff.brute_repeat).median(1e6)
     method = min(times, key=times.get)
     func = getattr(brute, f'range_{method}')
-    check = check_periodic(robot, ellipse)
-    fig2_errors = relative_errors(check, *func(*args))
-    ratio = times[method] / fig2_us
+    closed_t, brute_t, pair_ratios = _paired(fig2, func, args, eff.brute_number,
+                                             eff.brute_repeat)
+    fig2_errors = relative_errors(check_periodic(robot, ellipse), *func(*args))
+    ratio = float(np.median(pair_ratios))
     ctx.say(f'core: brute-force sampled check, {BRUTE_SAMPLES} direct solves per period, '
             'half-lines in w = omega^2, no refinement')
-    ctx.say(f'  Fig. 2 circle               median {times[method]:8.2f} us with {method} '
-            f'(' + ', '.join(f'{k} {v:.1f} us' for k, v in times.items()) + ')')
-    ctx.say(f'  accuracy vs closed form     max rel. error {max(fig2_errors):.2e} on the '
+    ctx.say(f'  Fig. 2 circle                 median {brute_t.median(1e6):8.2f} us with '
+            f'{method} (cpu {brute_t.median_cpu(1e6):.2f}; alone: '
+            + ', '.join(f'{k} {v:.1f} us' for k, v in times.items()) + ')')
+    ctx.say(f'  accuracy vs closed form       max rel. error {max(fig2_errors):.2e} on the '
             'omega range ends (sampling misses the extremes: range too wide)')
     verdict = ctx.target('brute_over_closed_fig2', ratio, '>=', BRUTE_RATIO_TARGET, 'x')
-    ctx.say(f'  ratio brute / closed form   {ratio:8.1f} x   target >= '
-            f'{BRUTE_RATIO_TARGET:g} x  {verdict}')
+    ctx.say(f'  ratio brute / closed form     {ratio:8.1f} x   (paired blocks: brute '
+            f'{brute_t.median(1e6):.1f} us, check_periodic {closed_t.median(1e6):.2f} us; cpu '
+            f'{brute_t.median_cpu() / closed_t.median_cpu():.1f} x)   '
+            f'target >= {BRUTE_RATIO_TARGET:g} x  {verdict}')
 
     ratios, errors = [], []
     chosen = [k for k, c in enumerate(checks) if c.range_ok][:eff.brute_cases]
     for k in chosen:
         robot_k, ellipse_k, _ = cases[k]
         case_args = (robot_k, np.array(ellipse_k.center), ellipse_k.p_dc, ellipse_k.p_ds)
-        t = float(np.median(time_calls(func, case_args, max(eff.brute_number // 5, 5),
-                                       eff.brute_repeat)))
-        ratios.append(t / per_case[k])
+        ratios.append(float(np.median(_paired(cases[k], func, case_args,
+                                              max(eff.brute_number // 10, 2), 3)[2])))
         errors.extend(relative_errors(checks[k], *func(*case_args)))
     random_ratio = float(np.median(ratios))
     verdict = ctx.target('brute_over_closed_random', random_ratio, '>=', BRUTE_RATIO_TARGET,
@@ -410,7 +447,8 @@ def _bench_brute(ctx: Context, robot: Robot, ellipse: Ellipse, fig2_us: float,
             f'{float(np.median(errors)):.1e}, max {max(errors):.1e}   target >= '
             f'{BRUTE_RATIO_TARGET:g} x  {verdict}')
     return {'samples': BRUTE_SAMPLES, 'method': method, 'fig2_us': times,
-            'fig2_median_us': times[method], 'fig2_ratio': ratio,
+            'fig2_median_us': brute_t.median(1e6), 'fig2_cpu_median_us': brute_t.median_cpu(1e6),
+            'fig2_paired_check_us': closed_t.median(1e6), 'fig2_ratio': ratio,
             'fig2_rel_error_max': max(fig2_errors),
             'random': {'cases': len(chosen), 'ratio': spread(ratios),
                        'rel_error': spread(errors)}}
@@ -522,26 +560,28 @@ def bench_transitions(ctx: Context) -> dict:
             f'mode {options.mode}, law {options.law}, frequency law {options.frequency_law}; '
             f'{eff.plan_repeat} repetitions, kinds interleaved')
     planners = [_planners(case, options) for case in cases]
-    samples = {kind: [[] for _ in cases] for kind in KINDS}
+    samples = {kind: [Timing([], []) for _ in cases] for kind in KINDS}
     gc.disable()
     try:
         for _ in range(eff.plan_repeat):
             for k, plans in enumerate(planners):
                 for kind in KINDS:
-                    start = time.perf_counter()
+                    cpu, start = time.process_time(), time.perf_counter()
                     plans[kind]()
-                    samples[kind][k].append(time.perf_counter() - start)
+                    samples[kind][k].wall.append(time.perf_counter() - start)
+                    samples[kind][k].cpu.append(time.process_time() - cpu)
     finally:
         gc.enable()
     reports = {kind: [planners[k][kind]().report for k in range(len(cases))] for kind in KINDS}
     out: Dict[str, Any] = {'cases': len(cases), 'labels': [c.label for c in cases],
                            'repeat': eff.plan_repeat, 'mode': options.mode, 'kinds': {}}
     ctx.say(f'  {"kind":17s} {"plan median":>11s} {"per-case range":>20s} '
-            f'{"fastest":>8s} {"bound alone":>11s}   {"bound/exact min / median / max":>30s}')
+            f'{"cpu":>8s} {"bound alone":>11s}   {"bound/exact min / median / max":>30s}')
     for kind in KINDS:
-        per_case = [1e3 * float(np.median(s)) for s in samples[kind]]
-        best = float(np.median([1e3 * min(s) for s in samples[kind]]))
-        bound_us = [1e6 * float(np.median(time_calls(func, (), eff.bound_number, 3)))
+        per_case = [t.median(1e3) for t in samples[kind]]
+        best = float(np.median([1e3 * min(t.wall) for t in samples[kind]]))
+        cpu = float(np.median([t.median_cpu(1e3) for t in samples[kind]]))
+        bound_us = [time_calls(func, (), eff.bound_number, 3).median(1e6)
                     for func in (_bounds(case, options)[kind] for case in cases)]
         ratios = [r['bound'] / r['exact'] for r in reports[kind]
                   if r.get('bound') is not None and r.get('exact')]
@@ -551,11 +591,11 @@ def bench_transitions(ctx: Context) -> dict:
         ratio_text = (f'{ratio["min"]:.2f} / {ratio["median"]:.2f} / {ratio["max"]:.2f}'
                       if ratio else 'no finite bound')
         ctx.say(f'  {kind:17s} {median:8.2f} ms  ({min(per_case):6.2f} .. '
-                f'{max(per_case):6.2f} ms) {best:5.2f} ms {float(np.median(bound_us)):8.1f} us   '
+                f'{max(per_case):6.2f} ms) {cpu:5.2f} ms {float(np.median(bound_us)):8.1f} us   '
                 f'{ratio_text:>30s}   target <= {PLAN_TARGET_MS:g} ms  {verdict}')
         out['kinds'][kind] = {
             'plan_median_ms': median, 'plan_per_case_ms': spread(per_case),
-            'plan_fastest_ms': best,
+            'plan_fastest_ms': best, 'plan_cpu_median_ms': cpu,
             'bound_median_us': float(np.median(bound_us)), 'bound_per_case_us': spread(bound_us),
             'bound_over_exact': ratio, 'infinite_bounds': len(cases) - len(ratios),
             'exact_s': spread([r['exact'] for r in reports[kind] if r.get('exact')]),
@@ -584,6 +624,27 @@ def environment() -> dict:
             'cpus': os.cpu_count(), 'loadavg_start': list(load) if load else None}
 
 
+def machine_ticks() -> Optional[Tuple[float, float]]:
+    """Busy and total CPU seconds of the whole machine so far (Linux /proc/stat), or None."""
+    try:
+        with open('/proc/stat', encoding='ascii') as stream:
+            fields = [float(x) for x in stream.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    hz = os.sysconf('SC_CLK_TCK') if hasattr(os, 'sysconf') else 100
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0.0)
+    return (sum(fields) - idle) / hz, sum(fields) / hz
+
+
+def others_busy(before: Optional[tuple], own_cpu: float) -> Optional[float]:
+    """Mean number of CPUs that other processes kept busy since `before`, or None."""
+    after = machine_ticks()
+    if before is None or after is None or after[1] <= before[1]:
+        return None
+    cpus = os.cpu_count() or 1
+    return max(0.0, (after[0] - before[0] - own_cpu) / (after[1] - before[1]) * cpus)
+
+
 def finite_json(value: Any) -> Any:
     """Replace non-finite floats by None, recursively, so the output is strict JSON."""
     if isinstance(value, dict):
@@ -606,7 +667,7 @@ def run(args: argparse.Namespace) -> int:
     env = environment()
     ctx.say(f'{command}: python {env["python"]}, numpy {env["numpy"]}, {env["cpus"]} cpus, '
             f'load {env["loadavg_start"]}; medians of this run')
-    began = time.perf_counter()
+    began, cpu0, ticks = time.perf_counter(), time.process_time(), machine_ticks()
     sections: Dict[str, Any] = {}
     for name, func in SECTIONS:
         ctx.section = name
@@ -618,10 +679,13 @@ def run(args: argparse.Namespace) -> int:
             ctx.say(f'{name}: skipped: {why}')
     failed = [t for t in ctx.targets if not t['pass']]
     elapsed = time.perf_counter() - began
+    env['others_busy_cpus'] = others_busy(ticks, time.process_time() - cpu0)
+    busy = env['others_busy_cpus']
     ctx.say()
     ctx.say(f'{len(ctx.targets) - len(failed)}/{len(ctx.targets)} targets pass'
             + (': FAIL ' + ', '.join(t['name'] for t in failed) if failed else '')
-            + f' ({elapsed:.1f} s)')
+            + f' ({elapsed:.1f} s; other processes kept '
+            + ('?' if busy is None else f'{busy:.2f}') + f' of {env["cpus"]} cpus busy)')
     if as_json:
         report = {'command': command, 'quick': quick, 'environment': env, 'seed': ctx.seed,
                   'elapsed_s': elapsed, 'sections': sections, 'targets': ctx.targets,
