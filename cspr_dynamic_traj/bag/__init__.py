@@ -6,5 +6,8 @@ ROS adapters (``RunRecorder``, ``Replayer``) and ``deserialize`` need it.
 """
 
 from cspr_dynamic_traj.bag.errors import BagError
+from cspr_dynamic_traj.bag.reader import open_bag
+from cspr_dynamic_traj.bag.recorder import Recorder
+from cspr_dynamic_traj.bag.writer import BagWriter
 
-__all__ = ['BagError']
+__all__ = ['BagError', 'BagWriter', 'Recorder', 'open_bag']

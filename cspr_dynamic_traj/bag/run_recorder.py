@@ -54,6 +54,7 @@ class RunRecorder(Node):
         self.recorder = Recorder(output or default_output_dir(), compression)
         self._bag_subscriptions: dict[str, Any] = {}
         self._warned: set[str] = set()
+        self._skipped: set[str] = set()
         self._finished = False
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._discover()
@@ -128,8 +129,14 @@ class RunRecorder(Node):
         if self._finished:
             return
         for name, type_name in self._candidates().items():
-            if name not in self._bag_subscriptions:
+            if name in self._bag_subscriptions or name in self._skipped:
+                continue
+            try:
                 self._try_subscribe(name, type_name)
+            except BagError as err:
+                # A type this Python cannot load must not stop the other topics.
+                self._skipped.add(name)
+                self.get_logger().warning(f'not recording {name}: {err}')
 
     def _try_subscribe(self, name: str, type_name: str) -> None:
         infos = self.get_publishers_info_by_topic(name)
