@@ -4,6 +4,7 @@ import argparse
 import os
 from pathlib import Path
 import random
+import re
 import subprocess
 import sys
 
@@ -45,7 +46,7 @@ def _one_line_error(capsys, *needles):
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1, err
-    assert lines[0].startswith('replay: error: ') or lines[0].startswith('record: error: ')
+    assert re.match(r'^(cspr-traj )?(replay|record): error: ', lines[0]), lines[0]
     for needle in needles:
         assert needle in lines[0], lines[0]
     return lines[0]
@@ -121,7 +122,7 @@ def test_register_cli_wires_both_subcommands(good_bag, tmp_path, capsys):
     assert args.func is bag_replay.run_replay and args.rate == 4.0 and args.loop and args.clock
     args = parser.parse_args(['replay', str(tmp_path / 'nope')])
     assert args.func(args) == 2
-    _one_line_error(capsys, 'no such file')
+    assert _one_line_error(capsys, 'no such file').startswith('cspr-traj replay: error: ')
     args = parser.parse_args(['record', str(tmp_path / 'out'), '--topics', '/a:bad'])
     assert args.func is bag_recorder.run_record and args.func(args) == 2
     _one_line_error(capsys, 'bad topic spec')

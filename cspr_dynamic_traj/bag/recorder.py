@@ -185,16 +185,17 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_record(args: argparse.Namespace) -> int:
     """Run the ``record`` command from parsed arguments; return the exit status."""
+    prog = getattr(args, 'bag_prog', 'record')
     try:
         for spec in args.topics:
             parse_topic_spec(spec)
         if not args.topics and not args.all:
             raise BagError('nothing to record: give --topics NAME:TYPE ... or --all')
     except BagError as err:
-        print(f'record: error: {err}', file=sys.stderr)
+        print(f'{prog}: error: {err}', file=sys.stderr)
         return 2
     return _run_node(None, {'output_dir': args.out_dir, 'topics': args.topics,
-                            'record_all': args.all, 'compression': args.compression}, 'record')
+                            'record_all': args.all, 'compression': args.compression}, prog)
 
 
 def register_cli(subparsers: Any) -> argparse.ArgumentParser:
@@ -203,7 +204,7 @@ def register_cli(subparsers: Any) -> argparse.ArgumentParser:
         'record', help='record ROS 2 topics to a rosbag2 (MCAP) bag',
         description='Record topics to a rosbag2 MCAP bag until Ctrl-C / SIGTERM.')
     add_record_arguments(parser)
-    parser.set_defaults(func=run_record)
+    parser.set_defaults(func=run_record, bag_prog=parser.prog)
     return parser
 
 

@@ -228,18 +228,19 @@ def _open_for_replay(args: argparse.Namespace) -> Bag:
 
 def run_replay(args: argparse.Namespace) -> int:
     """Run the ``replay`` command from parsed arguments; return the exit status."""
+    prog = getattr(args, 'bag_prog', 'replay')
     try:
         bag = _open_for_replay(args)
     except BagError as err:
-        print(f'replay: error: {err}', file=sys.stderr)
+        print(f'{prog}: error: {err}', file=sys.stderr)
         return 2
     if bag.truncated:
-        print(f'replay: warning: {bag.path}: {bag.problem}', file=sys.stderr)
+        print(f'{prog}: warning: {bag.path}: {bag.problem}', file=sys.stderr)
     with bag:
-        return _replay_with_ros(bag, args)
+        return _replay_with_ros(bag, args, prog)
 
 
-def _replay_with_ros(bag: Bag, args: argparse.Namespace) -> int:
+def _replay_with_ros(bag: Bag, args: argparse.Namespace, prog: str) -> int:
     ensure_ament_prefix_path()
     import rclpy
     from rclpy.node import Node
@@ -252,12 +253,12 @@ def _replay_with_ros(bag: Bag, args: argparse.Namespace) -> int:
         time.sleep(max(args.delay, 0.0))
         count = replayer.play()
         stats = replayer.stats
-        print(f'replay: published {count} messages from {bag.path} (worst lateness '
+        print(f'{prog}: published {count} messages from {bag.path} (worst lateness '
               f'{stats.max_lateness_ns / 1e6:.2f} ms, {stats.slips} slips)', file=sys.stderr)
     except KeyboardInterrupt:
         pass
     except BagError as err:
-        print(f'replay: error: {err}', file=sys.stderr)
+        print(f'{prog}: error: {err}', file=sys.stderr)
         return 2
     finally:
         node.destroy_node()
@@ -271,7 +272,7 @@ def register_cli(subparsers: Any) -> argparse.ArgumentParser:
         'replay', help='replay a recorded bag through ROS 2',
         description='Publish a rosbag2 MCAP bag with its original timing and QoS.')
     add_replay_arguments(parser)
-    parser.set_defaults(func=run_replay)
+    parser.set_defaults(func=run_replay, bag_prog=parser.prog)
     return parser
 
 
