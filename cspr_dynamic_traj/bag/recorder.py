@@ -98,7 +98,7 @@ class Recorder:
     def handle_signals(
         self, signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM),
     ) -> Iterator['Recorder']:
-        """Within the block, SIGINT/SIGTERM request a stop; the bag is closed on exit."""
+        """Within the block, SIGINT/SIGTERM request a stop; close the bag on exit (main thread)."""
         # The handler only sets a flag: closing the file from inside a signal handler
         # could interleave with a write that the main thread has half done.
         previous = {sig: signal.signal(sig, self.request_stop) for sig in signals}
