@@ -1,0 +1,734 @@
+"""
+Node ``winch_simulator``: cable setpoints in, simulated winches, cables and mass out.
+
+A thin adapter over the ROS-free ``cspr_dynamic_traj.sim.physics.WinchSimulator``.  The
+node starts at rest where the first setpoint's three lengths meet (the trilateration
+solution below the anchor plane) and then follows the stream with a zero-order hold plus
+rate feed-forward, so a stream that is not dynamically feasible shows up as slack cables
+and tracking error.  Two clocks:
+
+* wall clock (default): a timer at ``control_rate`` advances the physics by the elapsed
+  node-clock time, holding the latest setpoint;
+* lockstep: each setpoint advances the physics by the difference of successive stamps
+  (deterministic: what a test or a batch run wants); a stamp that goes backwards or jumps
+  by more than 1 s is rejected, and the stream is re-synchronised on the next consistent
+  stamp.
+
+A watchdog (node clock, both modes) flags a stream silent for ``watchdog_periods`` control
+periods; malformed setpoints are counted, reported and ignored.  Contract:
+msg_docs/interfaces.md.
+"""
+
+from collections import deque
+import math
+import time
+from typing import Deque, Dict, List, NamedTuple, Optional, Tuple
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+import yaml
+
+from .params import declare, declare_robot_parameters
+from ..core.errors import InvalidInput
+from ..core.robot import Robot
+from ..sim.physics import CableParams, ServoParams, SlackEvent, WinchSimulator
+
+Vec3 = Tuple[float, float, float]
+
+CABLE_NAMES = ('cable_1', 'cable_2', 'cable_3')
+STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# Slack events are rare and each matters: keep more of them for a slow reader.
+EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+NS = 1_000_000_000
+# Lockstep: a stamp step above this is a jump, not a control period (the contract's 1 s).
+MAX_STAMP_STEP_NS = NS
+# Wall clock: a tick later than this (suspended process, clock jump) is not simulated.
+MAX_TICK_S = 1.0
+DIAGNOSTICS_PERIOD_S = 0.5
+# Bad setpoints may come at the stream rate: report them at most this often.
+BAD_REPORT_INTERVAL_S = 0.1
+REFERENCE_HISTORY = 64
+# A slack event closes once the cable has been taut this long (the physics' default).
+SLACK_DWELL_S = 2.0e-3
+ZERO3 = (0.0, 0.0, 0.0)
+
+
+class Setpoint(NamedTuple):
+    """One validated cable setpoint, in anchor order."""
+
+    stamp_ns: int
+    rho: Vec3  # m
+    rate: Vec3  # m/s
+    tau: Vec3  # N
+
+
+class BadSetpoint(NamedTuple):
+    """Why a setpoint was ignored: a short kind (for counting) and a one-line text."""
+
+    kind: str
+    text: str
+
+
+def to_ns(stamp: Time) -> int:
+    """Return a builtin_interfaces/Time as integer nanoseconds."""
+    return int(stamp.sec) * NS + int(stamp.nanosec)
+
+
+def to_stamp(nanoseconds: int) -> Time:
+    """Return integer nanoseconds as a builtin_interfaces/Time."""
+    sec, nsec = divmod(int(nanoseconds), NS)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def parse_setpoint(msg: JointState) -> 'Setpoint | BadSetpoint':
+    """
+    Validate a JointState setpoint and return it in anchor order, or why it is bad.
+
+    Names must be cable_1..3 (any order); position must hold 3 lengths > 0; velocity and
+    effort hold 3 values each, or none (rate 0, tension 0: no stretch compensation).
+    """
+    names = list(msg.name)
+    if names == list(CABLE_NAMES):
+        order = (0, 1, 2)
+    elif sorted(names) == list(CABLE_NAMES):
+        order = tuple(names.index(name) for name in CABLE_NAMES)
+    else:
+        return BadSetpoint('names', f'names must be cable_1..3, got {names}')
+    fields = []
+    for label, values, optional in (('position', msg.position, False),
+                                    ('velocity', msg.velocity, True),
+                                    ('effort', msg.effort, True)):
+        if optional and len(values) == 0:
+            fields.append(ZERO3)
+            continue
+        if len(values) != 3:
+            need = '3 values or none' if optional else '3 values'
+            return BadSetpoint('sizes', f'{label} needs {need}, got {len(values)}')
+        row = tuple(float(values[i]) for i in order)
+        if not all(math.isfinite(x) for x in row):
+            return BadSetpoint('non-finite', f'{label} is not finite: {list(row)}')
+        fields.append(row)
+    if min(fields[0]) <= 0.0:
+        return BadSetpoint('lengths', f'lengths must be > 0 m, got {list(fields[0])}')
+    return Setpoint(to_ns(msg.header.stamp), *fields)
+
+
+def trilaterate(anchors: np.ndarray, lengths: Vec3, down: np.ndarray) -> np.ndarray:
+    """
+    Return the point at the given distances from the three anchors, on the ``down`` side.
+
+    Of the two mirror solutions about the anchor plane, the one with a positive component
+    along ``down`` (the direction gravity pulls) is returned.  ValueError if the three
+    spheres do not meet.
+    """
+    a1, a2, a3 = (np.asarray(row, dtype=float) for row in anchors)
+    r1, r2, r3 = lengths
+    d = float(np.linalg.norm(a2 - a1))
+    ex = (a2 - a1) / d
+    i = float(ex @ (a3 - a1))
+    ey = a3 - a1 - i * ex
+    j = float(np.linalg.norm(ey))
+    ey = ey / j
+    ez = np.cross(ex, ey)
+    x = (r1 * r1 - r2 * r2 + d * d) / (2.0 * d)
+    y = (r1 * r1 - r3 * r3 + i * i + j * j) / (2.0 * j) - i * x / j
+    z2 = r1 * r1 - x * x - y * y
+    if z2 < 0.0:
+        raise ValueError(f'cable lengths {list(lengths)} m do not meet at a point '
+                         f'(they miss by {math.sqrt(-z2):.3g} m)')
+    z = math.sqrt(z2)
+    if float(ez @ down) < 0.0:
+        z = -z
+    return a1 + x * ex + y * ey + z * ez
+
+
+class StampGate:
+    """Lockstep time base: admit successive stamps, reject steps back or jumps."""
+
+    def __init__(self, max_step_ns: int = MAX_STAMP_STEP_NS) -> None:
+        """Start without a time base; ``reset`` sets it."""
+        self.max_step_ns = max_step_ns
+        self.last_ns: Optional[int] = None
+        self._candidate_ns: Optional[int] = None  # a rejected stamp the stream may follow
+
+    def reset(self, stamp_ns: int) -> None:
+        """Take ``stamp_ns`` as the current time."""
+        self.last_ns = stamp_ns
+        self._candidate_ns = None
+
+    def admit(self, stamp_ns: int) -> Tuple[Optional[int], int, str]:
+        """
+        Return (step, skipped, '') for an admissible stamp, (None, 0, why) for a rejected one.
+
+        A stamp consistent with the last admitted one is admitted with ``skipped`` 0.  A
+        rejected stamp is remembered: if the next one follows it consistently, the stream
+        has moved to a new time base (a restarted or paused publisher) and the gate
+        re-synchronises on it; ``step`` is then counted from the rejected stamp and
+        ``skipped`` is the jump that was not simulated (negative for a step back).  All in ns.
+        """
+        step = self._step(self.last_ns, stamp_ns)
+        skipped = 0
+        if step is None:
+            step = self._step(self._candidate_ns, stamp_ns)
+            if step is not None:
+                skipped = self._candidate_ns - self.last_ns
+        if step is not None:
+            self.reset(stamp_ns)
+            return step, skipped, ''
+        why = self._why(stamp_ns - self.last_ns)
+        self._candidate_ns = stamp_ns
+        return None, 0, why
+
+    def _step(self, base: Optional[int], stamp_ns: int) -> Optional[int]:
+        if base is None:
+            return None
+        step = stamp_ns - base
+        return step if 0 <= step <= self.max_step_ns else None
+
+    def _why(self, step: int) -> str:
+        if step < 0:
+            return f'stamp went back by {-step * 1e-9:.6g} s'
+        return f'stamp jumped by {step * 1e-9:.6g} s (more than {self.max_step_ns * 1e-9:g} s)'
+
+
+class Watchdog:
+    """Flags a stream silent for longer than a timeout (times in ns of any one clock)."""
+
+    def __init__(self, timeout_ns: int) -> None:
+        """Start disarmed: nothing is lost before the first feed."""
+        self.timeout_ns = timeout_ns
+        self.last_feed_ns: Optional[int] = None
+        self.tripped = False
+        self.trips = 0
+        self.tripped_at_ns: Optional[int] = None
+
+    def feed(self, now_ns: int) -> bool:
+        """Note an arrival; return True if this clears a tripped watchdog."""
+        self.last_feed_ns = now_ns
+        cleared = self.tripped
+        self.tripped = False
+        return cleared
+
+    def check(self, now_ns: int) -> bool:
+        """Return True if the watchdog trips now (False when already tripped)."""
+        if self.tripped or self.last_feed_ns is None:
+            return False
+        if now_ns - self.last_feed_ns <= self.timeout_ns:
+            return False
+        self.tripped = True
+        self.trips += 1
+        self.tripped_at_ns = now_ns
+        return True
+
+    @property
+    def state(self) -> str:
+        """Return 'not armed', 'ok' or 'tripped'."""
+        if self.last_feed_ns is None:
+            return 'not armed'
+        return 'tripped' if self.tripped else 'ok'
+
+
+class ReferenceBuffer:
+    """The latest reference positions, looked up by stamp."""
+
+    def __init__(self, size: int = REFERENCE_HISTORY) -> None:
+        """Keep the last ``size`` references."""
+        self._items: Deque[Tuple[int, Vec3]] = deque(maxlen=size)
+
+    def add(self, stamp_ns: int, point: Vec3) -> None:
+        """Store a reference position for time ``stamp_ns``."""
+        self._items.append((stamp_ns, point))
+
+    def nearest(self, stamp_ns: int, tolerance_ns: int) -> Optional[Vec3]:
+        """Return the reference stamped closest to ``stamp_ns`` within the tolerance."""
+        best, best_gap = None, tolerance_ns
+        for item_ns, point in reversed(self._items):
+            gap = abs(item_ns - stamp_ns)
+            if gap <= best_gap:
+                best, best_gap = point, gap
+            elif item_ns < stamp_ns - tolerance_ns:
+                break  # stamps normally increase: the rest are older still
+        return best
+
+
+def event_dict(event: SlackEvent, origin_ns: int) -> dict:
+    """Return a slack event as plain data, t_start on the simulated-time stamp scale."""
+    return {'cable': event.cable, 't_start': round(origin_ns * 1e-9 + event.t_start, 9),
+            'duration': round(event.duration, 9), 'ongoing': event.ongoing}
+
+
+class WinchSimulatorNode(Node):
+    """rclpy node ``winch_simulator``: follows ``cable_setpoints`` with physics."""
+
+    def __init__(self, node_name: str = 'winch_simulator', **kwargs) -> None:
+        """
+        Declare the parameters, build the simulator and the interfaces.
+
+        ``kwargs`` go to ``rclpy.node.Node`` (context, parameter_overrides, cli_args...);
+        the namespace defaults to ``cspr`` (an ``__ns`` remap still wins).  Raises
+        ``InvalidInput`` naming the parameter when a value is bad; the node is then
+        destroyed.
+        """
+        kwargs.setdefault('namespace', 'cspr')
+        super().__init__(node_name, **kwargs)
+        try:
+            self._declare()
+        except Exception:
+            self.destroy_node()
+            raise
+        self._init_state()
+        self._make_interfaces()
+        self.get_logger().info(
+            f'{"lockstep" if self.lockstep else "wall-clock"} mode at '
+            f'{self.control_rate:g} Hz; waiting for the first setpoint')
+
+    # ------------------------------------------------------------------ set-up
+    def _declare(self) -> None:
+        self.robot: Robot = declare_robot_parameters(self)
+        self.frame_id = str(self.get_parameter('frame_id').value)
+        self.control_rate = float(self.get_parameter('control_rate').value)
+        self.period = 1.0 / self.control_rate
+        self.cable, self.servo = self._declare_physics()
+        self.substeps = int(declare(
+            self, 'substeps', 10, 'physics steps per control period, at least (more if the '
+            'cable stiffness needs them for RK4 stability)', '', 10, 100000, read_only=True))
+        self.watchdog_periods = float(declare(
+            self, 'watchdog_periods', 5.0, 'a setpoint stream silent this many control '
+            'periods is flagged', 'control periods', 1.0, 1e6, read_only=True))
+        self.lockstep = bool(declare(
+            self, 'lockstep', False, 'step the physics by setpoint stamps instead of the '
+            'wall clock', read_only=True))
+
+    def _declare_physics(self) -> Tuple[CableParams, ServoParams]:
+        ea = declare(self, 'cable_ea', 2.0e5, 'cable axial stiffness EA', 'N', 1.0, 1e12,
+                     read_only=True)
+        damping = declare(self, 'cable_damping', 50.0, 'cable damping on the stretch rate',
+                          'N s/m', 0.0, 1e9, read_only=True)
+        bandwidth = declare(self, 'servo_bandwidth', 200.0, 'winch position-loop bandwidth',
+                            'rad/s', 0.01, 1e6, read_only=True)
+        speed = declare(self, 'servo_speed_max', 5.0, 'winch speed limit', 'm/s', 1e-6, 1e6,
+                        read_only=True)
+        try:
+            return CableParams(float(ea), float(damping)), ServoParams(float(bandwidth),
+                                                                       float(speed))
+        except ValueError as err:
+            raise InvalidInput('parameter cable_ea/cable_damping/servo_*', str(err)) from None
+
+    def _init_state(self) -> None:
+        self.sim: Optional[WinchSimulator] = None
+        self._origin_ns = 0  # simulated time 0 on the stamp scale
+        self._command: Optional[Setpoint] = None
+        self._command_arrival_ns = 0
+        self._last_tick_ns: Optional[int] = None
+        self._gate = StampGate()
+        self._watchdog = Watchdog(int(round(self.watchdog_periods * self.period * NS)))
+        self._references = ReferenceBuffer()
+        self._period_ns = int(round(self.period * NS))
+        self._ref_tolerance_ns = self._period_ns // 2
+        self._last_slot = 0
+        self._anchor_rows = [tuple(row) for row in self.robot.anchors.tolist()]
+        self._start_problem = ''
+        self._start_position: Optional[np.ndarray] = None
+        self._substep = math.nan
+        self.setpoints_received = 0  # every message on cable_setpoints
+        self.setpoints_accepted = 0
+        self.bad_setpoints = 0
+        self.bad_setpoint_kinds: Dict[str, int] = {}
+        self.last_bad_setpoint = ''
+        self._bad_since_report = 0
+        self._last_bad_report = -math.inf
+        self.clock_jumps = 0
+        self._known_events = 0
+        self._open_events: List[int] = []
+        self._physics_seconds = 0.0  # wall time spent inside WinchSimulator.step
+        self._wall_start: Optional[float] = None
+        self._wall_last_step: Optional[float] = None
+        self._rtf_mark: Tuple[float, float] = (time.monotonic(), 0.0)
+
+    def _make_interfaces(self) -> None:
+        # References first: an executor serves ready subscriptions in creation order, so
+        # the reference for a stamp is in hand when the setpoint for it is handled.
+        self.create_subscription(PointStamped, 'reference/position', self._on_reference,
+                                 STREAM_QOS)
+        self.create_subscription(JointState, 'cable_setpoints', self._on_setpoint, STREAM_QOS)
+        self._joint_pub = self.create_publisher(JointState, 'joint_states', STREAM_QOS)
+        self._point_pub = self.create_publisher(PointStamped, '~/end_effector', STREAM_QOS)
+        self._error_pub = self.create_publisher(Float64MultiArray, '~/tracking_error',
+                                                STREAM_QOS)
+        self._slack_pub = self.create_publisher(String, '~/slack_events', EVENT_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._joint_msg = JointState(name=list(CABLE_NAMES))
+        self._point_msg = PointStamped()
+        self._point_msg.header.frame_id = self.frame_id
+        self._error_msg = Float64MultiArray()
+        self._error_msg.layout.dim = [MultiArrayDimension(
+            label='position,cable_1,cable_2,cable_3', size=4, stride=4)]
+        # Wall clock: the physics tick also checks the watchdog.  Lockstep: no physics
+        # timer, but the watchdog still needs the node clock to move it.
+        callback = self._check_watchdog if self.lockstep else self._on_tick
+        self._tick_timer = self.create_timer(self.period, callback)
+        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
+
+    # --------------------------------------------------------------- public API
+    @property
+    def running(self) -> bool:
+        """Return True once the simulator has started at rest at the first setpoint."""
+        return self.sim is not None
+
+    @property
+    def watchdog_tripped(self) -> bool:
+        """Return True while the setpoint stream is flagged as lost."""
+        return self._watchdog.tripped
+
+    @property
+    def watchdog_trips(self) -> int:
+        """Return how many times the watchdog has tripped."""
+        return self._watchdog.trips
+
+    @property
+    def sim_time_ns(self) -> int:
+        """Return the simulated time on the stamp scale (ns); the origin before the start."""
+        return self._origin_ns + (int(round(self.sim.time * NS)) if self.sim else 0)
+
+    def stats(self) -> dict:
+        """Return a plain-data report of the run: slack, tensions, errors, time, speed."""
+        out = {'running': self.running, 'mode': 'lockstep' if self.lockstep else 'wall clock',
+               'setpoints': self.setpoints_accepted, 'bad_setpoints': self.bad_setpoints,
+               'bad_setpoint_kinds': dict(self.bad_setpoint_kinds),
+               'watchdog_trips': self.watchdog_trips, 'clock_jumps': self.clock_jumps}
+        if self.sim is None:
+            out.update(sim_time=0.0, slack_event_count=0, slack_events=[])
+            return out
+        st = self.sim.stats
+        wall = (self._wall_last_step or 0.0) - (self._wall_start or 0.0)
+        known = [e for e in (st.max_position_error, *st.max_length_error) if math.isfinite(e)]
+        out.update(
+            sim_time=st.time, start_position=self._start_position.tolist(),
+            slack_event_count=st.slack_event_count,
+            slack_events=[event_dict(e, self._origin_ns) for e in self.sim.slack_events],
+            slack_time=list(st.slack_time), min_tension=list(st.min_tension),
+            max_tension=list(st.max_tension), max_position_error=st.max_position_error,
+            rms_position_error=st.rms_position_error,
+            max_length_error=list(st.max_length_error),
+            rms_length_error=list(st.rms_length_error),
+            max_tracking_error=max(known) if known else math.nan,
+            real_time_factor=st.time / wall if wall > 0.0 else math.nan,
+            physics_real_time_factor=(st.time / self._physics_seconds
+                                      if self._physics_seconds > 0.0 else math.nan))
+        return out
+
+    # -------------------------------------------------------------- callbacks
+    def _on_setpoint(self, msg: JointState) -> None:
+        self.setpoints_received += 1
+        setpoint = parse_setpoint(msg)
+        if isinstance(setpoint, BadSetpoint):
+            self._reject(setpoint)
+            return
+        step_ns = 0
+        if self.running and self.lockstep:
+            step_ns, skipped_ns, why = self._gate.admit(setpoint.stamp_ns)
+            if step_ns is None:
+                self._reject(BadSetpoint('stamp', why))
+                return
+            if skipped_ns:
+                # Keep simulated time on the stream's stamp scale across the jump.
+                self._origin_ns += skipped_ns
+                self.get_logger().warning(
+                    f'setpoint stamps re-synchronised after a jump of {skipped_ns * 1e-9:.6g} s'
+                    ' (not simulated)')
+        now_ns = self.get_clock().now().nanoseconds
+        self.setpoints_accepted += 1
+        if self._watchdog.feed(now_ns):
+            self._on_watchdog_change('setpoint stream resumed')
+        if not self.running:
+            self._try_start(setpoint, now_ns)
+        elif self.lockstep:
+            self._advance_lockstep(setpoint, step_ns)
+        else:
+            self._command, self._command_arrival_ns = setpoint, now_ns
+
+    def _on_reference(self, msg: PointStamped) -> None:
+        point = (float(msg.point.x), float(msg.point.y), float(msg.point.z))
+        if all(math.isfinite(x) for x in point):
+            self._references.add(to_ns(msg.header.stamp), point)
+
+    def _on_tick(self) -> None:
+        """Wall clock: advance the physics by the node-clock time since the last tick."""
+        now_ns = self.get_clock().now().nanoseconds
+        self._check_watchdog(now_ns)
+        last, self._last_tick_ns = self._last_tick_ns, now_ns
+        if not self.running or last is None or now_ns <= last:
+            return
+        dt = (now_ns - last) * 1e-9
+        if dt > MAX_TICK_S:
+            # Not simulated (a suspended process, a clock jump): keep stamps on the clock.
+            self.clock_jumps += 1
+            self._origin_ns += now_ns - last
+            return
+        rho, rate = self._held_command(last)
+        p_ref = self._references.nearest(self.sim_time_ns, self._ref_tolerance_ns)
+        self._step(dt, rho, rate, self._command.tau, p_ref)
+        self._publish_state(self._held_command(now_ns)[0])
+
+    def _check_watchdog(self, now_ns: Optional[int] = None) -> None:
+        if now_ns is None:
+            now_ns = self.get_clock().now().nanoseconds
+        if self._watchdog.check(now_ns):
+            self._on_watchdog_change('setpoint stream lost')
+
+    # ---------------------------------------------------------------- physics
+    def _try_start(self, setpoint: Setpoint, now_ns: int) -> None:
+        """Start at rest where the setpoint's lengths meet, if that point can be held."""
+        try:
+            p0 = trilaterate(self.robot.anchors, setpoint.rho, self.robot.gravity_vector)
+            self.sim = self._build_simulator(p0)
+        except ValueError as err:
+            problem = f'initial setpoint refused: {err}'
+            if problem != self._start_problem:
+                self._start_problem = problem
+                self.get_logger().warning(f'{problem}; waiting for a valid one')
+                self.publish_diagnostics()
+            return
+        self._start_problem = ''
+        self._start_position = p0
+        self._origin_ns = setpoint.stamp_ns if self.lockstep else now_ns
+        self._gate.reset(setpoint.stamp_ns)
+        self._command, self._command_arrival_ns = setpoint, now_ns
+        self._last_tick_ns = now_ns
+        self._wall_start = self._wall_last_step = time.monotonic()
+        self._rtf_mark = (self._wall_start, 0.0)
+        self.get_logger().info(f'started at rest at {np.round(p0, 4).tolist()} m; physics '
+                               f'substep {self._substep * 1e6:.1f} us')
+        self._publish_state(setpoint.rho)
+        self.publish_diagnostics()
+
+    def _build_simulator(self, p0: np.ndarray) -> WinchSimulator:
+        """Return a simulator at rest at p0 with the substep of the ``substeps`` parameter."""
+        args = (self.robot.anchors, self.robot.mass, self.robot.gravity, self.cable,
+                self.servo)
+        probe = WinchSimulator(*args, slack_dwell=SLACK_DWELL_S)
+        probe.reset_at_rest(p0)  # ValueError outside the static workspace
+        # The physics' automatic step is the RK4 stability bound (>= 10 per period): a
+        # larger `substeps` may refine it, never coarsen it.
+        self._substep = min(self.period / self.substeps, probe.substep_for(self.period))
+        sim = WinchSimulator(*args, substep=self._substep, slack_dwell=SLACK_DWELL_S)
+        sim.reset_at_rest(p0)
+        return sim
+
+    def _advance_lockstep(self, setpoint: Setpoint, step_ns: int) -> None:
+        """Hold the previous setpoint over [its stamp, this stamp), then take this one."""
+        held = self._command
+        if step_ns > 0:
+            p_ref = self._references.nearest(held.stamp_ns, self._ref_tolerance_ns)
+            self._step(step_ns * 1e-9, held.rho, held.rate, held.tau, p_ref)
+        self._command = setpoint
+        self._publish_state(setpoint.rho, force=False)
+
+    def _held_command(self, at_ns: int) -> Tuple[Vec3, Vec3]:
+        """
+        Return the wall-clock command at ``at_ns``: the last setpoint ramped by its rate.
+
+        The ramp lasts at most the watchdog timeout; after that the length is frozen, so a
+        lost stream leaves the winches holding, not paying out cable for ever.
+        """
+        cmd = self._command
+        age = (at_ns - self._command_arrival_ns) * 1e-9
+        limit = self._watchdog.timeout_ns * 1e-9
+        rate = cmd.rate if age < limit else ZERO3
+        age = min(max(age, 0.0), limit)
+        return tuple(r + v * age for r, v in zip(cmd.rho, cmd.rate)), rate
+
+    def _step(self, dt: float, rho: Vec3, rate: Vec3, tau: Vec3, p_ref: Optional[Vec3]) -> None:
+        start = time.monotonic()
+        self.sim.step(dt, rho, rate, tau, p_ref)
+        self._wall_last_step = time.monotonic()
+        self._physics_seconds += self._wall_last_step - start
+        self._check_slack(dt)
+
+    def _check_slack(self, dt: float) -> None:
+        """Publish slack events that started or ended during the last step."""
+        # Listing the events costs O(events); only do it when one can have changed: an
+        # open event, a slack cable now, or a step long enough to open and close one.
+        if not (self._open_events or dt > SLACK_DWELL_S or any(self.sim.is_slack)):
+            return
+        events = self.sim.slack_events
+        changed = [i for i in self._open_events if not events[i].ongoing]
+        changed += list(range(self._known_events, len(events)))
+        if not changed:
+            return
+        self._known_events = len(events)
+        self._open_events = [i for i in range(len(events)) if events[i].ongoing]
+        data = [event_dict(events[i], self._origin_ns) for i in sorted(set(changed))]
+        self._slack_pub.publish(String(data=yaml.safe_dump(data, sort_keys=False)))
+        for item in data:
+            what = 'slack' if item['ongoing'] else f'was slack for {item["duration"]:.4f} s'
+            self.get_logger().warning(f'cable {item["cable"]} {what} from t = '
+                                      f'{item["t_start"]:.4f} s')
+        self.publish_diagnostics()
+
+    # ------------------------------------------------------------- publishing
+    def _publish_state(self, rho_ref: Vec3, force: bool = True) -> None:
+        """
+        Publish joint_states, the end effector and the tracking error at the sim time.
+
+        In lockstep (``force`` False) only once per control period of simulated time: a
+        stream faster than ``control_rate`` is followed, its outputs are not multiplied.
+        """
+        t_ns = self.sim_time_ns
+        if not force:
+            slot = (t_ns - self._origin_ns + self._period_ns // 100) // self._period_ns
+            if slot <= self._last_slot:
+                return
+            self._last_slot = slot
+        # Plain floats and reused messages: this runs at the stream rate, and numpy calls
+        # and message constructors cost as much as the physics step itself.
+        p = self.sim.position.tolist()
+        rho, rate = _cable_kinematics(self._anchor_rows, p, self.sim.velocity.tolist())
+        _set_stamp(self._joint_msg.header.stamp, t_ns)
+        self._joint_msg.position = rho
+        self._joint_msg.velocity = rate
+        self._joint_msg.effort = self.sim.tensions.tolist()
+        self._joint_pub.publish(self._joint_msg)
+        _set_stamp(self._point_msg.header.stamp, t_ns)
+        point = self._point_msg.point
+        point.x, point.y, point.z = p
+        self._point_pub.publish(self._point_msg)
+        p_ref = self._references.nearest(t_ns, self._ref_tolerance_ns)
+        pos_err = math.nan if p_ref is None else math.dist(p, p_ref)
+        self._error_msg.data = [pos_err, *(abs(r - q) for r, q in zip(rho, rho_ref))]
+        self._error_pub.publish(self._error_msg)
+
+    def _reject(self, bad: BadSetpoint) -> None:
+        self.bad_setpoints += 1
+        self._bad_since_report += 1
+        self.bad_setpoint_kinds[bad.kind] = self.bad_setpoint_kinds.get(bad.kind, 0) + 1
+        self.last_bad_setpoint = bad.text
+        now = time.monotonic()
+        if now - self._last_bad_report >= BAD_REPORT_INTERVAL_S:
+            self._last_bad_report = now
+            self.get_logger().warning(f'setpoint ignored: {bad.text}', throttle_duration_sec=1.0)
+            self.publish_diagnostics()
+
+    def _on_watchdog_change(self, what: str) -> None:
+        if self._watchdog.tripped:
+            self.get_logger().error(
+                f'{what}: no valid setpoint for {self.watchdog_periods:g} control periods; '
+                'holding the last command')
+        else:
+            self.get_logger().info(what)
+        self.publish_diagnostics()
+
+    def publish_diagnostics(self) -> None:
+        """Publish the node's DiagnosticStatus on /diagnostics (also called by a 2 Hz timer)."""
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [self.diagnostic_status()]
+        self._diag_pub.publish(msg)
+        self._bad_since_report = 0
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """Return the current health: level, a one-line message and the key figures."""
+        level, message = self._health()
+        values = {'state': self._state_text(),
+                  'mode': 'lockstep' if self.lockstep else 'wall clock',
+                  'watchdog': self._watchdog.state, 'watchdog trips': self.watchdog_trips,
+                  'bad setpoints': self.bad_setpoints,
+                  'last bad setpoint': self.last_bad_setpoint or 'none',
+                  'clock jumps': self.clock_jumps}
+        values.update(self._run_values())
+        return DiagnosticStatus(
+            level=level, name=f'{self.get_fully_qualified_name()}: simulated cable drive',
+            message=message, hardware_id='cspr_winch_simulator',
+            values=[KeyValue(key=k, value=_text(v)) for k, v in values.items()])
+
+    def _health(self) -> Tuple[bytes, str]:
+        if self._watchdog.tripped:
+            return DiagnosticStatus.ERROR, 'setpoint stream lost'
+        if self._start_problem:
+            return DiagnosticStatus.WARN, self._start_problem
+        if self.sim is not None and any(self.sim.is_slack):
+            slack = [str(i + 1) for i, s in enumerate(self.sim.is_slack) if s]
+            return DiagnosticStatus.WARN, f'cable {", ".join(slack)} slack'
+        if self._bad_since_report:
+            return DiagnosticStatus.WARN, f'bad setpoint ignored: {self.last_bad_setpoint}'
+        if self.sim is None:
+            return DiagnosticStatus.OK, 'waiting for the first setpoint'
+        return DiagnosticStatus.OK, 'running'
+
+    def _state_text(self) -> str:
+        if self.sim is not None:
+            return 'running'
+        return 'waiting for a valid initial setpoint' if self._start_problem else \
+            'waiting for the first setpoint'
+
+    def _run_values(self) -> dict:
+        if self.sim is None:
+            return {'sim time [s]': 0.0}
+        st = self.sim.stats
+        now, (mark_wall, mark_sim) = time.monotonic(), self._rtf_mark
+        self._rtf_mark = (now, st.time)
+        rtf = (st.time - mark_sim) / (now - mark_wall) if now > mark_wall else math.nan
+        known = [e for e in (st.max_position_error, *st.max_length_error) if math.isfinite(e)]
+        return {'sim time [s]': st.time, 'real-time factor': rtf,
+                'slack events': st.slack_event_count,
+                'slack cables now': ', '.join(str(i + 1) for i, s in
+                                              enumerate(self.sim.is_slack) if s) or 'none',
+                'min tension [N]': min(st.min_tension), 'max tension [N]': max(st.max_tension),
+                'max position error [m]': st.max_position_error,
+                'max length error [m]': max(st.max_length_error),
+                'max tracking error [m]': max(known) if known else math.nan}
+
+
+def _cable_kinematics(anchors: List[Vec3], p: List[float], v: List[float]
+                      ) -> Tuple[List[float], List[float]]:
+    """Return the cable lengths |a_i - p| and their rates, in plain floats."""
+    lengths, rates = [], []
+    for ax, ay, az in anchors:
+        dx, dy, dz = ax - p[0], ay - p[1], az - p[2]
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        lengths.append(r)
+        rates.append(-(dx * v[0] + dy * v[1] + dz * v[2]) / r)
+    return lengths, rates
+
+
+def _set_stamp(stamp: Time, nanoseconds: int) -> None:
+    stamp.sec, stamp.nanosec = divmod(int(nanoseconds), NS)
+
+
+def _text(value: object) -> str:
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    return str(value)
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Run the node until Ctrl-C or shutdown; return 1 if its parameters are refused."""
+    rclpy.init(args=args)
+    try:
+        node = WinchSimulatorNode()
+    except InvalidInput as err:
+        rclpy.logging.get_logger('winch_simulator').fatal(f'refusing to start: {err}')
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
