@@ -8,6 +8,10 @@ control rate (a late tick skips a point; it never drifts). Contract: msg_docs/in
 """
 
 import math
+import os
+import sys
+import threading
+import time
 from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -52,18 +56,46 @@ class TrajectoryGenerator(Node):
         options = self._declare_options()
         self._declare_requests()
         rest = self._declare_rest_position()
-        self.core = Generator(self.robot, options, rest, lead=2.0 / self.rate)
+        lead = self.declare_parameter('request_lead', 0.1, ParameterDescriptor(
+            description='a request starts at least this long after its call [s], time '
+                        'for planning while the stream goes on', read_only=True)).value
+        self.core = Generator(self.robot, options, rest, lead=max(float(lead), 2.0 / self.rate))
         self.origin_ns = self.get_clock().now().nanoseconds
         self.last_index = -1
         self.last_phase = None
         self.published = 0
+        self.late = 0
+        self.lateness = LatenessStats()
         self.subscribers_seen = 0
+        # The stream may run in its own thread: plan swaps and block refills share a lock,
+        # and while a request is planned the stream may not pass the request's start time.
+        self._cond = threading.Condition()
+        self._barrier = math.inf
+        self._buffer = SetpointBuffer(self.core.sample, self.rate)
         self._make_interfaces()
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.timer = self.create_timer(1.0 / self.rate, self.tick)
+        self.stream_mode = self._declare_stream_mode()
+        self._streaming = False
+        self._thread = None
+        if self.stream_mode == 'timer':
+            self.timer = self.create_timer(1.0 / self.rate, self.tick)
+        elif self.stream_mode == 'thread':
+            self._streaming = True
+            self._thread = threading.Thread(target=self._stream_loop, daemon=True,
+                                            name='cspr_setpoint_stream')
+            self._thread.start()
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
         self.publish_status()
         self.publish_markers()
+
+    def destroy_node(self) -> None:
+        """Stop the stream thread before the node goes."""
+        self._streaming = False
+        with self._cond:
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        super().destroy_node()
 
     # ------------------------------------------------------------------ set-up
 
@@ -91,6 +123,21 @@ class TrajectoryGenerator(Node):
         self.declare_parameter('tension_command_topic', '', ParameterDescriptor(
             description='Float64MultiArray topic for tensions [N]; empty = off',
             read_only=True))
+
+    def _declare_stream_mode(self) -> str:
+        mode = self.declare_parameter('stream_mode', 'thread', ParameterDescriptor(
+            description='thread: a dedicated thread publishes on the control grid; timer: an '
+                        'executor timer does (used with use_sim_time); manual: only '
+                        'publish_at() calls do (deterministic tests)', read_only=True)).value
+        self.declare_parameter('stream_priority', 0, ParameterDescriptor(
+            description='SCHED_FIFO priority of the stream thread (1-99; 0 = normal '
+                        'scheduling); needs CAP_SYS_NICE, falls back with a warning',
+            read_only=True))
+        if self.get_parameter('use_sim_time').value and mode == 'thread':
+            mode = 'timer'
+        if mode not in ('thread', 'timer', 'manual'):
+            raise InvalidInput('parameter stream_mode', f'got {mode!r}', 'thread, timer, manual')
+        return mode
 
     def _declare_rest_position(self) -> np.ndarray:
         default = _default_rest(self.robot.anchors)
@@ -135,27 +182,48 @@ class TrajectoryGenerator(Node):
         """Publish the setpoint of the current control-grid time, once per grid point."""
         index = int(round(self.plan_time() * self.rate))
         if index > self.last_index:
-            self.publish_at(index)
+            with self._cond:
+                self.publish_at(index)
+
+    def _stream_loop(self) -> None:
+        """Publish each grid point at its time; a late stream skips ahead, never floods."""
+        _realtime(self.get_parameter('stream_priority').value, self.get_logger())
+        period_ns = 1e9 / self.rate
+        while self._streaming:
+            index = self.last_index + 1
+            now = self.get_clock().now().nanoseconds
+            if now - self.origin_ns > (index + 1) * period_ns:
+                index = int((now - self.origin_ns) / period_ns)
+                self.late += 1
+            target = self.origin_ns + index * period_ns
+            delay = (target - now) * 1e-9
+            if delay > 0.0:
+                time.sleep(delay)
+            with self._cond:
+                while self._streaming and index / self.rate >= self._barrier:
+                    self._cond.wait(0.05)
+                if not self._streaming or not rclpy.ok(context=self.context):
+                    break
+                self.lateness.add(self.get_clock().now().nanoseconds - target)
+                self.publish_at(index)
 
     def publish_at(self, index: int) -> None:
         """Publish the setpoint for grid time index / control_rate (also used by tests)."""
         self.last_index = index
         t = index / self.rate
-        sample = self.core.sample(t)
-        values = (sample.rho[0], sample.rho_dot[0], sample.tau[0])
-        if not all(np.all(np.isfinite(v)) for v in values):
+        p, v, a, rho, rho_dot, tau = self._buffer.get(index)
+        if not all(np.all(np.isfinite(x)) for x in (p, v, a, rho, rho_dot, tau)):
             self.get_logger().error(f'non-finite setpoint at t = {t:.6f} s: not published')
             return
         ns = self.origin_ns + int(round(t * 1e9))
-        self.setpoint_pub.publish(messages.cable_state(ns, *values, self.frame_id))
+        self.setpoint_pub.publish(messages.cable_state(ns, rho, rho_dot, tau, self.frame_id))
         for pub, msg in zip((self.position_pub, self.velocity_pub, self.accel_pub),
-                            messages.reference(ns, self.frame_id, sample.p[0], sample.v[0],
-                                               sample.a[0])):
+                            messages.reference(ns, self.frame_id, p, v, a)):
             pub.publish(msg)
         if self.length_pub:
-            self.length_pub.publish(messages.float_array(sample.rho[0]))
+            self.length_pub.publish(messages.float_array(rho))
         if self.tension_pub:
-            self.tension_pub.publish(messages.float_array(sample.tau[0]))
+            self.tension_pub.publish(messages.float_array(tau))
         self.published += 1
         phase = self.core.phase(t)
         if phase != self.last_phase:
@@ -170,8 +238,16 @@ class TrajectoryGenerator(Node):
 
     def _trigger(self, kind: str):
         def callback(request: Trigger.Request, response: Trigger.Response):
-            verdict = self._with_request(
-                lambda req: self.core.handle(kind, req, self.plan_time()), kind)
+            with self._cond:
+                self._barrier = self.plan_time() + self.core.lead
+            try:
+                verdict = self._with_request(
+                    lambda req: self.core.handle(kind, req, self.plan_time()), kind)
+            finally:
+                with self._cond:
+                    self._buffer.invalidate()
+                    self._barrier = math.inf
+                    self._cond.notify_all()
             if verdict.success:
                 self.publish_status()
                 self.publish_markers()
@@ -235,10 +311,58 @@ class TrajectoryGenerator(Node):
         status = messages.diagnostic(
             f'{self.get_name()}: generator', self.get_fully_qualified_name(), level, text,
             {'phase': self.core.phase(t), 'plan_time': t, 'setpoints_published':
-             self.published, 'subscribers': subscribers, 'control_rate': self.rate})
+             self.published, 'subscribers': subscribers, 'control_rate': self.rate,
+             'skipped_ahead': self.late, **self.lateness.to_dict()})
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
+
+
+class LatenessStats:
+    """Publish lateness against the grid time [ns]: counts within 0.5 ms, worst case."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.on_time = 0
+        self.worst = 0
+
+    def add(self, late_ns: float) -> None:
+        """Record one publish."""
+        self.count += 1
+        self.on_time += late_ns <= 500_000
+        self.worst = max(self.worst, late_ns)
+
+    def to_dict(self) -> dict:
+        """Plain numbers for diagnostics."""
+        fraction = self.on_time / self.count if self.count else 1.0
+        return {'published': self.count, 'on_time_fraction': fraction,
+                'worst_lateness_ms': self.worst * 1e-6}
+
+
+class SetpointBuffer:
+    """Setpoints of the control grid evaluated a block at a time (numpy pays per call)."""
+
+    BLOCK = 50
+
+    def __init__(self, sample, rate: float) -> None:
+        self._sample = sample
+        self._rate = rate
+        self._start = 0
+        self._rows = None
+
+    def invalidate(self) -> None:
+        """Forget the block: the plan changed."""
+        self._rows = None
+
+    def get(self, index: int) -> tuple:
+        """Return p, v, a, rho, rho_dot, tau at grid index."""
+        if self._rows is None or not self._start <= index < self._start + self.BLOCK:
+            t = (index + np.arange(self.BLOCK)) / self._rate
+            s = self._sample(t)
+            self._rows = (s.p, s.v, s.a, s.rho, s.rho_dot, s.tau)
+            self._start = index
+        k = index - self._start
+        return tuple(x[k] for x in self._rows)
 
 
 def _bad_request_value(key: str, value) -> Optional[str]:
@@ -262,6 +386,16 @@ def _bad_request_value(key: str, value) -> Optional[str]:
     return None
 
 
+def _realtime(priority: int, logger) -> None:
+    """Give the calling thread SCHED_FIFO priority, if asked and allowed."""
+    if priority <= 0:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(int(priority), 99)))
+    except (AttributeError, PermissionError, OSError) as err:
+        logger.warning(f'stream_priority {priority} not applied ({err}); normal scheduling')
+
+
 def _default_rest(anchors: np.ndarray) -> np.ndarray:
     """Rest 1 m below the anchors' centroid, a point every sane robot can hold."""
     point = anchors.mean(axis=0)
@@ -276,6 +410,8 @@ def _plain(value):
 
 def main(args=None) -> None:
     """Run the node until Ctrl-C (ros2/demos style)."""
+    # The stream thread must get the GIL back quickly while a request is being planned.
+    sys.setswitchinterval(2e-4)
     rclpy.init(args=args)
     node = None
     try:
