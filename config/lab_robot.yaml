@@ -11,3 +11,9 @@
     tension_min: 2.0
     tension_max: 200.0
     cable_speed_max: 4.0
+    # winch_simulator only (the generator ignores these): a thin polymer cable for this 2 kg
+    # robot, EA = 5e4 N with ~2 % axial damping (10 N s/m). With the contract defaults (EA 2e5,
+    # 50 N s/m) the ZOH rate steps of a 500 Hz stream show as ~1 N tension ripple, ~18 % of the
+    # smallest planned tension; see msg_docs/interfaces.md.
+    cable_ea: 50000.0
+    cable_damping: 10.0
