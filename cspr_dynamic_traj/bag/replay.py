@@ -89,6 +89,7 @@ class Replayer:
         self._clock_pub = self._make_clock_publisher() if clock else None
         self._next_tick = 0
         self._origin = (0, 0)  # (wall ns, bag ns) of the current pass
+        self._last_clock_ns = 0
 
     # -- setup -------------------------------------------------------------------------
     def _make_publishers(self) -> dict[str, Any]:
@@ -146,8 +147,9 @@ class Replayer:
             if published == 0:
                 self._origin = (self._now(), message.log_time_ns)
                 self._next_tick = self._origin[0]
+                self._last_clock_ns = 0  # a new pass (loop) starts the clock again
             target = self._origin[0] + int((message.log_time_ns - self._origin[1]) / self.rate)
-            if not self._wait_until(target):
+            if not self._wait_until(target, message.log_time_ns):
                 break
             self._account_lateness(self._now() - target)
             self.publishers[message.topic].publish(message.data)
@@ -169,18 +171,20 @@ class Replayer:
         wall0, bag0 = self._origin
         return bag0 + int((wall_ns - wall0) * self.rate)
 
-    def _publish_clock(self, wall_ns: int) -> None:
+    def _publish_clock(self, wall_ns: int, next_stamp_ns: int) -> None:
         from rosgraph_msgs.msg import Clock
-        stamp = self._bag_time(wall_ns)
+        # Never past the message still to come, never backwards (e.g. across a slip).
+        stamp = max(min(self._bag_time(wall_ns), next_stamp_ns), self._last_clock_ns)
+        self._last_clock_ns = stamp
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(stamp, 1_000_000_000)
         self._clock_pub.publish(msg)
 
-    def _wait_until(self, target_ns: int) -> bool:
+    def _wait_until(self, target_ns: int, stamp_ns: int) -> bool:
         while self._running():
             now = self._now()
             if self._clock_pub is not None and now >= self._next_tick:
-                self._publish_clock(now)
+                self._publish_clock(now, stamp_ns)
                 self._next_tick = max(self._next_tick + self._clock_period_ns, now)
                 continue
             wake = target_ns if self._clock_pub is None else min(target_ns, self._next_tick)
