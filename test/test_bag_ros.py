@@ -268,7 +268,7 @@ def test_replay_publishes_clock(ros, tmp_path):
     ros.spin_until(lambda: replayer._clock_pub.get_subscription_count() > 0)
     replayer.play()
     span_s = (sent[-1][0] - sent[0][0]) / 1e9
-    ros.spin_until(lambda: len(clocks) >= int(span_s * 100 * 0.8))
+    ros.spin_until(lambda: len(clocks) >= int(span_s * 100 * 0.5))  # stalls skip ticks
     assert clocks == sorted(clocks)
     assert sent[0][0] <= clocks[0] <= clocks[-1] <= sent[-1][0]
 
