@@ -18,6 +18,9 @@ def _check(args: argparse.Namespace) -> int:
     request = load_request(args.request)
     report = full_check(request['robot'], request['ellipse'], request['omega'])
     print(to_json(report) if args.json else check_text(report))
+    if args.plot:
+        from .plots import check_plot
+        check_plot(report, request['robot'], request['ellipse'], args.plot)
     return EXIT_OK if report['feasible'] else EXIT_INFEASIBLE
 
 
@@ -35,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     check = sub.add_parser('check', help='check an ellipse request offline')
     check.add_argument('request', help='request YAML (robot, ellipse, optional omega)')
     check.add_argument('--json', action='store_true', help='print one JSON object')
+    check.add_argument('--plot', metavar='OUT.png', help='also draw the admissible ranges')
     check.set_defaults(func=_check)
     bench = sub.add_parser('bench', help='measure speed of the core')
     bench.add_argument('--quick', action='store_true', help='fewer repetitions')
