@@ -43,6 +43,8 @@ CABLE_NAMES = ('cable_1', 'cable_2', 'cable_3')
 CABLE_COLORS = ('tab:blue', 'tab:orange', 'tab:green')
 PLANNED_COLOR, OUTSIDE_COLOR, SIMULATED_COLOR = 'tab:purple', 'crimson', 'saddlebrown'
 DPI = 110
+CLIP_RATIO = 2.0  # simulated tensions above this times the planned peak are cut off
+ELLIPSE_STYLES = (('k', (0, (3, 3))), ('0.35', (0, (6, 2, 1, 2))), ('k', (0, (1, 2))))
 DEFAULT_NAMESPACE = '/cspr'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 POINT_STAMPED = 'geometry_msgs/msg/PointStamped'
@@ -412,7 +414,8 @@ def _phase_marks(ax: Any, run: Run, t_lo: float, t_hi: float, labels: bool = Tru
         narrow = hi - lo < 0.02 * (t_hi - t_lo) and k
         ax.text(lo, 0.985, label + ' ' if narrow else ' ' + label, transform=trans,
                 rotation=90, va='top', ha='right' if narrow else 'left', fontsize=7.5,
-                color='0.3', clip_on=True)
+                color='0.25', clip_on=True, zorder=5,
+                bbox={'boxstyle': 'square,pad=0.1', 'facecolor': 'white', 'alpha': 0.75, 'lw': 0})
 
 
 def _headroom(ax: Any, fraction: float = 0.28) -> None:
@@ -459,10 +462,12 @@ def tensions_figure(run: Run) -> Any:
         ax.axhline(tmin, color='crimson', lw=1.2, ls='-.')
         handles.append(Line2D([], [], color='crimson', lw=1.2, ls='-.',
                               label=f'tension_min = {tmin:g} N'))
-    robot_max = None if run.robot is None else run.robot.limits.tension_max
+    robot_max = math.inf if run.robot is None else run.robot.limits.tension_max
     source = planned or simulated
-    peak = float(np.nanmax(source.values['effort']))
-    if robot_max is not None and math.isfinite(robot_max) and peak > 0.5 * robot_max:
+    # tension_max is drawn only when the planned (else simulated) tensions come near it.
+    show_max = math.isfinite(robot_max) and \
+        float(np.nanmax(source.values['effort'])) > 0.5 * robot_max
+    if show_max:
         ax.axhline(robot_max, color='crimson', lw=1.2, ls=':')
         handles.append(Line2D([], [], color='crimson', lw=1.2, ls=':',
                               label=f'tension_max = {robot_max:g} N'))
@@ -474,7 +479,20 @@ def tensions_figure(run: Run) -> Any:
                               label=f'planned minimum {effort[k, i]:.3g} N '
                                     f'(cable {i + 1}, t = {planned.t[k]:.2f} s)'))
     ax.set_xlim(t_lo, t_hi)
-    ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
+    shown = [s.values['effort'] for s in (planned, simulated) if s is not None]
+    low = min(0.0, min(float(np.nanmin(e)) for e in shown))
+    high = max(float(np.nanmax(e)) for e in shown)
+    if planned is not None and simulated is not None:
+        # Simulated spikes far above the plan would flatten it: cut them, and say so.
+        cap = CLIP_RATIO * float(np.nanmax(planned.values['effort']))
+        if high > cap:
+            handles.append(Line2D([], [], ls='', marker='^', color='0.4',
+                                  label=f'simulated peaks up to {high:.4g} N are cut off'))
+            high = cap
+    high = max([high] + ([tmin] if tmin is not None else [])
+               + ([robot_max] if show_max else []))
+    pad = 0.04 * (high - low or 1.0)
+    ax.set_ylim(low - pad, high + pad)
     _headroom(ax)
     ax.set_xlabel(run.time_label)
     ax.set_ylabel('cable tension [N]')
@@ -605,7 +623,8 @@ def path3d_figure(run: Run) -> Any:
     title = 'End-effector path'
     for k, (curve, omegas) in enumerate(_ellipses(run)):
         rates = ', '.join(f'{o:.3g}' for o in omegas)
-        ax.plot(curve[:, 0], curve[:, 1], curve[:, 2], color='k', lw=0.8, ls=(0, (3, 3)),
+        color, dashes = ELLIPSE_STYLES[k % len(ELLIPSE_STYLES)]
+        ax.plot(curve[:, 0], curve[:, 1], curve[:, 2], color=color, lw=0.9, ls=dashes,
                 label=f'ellipse {k + 1} (\u03c9 = {rates} rad/s)')
     if planned is not None:
         p = planned.values['position']
@@ -725,8 +744,8 @@ def frequency_change_figure(run: Run, data: dict, number: int) -> Any:
     gamma_w = kin.psi_dot ** 2
     w_lo, w_hi = sorted((w_i * w_i, w_f * w_f))
 
-    fig = _figure(9.0, 7.5)
-    ax = fig.add_subplot()
+    fig = _figure(9.0, 8.6)
+    (ax,), holder = _with_legend_row(fig, [1.0], 0.16)
     handles = []
     corners = [(sx * peak, w) for sx in (-1.0, 1.0) for w in (w_lo, w_hi)]
     inside = True
@@ -788,7 +807,7 @@ def frequency_change_figure(run: Run, data: dict, number: int) -> Any:
                  r'$R_\psi$ is ' + verdict + r' $\Omega_1 \cap \Omega_2 \cap \Omega_3$ (the '
                  "paper's sufficient test for positive tensions)\n"
                  f'T is {how}', fontsize=10)
-    ax.legend(handles=handles, loc='lower left', fontsize=8, framealpha=0.9)
+    holder.legend(handles=handles, loc='center', fontsize=8, ncol=2)
     ax.grid(alpha=0.3)
     _maybe_zoom(ax, fig, peak, w_lo, w_hi, gamma_x, gamma_w)
     return fig
