@@ -221,7 +221,9 @@ def _time_origin(stamped: Dict[str, dict], statuses: List[Tuple[int, dict]]) -> 
     A status is published as soon as it changes, so its receive time minus its plan time is
     the generator's start plus a latency (or plus a late subscription for a latched one): the
     smallest such value, moved to the stamps' clock by the setpoints' median receive delay,
-    is the plan's origin, whatever clock (wall, sim or replay) stamped the messages.
+    is the plan's origin, whatever clock (wall, sim or replay) stamped the messages. That is
+    good to the difference of two latencies; the setpoints are stamped on the generator's
+    grid (index / control_rate from the origin), so the estimate is then snapped onto it.
     """
     first = min((min(e['stamp']) for e in stamped.values()), default=0)
     if not statuses or not stamped:
@@ -234,7 +236,27 @@ def _time_origin(stamped: Dict[str, dict], statuses: List[Tuple[int, dict]]) -> 
     entry = stamped.get('setpoints') or next(iter(stamped.values()))
     delay = int(np.median(np.array(entry['log'], dtype=np.int64)
                           - np.array(entry['stamp'], dtype=np.int64)))
-    return base - delay, 'plan time [s] (0 = trajectory generator start)'
+    origin = base - delay
+    if 'setpoints' in stamped:
+        origin += _grid_offset(np.array(stamped['setpoints']['stamp'], dtype=np.int64), origin)
+    return origin, 'plan time [s] (0 = trajectory generator start)'
+
+
+def _grid_offset(stamps: np.ndarray, origin: int) -> int:
+    """Shift [ns] putting regular stamps on the grid origin + k * period (0 if irregular)."""
+    steps = np.diff(np.unique(stamps))
+    if steps.size < 10:
+        return 0
+    period = float(np.median(steps))
+    turns = 2.0 * math.pi * (stamps - origin) / period
+    mean = complex(np.mean(np.cos(turns)), np.mean(np.sin(turns)))
+    if abs(mean) < 0.999:  # not one grid (jittered stamps, or several rates)
+        return 0
+    # stamps = origin + (k + fraction) * period: the true origin is origin + fraction * period
+    # or a period earlier. The estimate is late (a status goes out after its setpoint), so
+    # only a small fraction is taken as an early estimate.
+    fraction = (math.atan2(mean.imag, mean.real) / (2.0 * math.pi)) % 1.0
+    return int(round((fraction if fraction < 0.2 else fraction - 1.0) * period))
 
 
 def merge_segments(statuses: Sequence[dict]) -> List[dict]:

@@ -102,10 +102,11 @@ def write_run(path, roles=tuple(TOPICS), end=15.0, seed=5):
         while pending and pending[0][0] <= t:
             _, kind, values = pending.pop(0)
             assert gen.handle(kind, request_from_values(values), t).success
-            put('status', _status(gen, t), ns + 300_000)
+            put('status', _status(gen, t), ns + int(rng.integers(500_000, 3_000_000)))
         s = gen.sample(t)
-        put('setpoints', _joint_state(ns, s.rho[0], s.tau[0]), ns + 200_000)
-        put('reference', _point(ns, s.p[0]), ns + 200_000)
+        lag = int(rng.integers(100_000, 400_000))  # receive delays with jitter
+        put('setpoints', _joint_state(ns, s.rho[0], s.tau[0]), ns + lag)
+        put('reference', _point(ns, s.p[0]), ns + lag)
         noisy_rho = s.rho[0] + rng.normal(0.0, 5e-4, 3)
         noisy_tau = s.tau[0] + rng.normal(0.0, 0.3, 3)
         put('measured', _joint_state(ns + 1_000_000, noisy_rho, noisy_tau), ns + 1_200_000)
@@ -113,7 +114,7 @@ def write_run(path, roles=tuple(TOPICS), end=15.0, seed=5):
             ns + 1_200_000)
         if gen.phase(t) != phase:
             phase = gen.phase(t)
-            put('status', _status(gen, t), ns + 400_000)
+            put('status', _status(gen, t), ns + lag + int(rng.integers(50_000, 2_000_000)))
     latched.close()
     return path
 
@@ -168,11 +169,11 @@ def test_every_figure_is_a_readable_png(figures):
 
 
 def test_run_is_read_on_the_plan_timeline(run_bag):
-    """Stamps map to plan time (origin from the status), the timeline has every segment."""
+    """Stamps map exactly to plan time (status, then grid), the timeline has every segment."""
     run = plots.read_run(run_bag)
     setpoints = run.streams['setpoints']
-    assert setpoints.t[0] == pytest.approx(JOIN + 1.0 / RATE, abs=1e-3)  # to the delays
-    assert setpoints.t[-1] == pytest.approx(15.0, abs=1e-3)
+    assert setpoints.t[0] == pytest.approx(JOIN + 1.0 / RATE, abs=1e-9)
+    assert setpoints.t[-1] == pytest.approx(15.0, abs=1e-9)
     kinds = [s['kind'] for s in run.segments]
     assert kinds == ['rest', 'start', 'hold', 'change_frequency', 'hold', 'change_frequency',
                      'hold', 'stop', 'rest']
@@ -183,10 +184,19 @@ def test_run_is_read_on_the_plan_timeline(run_bag):
     # the rebuilt segment evaluates to the recorded reference at its midpoint
     seg = plots.segment_from_dict(change)
     mid = seg.t_start + 0.5 * seg.duration
-    k = int(np.argmin(abs(run.streams['reference'].t - mid)))
-    on_grid = round(run.streams['reference'].t[k] * RATE) / RATE  # the origin is ~0.1 ms off
-    np.testing.assert_allclose(seg.at(on_grid).p, run.streams['reference'].values['position'][k],
+    reference = run.streams['reference']
+    k = int(np.argmin(abs(reference.t - mid)))
+    np.testing.assert_allclose(seg.at(reference.t[k]).p, reference.values['position'][k],
                                atol=1e-9)
+
+
+@pytest.mark.parametrize('error_ns', [-300_000, 0, 150_000, 4_000_000, 7_900_000])
+def test_origin_snaps_onto_the_setpoint_grid(error_ns):
+    """A late (or slightly early) origin estimate is moved onto the 10 ms grid exactly."""
+    stamps = ORIGIN_NS + np.arange(30, 400, dtype=np.int64) * 10_000_000
+    assert plots._grid_offset(stamps, ORIGIN_NS + error_ns) == -error_ns
+    jittered = stamps + np.random.default_rng(1).integers(0, 3_000_000, stamps.size)
+    assert plots._grid_offset(jittered, ORIGIN_NS + error_ns) == 0
 
 
 def test_omega_regions_match_the_periodic_ranges():
