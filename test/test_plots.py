@@ -247,7 +247,33 @@ def test_bag_without_status_or_frequency_change(tmp_path):
     assert any('frequency_change' in n and 'no status' in n for n in notes), notes
 
 
+def test_topics_are_found_under_another_namespace():
+    """/cspr/<name> first; else the one topic ending in /<name> with the right type."""
+    class Info:
+        def __init__(self, type_name):
+            self.type = type_name
+
+    found = plots.find_topics({
+        '/lab/cable_setpoints': Info('sensor_msgs/msg/JointState'),
+        '/lab/joint_states': Info('sensor_msgs/JointState'),
+        '/cspr/joint_states': Info('std_msgs/msg/String'),  # wrong type: not taken
+        '/lab/trajectory_generator/status': Info('std_msgs/msg/String')})
+    assert found == {'setpoints': '/lab/cable_setpoints', 'measured': '/lab/joint_states',
+                     'status': '/lab/trajectory_generator/status'}
+
+
 # ---------------------------------------------------------------------------- CLI
+
+def test_cli_bag_without_any_plotted_topic(tmp_path):
+    """A readable bag with none of the topics: one line listing what it has and needs."""
+    from std_msgs.msg import String
+    bag = tmp_path / 'other'
+    with BagWriter(bag) as writer:
+        writer.add_topic('/chatter', 'std_msgs/msg/String')
+        writer.write('/chatter', _serialize(String(data='hi')), ORIGIN_NS)
+    _one_line_error(_cli('plot', bag, '--out', tmp_path / 'o'), '/chatter',
+                    '/cspr/cable_setpoints')
+
 
 def test_cli_plot_prints_the_paths(run_bag, tmp_path):
     """cspr-traj plot BAG --out DIR exits 0 and prints one path per figure."""
