@@ -418,21 +418,22 @@ def _bench_brute(ctx: Context, fig2: tuple, cases: list, checks: list) -> dict:
                                              eff.brute_repeat)
     fig2_errors = relative_errors(check_periodic(robot, ellipse), *func(*args))
     ratio = float(np.median(pair_ratios))
+    equal = _bench_equal_accuracy(ctx, fig2)
     ctx.say(f'core: brute-force sampled check, {BRUTE_SAMPLES} direct solves per period, '
-            'half-lines in w = omega^2, no refinement')
+            'half-lines in w = omega^2, no refinement (information: less accurate)')
     ctx.say(f'  Fig. 2 circle                 median {brute_t.median(1e6):8.2f} us with '
             f'{method} (cpu {brute_t.median_cpu(1e6):.2f}; alone: '
             + ', '.join(f'{k} {v:.1f} us' for k, v in times.items()) + ')')
     ctx.say(f'  accuracy vs closed form       max rel. error {max(fig2_errors):.2e} on the '
             'omega range ends (sampling misses the extremes: range too wide)')
-    verdict = ctx.target('brute_over_closed_fig2', ratio, '>=', BRUTE_RATIO_TARGET, 'x')
     ctx.say(f'  ratio brute / closed form     {ratio:8.1f} x   (paired blocks: brute '
             f'{brute_t.median(1e6):.1f} us, check_periodic {closed_t.median(1e6):.2f} us; cpu '
-            f'{brute_t.median_cpu() / closed_t.median_cpu():.1f} x)   '
-            f'target >= {BRUTE_RATIO_TARGET:g} x  {verdict}')
+            f'{brute_t.median_cpu() / closed_t.median_cpu():.1f} x)   no target: not at '
+            'equal accuracy')
 
     ratios, errors = [], []
     chosen = [k for k, c in enumerate(checks) if c.range_ok][:eff.brute_cases]
+    equal.update(_equal_accuracy_random(ctx, cases, chosen))
     for k in chosen:
         robot_k, ellipse_k, _ = cases[k]
         case_args = (robot_k, np.array(ellipse_k.center), ellipse_k.p_dc, ellipse_k.p_ds)
@@ -440,18 +441,60 @@ def _bench_brute(ctx: Context, fig2: tuple, cases: list, checks: list) -> dict:
                                               max(eff.brute_number // 10, 2), 3)[2])))
         errors.extend(relative_errors(checks[k], *func(*case_args)))
     random_ratio = float(np.median(ratios))
-    verdict = ctx.target('brute_over_closed_random', random_ratio, '>=', BRUTE_RATIO_TARGET,
-                         'x')
     ctx.say(f'  random sample ({len(chosen)} with a range) median ratio {random_ratio:.1f} x '
             f'({min(ratios):.1f} .. {max(ratios):.1f}); rel. error median '
-            f'{float(np.median(errors)):.1e}, max {max(errors):.1e}   target >= '
-            f'{BRUTE_RATIO_TARGET:g} x  {verdict}')
-    return {'samples': BRUTE_SAMPLES, 'method': method, 'fig2_us': times,
+            f'{float(np.median(errors)):.1e}, max {max(errors):.1e}')
+    return {'equal_accuracy': equal, 'samples': BRUTE_SAMPLES, 'method': method,
+            'fig2_us': times,
             'fig2_median_us': brute_t.median(1e6), 'fig2_cpu_median_us': brute_t.median_cpu(1e6),
             'fig2_paired_check_us': closed_t.median(1e6), 'fig2_ratio': ratio,
             'fig2_rel_error_max': max(fig2_errors),
             'random': {'cases': len(chosen), 'ratio': spread(ratios),
                        'rel_error': spread(errors)}}
+
+
+def _brute_refined(robot: Robot, ellipse: Ellipse) -> tuple:
+    """The brute force at the closed form's accuracy: sampled direct solves, refined."""
+    from .core.feasibility import limited_range
+    result = limited_range(robot, ellipse)
+    return result.omega_min, result.omega_max
+
+
+def _bench_equal_accuracy(ctx: Context, fig2: tuple) -> dict:
+    """Closed form against direct solves refined to 1e-9 rad/s (feasibility.limited_range)."""
+    eff = ctx.effort
+    robot, ellipse, _ = fig2
+    closed = time_calls(check_periodic, (robot, ellipse), eff.brute_number, eff.brute_repeat)
+    brute = time_calls(_brute_refined, (robot, ellipse), max(eff.brute_number // 20, 2),
+                       eff.brute_repeat)
+    check = check_periodic(robot, ellipse)
+    lo, hi = _brute_refined(robot, ellipse)
+    error = max(abs(lo - check.omega_min), abs(hi - check.omega_max))
+    ratio = brute.median() / closed.median()
+    verdict = ctx.target('brute_over_closed_fig2', ratio, '>=', BRUTE_RATIO_TARGET, 'x')
+    ctx.say('core: brute force at equal accuracy: 512 direct solves per period, each binding '
+            'extreme refined by zooming (core.feasibility.limited_range)')
+    ctx.say(f'  Fig. 2 circle                 median {brute.median(1e6):8.1f} us, range ends '
+            f'within {error:.1e} rad/s of the closed form')
+    ctx.say(f'  ratio brute / closed form     {ratio:8.1f} x   target >= '
+            f'{BRUTE_RATIO_TARGET:g} x  {verdict}')
+    return {'fig2_brute_us': brute.median(1e6), 'fig2_check_us': closed.median(1e6),
+            'fig2_ratio': ratio, 'fig2_abs_error': error}
+
+
+def _equal_accuracy_random(ctx: Context, cases: list, chosen: list) -> dict:
+    ratios = []
+    for k in chosen[:max(len(chosen) // 3, 3)]:
+        robot_k, ellipse_k, _ = cases[k]
+        closed = time_calls(check_periodic, (robot_k, ellipse_k), 50, 3)
+        brute = time_calls(_brute_refined, (robot_k, ellipse_k), 2, 3)
+        ratios.append(brute.median() / closed.median())
+    ratio = float(np.median(ratios))
+    verdict = ctx.target('brute_over_closed_random', ratio, '>=', BRUTE_RATIO_TARGET, 'x')
+    ctx.say(f'  random sample ({len(ratios)}) median ratio {ratio:.1f} x '
+            f'({min(ratios):.1f} .. {max(ratios):.1f})   target >= {BRUTE_RATIO_TARGET:g} x  '
+            f'{verdict}')
+    return {'random_ratio': spread(ratios)}
 
 
 # ---------------------------------------------------------------- transitions section

@@ -122,7 +122,7 @@ class Generator:
                                                               'reason': str(err)})
         self.plan = trial
         new = trial.segments[before:]
-        report = {'request': kind, 'starts_at': t_switch,
+        report = {'request': kind, 'requested_at': now, 'starts_at': t_switch,
                   'segments': [segment_dict(s) for s in new]}
         return Verdict(True, _accepted_summary(kind, new), report)
 

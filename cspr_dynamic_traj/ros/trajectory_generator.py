@@ -38,6 +38,7 @@ STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CATCH_UP_PERIODS = 10
 REQUEST_KEYS = ('center', 'amplitude', 'phase', 'semi_axes', 'normal', 'major_axis', 'omega',
                 'factor', 'duration')
 REQUEST_SIZES = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'normal': 3,
@@ -192,7 +193,9 @@ class TrajectoryGenerator(Node):
         while self._streaming:
             index = self.last_index + 1
             now = self.get_clock().now().nanoseconds
-            if now - self.origin_ns > (index + 1) * period_ns:
+            # Behind by a few periods: send the missed points at once (a consumer that
+            # goes by the stamps loses nothing); further behind, they are stale: skip them.
+            if now - self.origin_ns > (index + CATCH_UP_PERIODS) * period_ns:
                 index = int((now - self.origin_ns) / period_ns)
                 self.late += 1
             target = self.origin_ns + index * period_ns
@@ -205,7 +208,12 @@ class TrajectoryGenerator(Node):
                 if not self._streaming or not rclpy.ok(context=self.context):
                     break
                 self.lateness.add(self.get_clock().now().nanoseconds - target)
-                self.publish_at(index)
+                try:
+                    self.publish_at(index)
+                except RuntimeError:  # rclpy's RCLError
+                    if rclpy.ok(context=self.context):
+                        raise
+                    break  # the context went down under us (Ctrl-C): stop quietly
 
     def publish_at(self, index: int) -> None:
         """Publish the setpoint for grid time index / control_rate (also used by tests)."""
@@ -287,6 +295,8 @@ class TrajectoryGenerator(Node):
     def publish_status(self) -> None:
         """Publish the latched status: phase, active and pending segments."""
         status = self.core.status(max(self.last_index, 0) / self.rate)
+        # Plan time 0 on the stamp clock: lets a reader align plan times and stamps exactly.
+        status['origin_stamp_ns'] = self.origin_ns
         text = yaml.safe_dump(_plain(status), sort_keys=False, default_flow_style=None)
         self.status_pub.publish(String(data=text))
 

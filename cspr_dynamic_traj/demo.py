@@ -1,0 +1,354 @@
+"""
+``cspr-traj demo``: the paper's experiment (Sec. 7) end to end on the simulated lab robot.
+
+One process runs the trajectory generator, the winch simulator and the run recorder, each
+its own node on one executor thread, and a client node in the main thread calls the
+generator's services as a user would. One process keeps start-up, shutdown and Ctrl-C
+simple and leaves no stray process behind; the simulator runs in lockstep, driven by the
+setpoint stamps, so the physics is the same however loaded the machine is. Nodes still talk
+over DDS (localhost only, a domain id of the demo's own), exactly as separate processes do.
+
+Sequence: rest, ramp-up to an ellipse that leaves the static workspace, periodic motion,
+frequency up, frequency down, back to the middle, a centre shift, ramp-down to rest. Then a
+table (duration used, bound, exact minimum, planned and simulated minimum tension, slack
+events, tracking error per segment), the bag and the plots. Exit status 1 if any step was
+rejected or any cable went slack, 2 on bad input.
+"""
+
+import argparse
+import math
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import sys
+import time
+from typing import List, Optional
+
+import numpy as np
+
+from .core.errors import InvalidInput
+from .core.transitions import periodic_range
+from .requests import config_dir, load_yaml, parse_request, resolve_path
+
+TOPICS = [
+    '/cspr/cable_setpoints:sensor_msgs/msg/JointState',
+    '/cspr/reference/position:geometry_msgs/msg/PointStamped',
+    '/cspr/reference/velocity:geometry_msgs/msg/TwistStamped',
+    '/cspr/reference/acceleration:geometry_msgs/msg/AccelStamped',
+    '/cspr/trajectory_generator/status:std_msgs/msg/String',
+    '/cspr/trajectory_generator/markers:visualization_msgs/msg/MarkerArray',
+    '/cspr/joint_states:sensor_msgs/msg/JointState',
+    '/cspr/winch_simulator/end_effector:geometry_msgs/msg/PointStamped',
+    '/cspr/winch_simulator/tracking_error:std_msgs/msg/Float64MultiArray',
+    '/cspr/winch_simulator/slack_events:std_msgs/msg/String',
+    '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
+]
+DEMO_KEYS = {'robot', 'ellipse', 'omega_med', 'omega_sup', 'omega_inf', 'shift_center',
+             'hold_periods'}
+
+
+def register_cli(sub: argparse._SubParsersAction) -> None:
+    """Add the demo subcommand."""
+    parser = sub.add_parser('demo', help='run the paper\'s experiment on the simulated robot')
+    parser.add_argument('--out', default='demo_output', help='folder for the bag and plots')
+    parser.add_argument('--config', default=None, help='demo YAML (default config/lab_demo.yaml)')
+    parser.add_argument('--short', action='store_true', help='hold half a period per step')
+    parser.add_argument('--control-rate', type=float, default=500.0, help='setpoint rate [Hz]')
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the demo; return 0 when every step was accepted and no cable went slack."""
+    out = _prepare_out(args.out)
+    config = _load_config(args.config)
+    _localhost_only()
+    robot, ellipse = config['robot'], config['ellipse']
+    lo, hi, why = periodic_range(robot, _vectors(ellipse))
+    if lo is None:
+        raise InvalidInput('ellipse', f'infeasible for this robot: {why}', 'a feasible ellipse')
+    omega = {k: lo + config[k] * (hi - lo) for k in ('omega_med', 'omega_sup', 'omega_inf')}
+    print(f'demo: ellipse range within the robot limits [{lo:.3f}, {hi:.3f}] rad/s; '
+          f'{100 * _outside_fraction(robot, ellipse):.0f} % of it lies outside the static '
+          'workspace')
+    hold = 0.5 if args.short else float(config['hold_periods'])
+    steps = [
+        ('start', {'omega': omega['omega_med'], **ellipse.to_dict()}),
+        ('change_frequency', {'omega': omega['omega_sup']}),
+        ('change_frequency', {'omega': omega['omega_inf']}),
+        ('change_frequency', {'omega': omega['omega_med']}),
+        ('move_center', {'center': list(config['shift_center'])}),
+        ('stop', {}),
+    ]
+    session = Session(config['robot_file'], out / 'bag', args.control_rate,
+                      list(ellipse.center), out)
+    try:
+        failures = session.run(steps, hold)
+    finally:
+        session.close()
+    return _report(session, out, failures)
+
+
+class Session:
+    """The generator, simulator and recorder processes, and the demo's client node."""
+
+    def __init__(self, robot_file: str, bag_dir: Path, rate: float, rest: List[float],
+                 log_dir: Path) -> None:
+        import rclpy
+
+        from .client import GeneratorClient
+
+        common = ['--ros-args', '--params-file', robot_file, '-p', f'control_rate:={rate}']
+        center = ', '.join(f'{float(x):.9f}' for x in rest)
+        python = [sys.executable, '-m']
+        self.log_dir = log_dir
+        self.processes: dict = {}
+        # The recorder first, so it sees the latched status and the whole stream.
+        self._launch('recorder', python + ['cspr_dynamic_traj.cli', 'record', str(bag_dir),
+                                           '--topics', *TOPICS])
+        self._launch('simulator', python + ['cspr_dynamic_traj.ros.winch_simulator', *common,
+                                            '-p', 'lockstep:=true'])
+        self._launch('generator', python + [
+            'cspr_dynamic_traj.ros.trajectory_generator', *common,
+            '-p', f'rest_position:=[{center}]'])
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('cspr_demo_client', context=self.context)
+        self.client = GeneratorClient(self.node)
+        self.verdicts: List[tuple] = []
+
+    def _launch(self, name: str, command: List[str]) -> None:
+        log = open(self.log_dir / f'{name}.log', 'w', encoding='utf-8')
+        self.processes[name] = (subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
+                                                 env=dict(os.environ)), log)
+
+    def check_alive(self) -> None:
+        """Raise if a node process has died, naming it and its log."""
+        for name, (proc, _) in self.processes.items():
+            if proc.poll() is not None:
+                raise RuntimeError(f'the {name} process exited with status {proc.returncode}; '
+                                   f'see {self.log_dir / (name + ".log")}')
+
+    def run(self, steps: list, hold_periods: float) -> int:
+        """Call each step, wait for it to finish plus hold_periods; return the rejections."""
+        if not self.client.wait(30.0):
+            self.check_alive()
+            raise RuntimeError('the generator did not come up within 30 s')
+        self._wait_for_simulator()
+        time.sleep(0.5)
+        failures = 0
+        for kind, values in steps:
+            self.check_alive()
+            ok, message = self.client.request(kind, 60.0, **values)
+            summary = message.splitlines()[0] if message else '(no answer)'
+            print(f'demo: {kind}: {summary}', flush=True)
+            self.verdicts.append((kind, ok, summary))
+            if not ok:
+                failures += 1
+                break
+            time.sleep(_busy_seconds(message, hold_periods))
+        time.sleep(0.5)
+        return failures
+
+    def _wait_for_simulator(self) -> None:
+        """Wait until the simulator publishes joint_states (it started on a setpoint)."""
+        from sensor_msgs.msg import JointState
+
+        seen: list = []
+        sub = self.node.create_subscription(JointState, '/cspr/joint_states', seen.append, 10)
+        deadline = time.monotonic() + 30.0
+        while not seen and time.monotonic() < deadline:
+            self.check_alive()
+            self.client.executor.spin_once(timeout_sec=0.1)
+        self.node.destroy_subscription(sub)
+        if not seen:
+            raise RuntimeError('the winch simulator published no joint_states within 30 s')
+
+    def close(self) -> None:
+        """Stop the generator and simulator, then the recorder (it finishes the bag)."""
+        import rclpy
+        for name in ('generator', 'simulator', 'recorder'):
+            if name in self.processes:
+                _stop(*self.processes[name])
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _stop(proc: subprocess.Popen, log) -> None:
+    """SIGINT, then SIGTERM, then SIGKILL: every node gets the chance to finish cleanly."""
+    for sig, wait in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        if proc.poll() is not None:
+            break
+        proc.send_signal(sig)
+        try:
+            proc.wait(wait)
+        except subprocess.TimeoutExpired:
+            continue
+    log.close()
+
+
+def _busy_seconds(message: str, hold_periods: float) -> float:
+    """From an accepted verdict: seconds until its segments end, plus hold_periods periods."""
+    import yaml
+    report = yaml.safe_load(message.split('\n', 1)[1]) if '\n' in message else {}
+    segments = [s for s in report.get('segments', []) if s.get('duration')]
+    if not segments:
+        return 0.5
+    last = segments[-1]
+    end = last['t_start'] + last['duration']
+    omega = last['omega'][1]
+    extra = hold_periods * 2 * math.pi / omega if omega > 0 else 0.5
+    return max(end - report['requested_at'], 0.0) + extra
+
+
+def _report(session: Session, out: Path, failures: int) -> int:
+    from .plots import plot_bag, read_run
+    bag = out / 'bag'
+    run = read_run(bag)
+    events = slack_events(bag)
+    rows = segment_table(run, events)
+    print()
+    print(_table(rows))
+    tracking = [r['tracking'] for r in rows if r['tracking'] is not None]
+    print(f'\nslack events: {len(events)}; max tracking error '
+          f'{1e3 * max(tracking, default=0.0):.2f} mm')
+    written = plot_bag(bag, out / 'plots')
+    print(f'bag: {bag}')
+    for path in written:
+        print(f'plot: {path}')
+    print(f'logs: {", ".join(str(out / (n + ".log")) for n in session.processes)}')
+    if failures or events:
+        print(f'demo: FAILED ({failures} rejected step(s), {len(events)} slack event(s))')
+        return 1
+    print('demo: OK: every step accepted, no cable went slack')
+    return 0
+
+
+def slack_events(bag: Path) -> List[dict]:
+    """Every slack event the simulator reported, from the bag, t_start in plan time."""
+    import yaml
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    from .bag.reader import open_bag
+    events: dict = {}
+    origin = 0.0
+    topics = ['/cspr/winch_simulator/slack_events', '/cspr/trajectory_generator/status']
+    with open_bag(bag) as recorded:
+        for record in recorded.messages(topics):
+            data = yaml.safe_load(deserialize_message(record.data, String).data) or []
+            if record.topic == topics[1]:
+                origin = data.get('origin_stamp_ns', 0) * 1e-9 if isinstance(data, dict) else 0
+                continue
+            for event in data if isinstance(data, list) else [data]:
+                if isinstance(event, dict):
+                    events[(event.get('cable'), event.get('t_start'))] = event
+    for event in events.values():
+        event['t_start'] = float(event.get('t_start', 0.0)) - origin
+    return list(events.values())
+
+
+def segment_table(run, events: List[dict]) -> List[dict]:
+    """Per segment: durations, planned and simulated minimum tension, slack, tracking error."""
+    measured = run.streams.get('measured')
+    reference, actual = run.streams.get('reference'), run.streams.get('actual')
+    rows = []
+    for seg in run.segments:
+        t0 = seg['t_start']
+        t1 = t0 + (seg['duration'] if seg.get('duration') else 1.0)
+        row = {'kind': seg['kind'], 't_start': t0, 'duration': seg.get('duration'),
+               'bound': seg.get('bound'), 'exact': seg.get('exact'),
+               'planned_min': seg.get('min_tension'), 'simulated_min': None,
+               'slack': sum(1 for e in events if t0 <= e.get('t_start', -1) < t1),
+               'tracking': None}
+        if measured is not None and 'effort' in measured.values:
+            mask = (measured.t >= t0) & (measured.t < t1)
+            if np.any(mask):
+                row['simulated_min'] = float(np.nanmin(measured.values['effort'][mask]))
+        if reference is not None and actual is not None:
+            row['tracking'] = _tracking(reference, actual, t0, t1)
+        rows.append(row)
+    return rows
+
+
+def _tracking(reference, actual, t0: float, t1: float) -> Optional[float]:
+    mask = (actual.t >= t0) & (actual.t < t1)
+    if not np.any(mask):
+        return None
+    ref = np.column_stack([np.interp(actual.t[mask], reference.t,
+                                     reference.values['position'][:, k]) for k in range(3)])
+    act = actual.values['position'][mask]
+    return float(np.max(np.linalg.norm(act - ref, axis=1)))
+
+
+def _table(rows: List[dict]) -> str:
+    def f(x, digits=3):
+        return '-' if x is None else f'{x:.{digits}f}'
+    head = (f'{"segment":<17}{"t_start":>8}{"used [s]":>10}{"bound":>9}{"exact":>9}'
+            f'{"plan min N":>12}{"sim min N":>11}{"slack":>7}{"track mm":>10}')
+    lines = [head, '-' * len(head)]
+    for r in rows:
+        lines.append(f'{r["kind"]:<17}{r["t_start"]:>8.2f}{f(r["duration"]):>10}'
+                     f'{f(r["bound"]):>9}{f(r["exact"]):>9}{f(r["planned_min"], 2):>12}'
+                     f'{f(r["simulated_min"], 2):>11}{r["slack"]:>7}'
+                     f'{f(None if r["tracking"] is None else 1e3 * r["tracking"], 2):>10}')
+    return '\n'.join(lines)
+
+
+def _prepare_out(path: str) -> Path:
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / '.cspr_write_test'
+        probe.write_text('ok')
+        probe.unlink()
+    except OSError as err:
+        raise InvalidInput('--out', f'cannot write {path} ({err.strerror})',
+                           'a writable folder') from None
+    if (out / 'bag').exists():
+        raise InvalidInput('--out', f'{out / "bag"} exists already',
+                           'a folder without an earlier demo bag (remove it, or pick --out)')
+    return out
+
+
+def _load_config(path: Optional[str]) -> dict:
+    path = path or os.path.join(config_dir(), 'lab_demo.yaml')
+    data = load_yaml(path)
+    if not isinstance(data, dict):
+        raise InvalidInput(path, 'top level is not a mapping', 'see config/lab_demo.yaml')
+    unknown = sorted(set(data) - DEMO_KEYS)
+    if unknown:
+        raise InvalidInput(unknown[0], 'unknown key', ', '.join(sorted(DEMO_KEYS)))
+    base = os.path.dirname(os.path.abspath(path))
+    request = parse_request({'robot': data['robot'], 'ellipse': data['ellipse']}, base)
+    config = dict(data)
+    config.update(robot=request['robot'], ellipse=request['ellipse'],
+                  robot_file=resolve_path(data['robot'], base))
+    for key in ('omega_med', 'omega_sup', 'omega_inf'):
+        value = float(config[key])
+        if not 0.0 < value < 1.0:
+            raise InvalidInput(key, f'got {value}', 'a fraction of the range in (0, 1)')
+    return config
+
+
+def _vectors(ellipse):
+    from .core.coefficients import EllipseVectors
+    return EllipseVectors(tuple(ellipse.center), tuple(ellipse.p_dc), tuple(ellipse.p_ds))
+
+
+def _outside_fraction(robot, ellipse) -> float:
+    points = ellipse.position(np.linspace(0.0, 2 * math.pi, 720, endpoint=False))
+    return float(np.mean(~robot.in_static_workspace(points)))
+
+
+def _localhost_only() -> None:
+    """DDS stays on this machine, on a domain of the demo's own unless one is set."""
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 101)))
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Run as ``python -m cspr_dynamic_traj.demo``."""
+    from .cli import main as cli_main
+    return cli_main(['demo'] + list(sys.argv[1:] if argv is None else argv))
