@@ -26,6 +26,7 @@ MODES = ('exact', 'bound')
 SCAN_RATIO = 1.3
 SCAN_SPAN = 32.0
 BISECT_REL = 1e-3
+GOLDEN_STEPS = 24
 MAX_DURATION = 600.0
 
 
@@ -203,10 +204,14 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
 
     Feasibility need not be monotone in the duration, so the search scans upward from far
     below both the certified (or first found) feasible duration and the hint (a period: the
-    bound may be orders of magnitude loose) and bisects the first crossing.
+    bound may be orders of magnitude loose), searches every local peak of the scanned slack
+    for a feasible window narrower than a scan step, and bisects the first crossing.
     """
+    def slack(big_t: float) -> float:
+        return _slack(robot, margins(robot, build(big_t), early_exit=True))
+
     def ok(big_t: float) -> bool:
-        return margins(robot, build(big_t), early_exit=True).feasible(robot)
+        return slack(big_t) >= 0.0
 
     upper = bound if math.isfinite(bound) and bound > 0.0 else _first_feasible(ok, hint)
     if not math.isfinite(upper):
@@ -219,13 +224,7 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
     low = min(upper, hint) / SCAN_SPAN
     while ok(low) and low > 1e-3:
         low *= 0.5
-    previous, t = low, low
-    while t < upper:
-        t = min(t * SCAN_RATIO, upper)
-        if ok(t):
-            break
-        previous = t
-    lo, hi = previous, t
+    lo, hi = _first_window(slack, low, upper)
     while hi - lo > BISECT_REL * hi:
         mid = 0.5 * (lo + hi)
         if ok(mid):
@@ -236,6 +235,52 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
     while not margins(robot, build(hi)).feasible(robot) and hi < MAX_DURATION:
         hi *= 1.0 + BISECT_REL
     return hi
+
+
+def _slack(robot: Robot, m) -> float:
+    """Signed distance to the nearest limit: >= 0 iff every limit holds (mixed units)."""
+    lim = robot.limits
+    return min(m.tension_min - lim.tension_min, lim.tension_max - m.tension_max,
+               lim.cable_speed_max - m.speed_max)
+
+
+def _first_window(slack: Callable[[float], float], low: float, upper: float) -> tuple:
+    """(infeasible, feasible) durations around the first feasible window above low."""
+    times, values = [low], [slack(low)]
+    if values[0] >= 0.0:
+        return low, low
+    t = low
+    while t < upper:
+        t = min(t * SCAN_RATIO, upper)
+        value = slack(t)
+        if value >= 0.0:
+            return times[-1], t
+        times.append(t)
+        values.append(value)
+        if len(values) >= 3 and values[-2] > max(values[-3], values[-1]):
+            inside = _golden_peak(slack, times[-3], times[-1])
+            if inside is not None:
+                return times[-3], inside
+    return times[-1], upper
+
+
+def _golden_peak(slack: Callable[[float], float], a: float, b: float) -> Optional[float]:
+    """Golden-section search for a feasible duration at a local peak of the slack in (a, b)."""
+    ratio = 0.5 * (math.sqrt(5.0) - 1.0)
+    x1, x2 = b - ratio * (b - a), a + ratio * (b - a)
+    f1, f2 = slack(x1), slack(x2)
+    for _ in range(GOLDEN_STEPS):
+        if f1 >= 0.0 or f2 >= 0.0:
+            return x1 if f1 >= 0.0 else x2
+        if f1 > f2:
+            b, x2, f2 = x2, x1, f1
+            x1 = b - ratio * (b - a)
+            f1 = slack(x1)
+        else:
+            a, x1, f1 = x1, x2, f2
+            x2 = a + ratio * (b - a)
+            f2 = slack(x2)
+    return None
 
 
 def _first_feasible(ok: Callable[[float], bool], start: float) -> float:
