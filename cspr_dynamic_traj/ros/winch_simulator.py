@@ -19,6 +19,7 @@ periods; malformed setpoints are counted, reported and ignored.  Contract:
 msg_docs/interfaces.md.
 """
 
+import bisect
 from collections import deque
 import math
 import time
@@ -98,6 +99,8 @@ def parse_setpoint(msg: JointState) -> 'Setpoint | BadSetpoint':
     effort hold 3 values each, or none (rate 0, tension 0: no stretch compensation).
     """
     names = list(msg.name)
+    if len(names) != 3:
+        return BadSetpoint('sizes', f'3 cables needed, got {len(names)} names {names}')
     if names == list(CABLE_NAMES):
         order = (0, 1, 2)
     elif sorted(names) == list(CABLE_NAMES):
@@ -327,11 +330,14 @@ class WinchSimulatorNode(Node):
     def _init_state(self) -> None:
         self.sim: Optional[WinchSimulator] = None
         self._origin_ns = 0  # simulated time 0 on the stamp scale
-        self._command: Optional[Setpoint] = None
-        self._command_arrival_ns = 0
+        self._command: Optional[Setpoint] = None  # the setpoint in force
+        self._pending: List[Setpoint] = []  # wall clock: stamped later than the sim time
+        self.restamped_setpoints = 0
         self._last_tick_ns: Optional[int] = None
         self._gate = StampGate()
         self._watchdog = Watchdog(int(round(self.watchdog_periods * self.period * NS)))
+        self._last_check_ns: Optional[int] = None
+        self._deferred = False
         self._references = ReferenceBuffer()
         self._period_ns = int(round(self.period * NS))
         self._ref_tolerance_ns = self._period_ns // 2
@@ -405,7 +411,8 @@ class WinchSimulatorNode(Node):
         out = {'running': self.running, 'mode': 'lockstep' if self.lockstep else 'wall clock',
                'setpoints': self.setpoints_accepted, 'bad_setpoints': self.bad_setpoints,
                'bad_setpoint_kinds': dict(self.bad_setpoint_kinds),
-               'watchdog_trips': self.watchdog_trips, 'clock_jumps': self.clock_jumps}
+               'watchdog_trips': self.watchdog_trips, 'clock_jumps': self.clock_jumps,
+               'restamped_setpoints': self.restamped_setpoints}
         if self.sim is None:
             out.update(sim_time=0.0, slack_event_count=0, slack_events=[])
             return out
@@ -434,28 +441,63 @@ class WinchSimulatorNode(Node):
         if isinstance(setpoint, BadSetpoint):
             self._reject(setpoint)
             return
+        now_ns = self.get_clock().now().nanoseconds
         step_ns = 0
         if self.running and self.lockstep:
-            step_ns, skipped_ns, why = self._gate.admit(setpoint.stamp_ns)
+            step_ns = self._admit_lockstep(setpoint)
             if step_ns is None:
-                self._reject(BadSetpoint('stamp', why))
                 return
-            if skipped_ns:
-                # Keep simulated time on the stream's stamp scale across the jump.
-                self._origin_ns += skipped_ns
-                self.get_logger().warning(
-                    f'setpoint stamps re-synchronised after a jump of {skipped_ns * 1e-9:.6g} s'
-                    ' (not simulated)')
-        now_ns = self.get_clock().now().nanoseconds
+        elif self.running:
+            setpoint = self._admit_wall(setpoint, now_ns)
+            if setpoint is None:
+                return
         self.setpoints_accepted += 1
         if self._watchdog.feed(now_ns):
             self._on_watchdog_change('setpoint stream resumed')
         if not self.running:
-            self._try_start(setpoint, now_ns)
+            self._try_start(setpoint if self.lockstep else self._on_node_clock(setpoint, now_ns),
+                            now_ns)
         elif self.lockstep:
             self._advance_lockstep(setpoint, step_ns)
         else:
-            self._command, self._command_arrival_ns = setpoint, now_ns
+            self._schedule(setpoint)
+
+    def _admit_lockstep(self, setpoint: Setpoint) -> Optional[int]:
+        """Return the physics step (ns) this stamp calls for, or None if it is rejected."""
+        step_ns, skipped_ns, why = self._gate.admit(setpoint.stamp_ns)
+        if step_ns is None:
+            self._reject(BadSetpoint('stamp', why))
+            return None
+        if skipped_ns:
+            # Keep simulated time on the stream's stamp scale across the jump.
+            self._origin_ns += skipped_ns
+            self.get_logger().warning(
+                f'setpoint stamps re-synchronised after a jump of {skipped_ns * 1e-9:.6g} s '
+                '(not simulated)')
+        return step_ns
+
+    def _admit_wall(self, setpoint: Setpoint, now_ns: int) -> Optional[Setpoint]:
+        """
+        Return the setpoint as it will be scheduled, or None if it is stale.
+
+        A stamp more than 1 s from the node clock is on another clock (sim time, unset):
+        such a setpoint takes effect on arrival.  One not newer than the setpoint in force
+        would step the command back in time and is rejected.
+        """
+        setpoint = self._on_node_clock(setpoint, now_ns)
+        behind = self._command.stamp_ns - setpoint.stamp_ns
+        if behind >= 0:
+            self._reject(BadSetpoint('stamp', f'stamp {behind * 1e-9:.6g} s behind the '
+                                              'setpoint in force'))
+            return None
+        return setpoint
+
+    def _on_node_clock(self, setpoint: Setpoint, now_ns: int) -> Setpoint:
+        """Wall clock: return the setpoint, restamped with ``now_ns`` if its stamp is off-clock."""
+        if abs(setpoint.stamp_ns - now_ns) <= MAX_STAMP_STEP_NS:
+            return setpoint
+        self.restamped_setpoints += 1
+        return setpoint._replace(stamp_ns=now_ns)
 
     def _on_reference(self, msg: PointStamped) -> None:
         point = (float(msg.point.x), float(msg.point.y), float(msg.point.z))
@@ -463,26 +505,34 @@ class WinchSimulatorNode(Node):
             self._references.add(to_ns(msg.header.stamp), point)
 
     def _on_tick(self) -> None:
-        """Wall clock: advance the physics by the node-clock time since the last tick."""
+        """Wall clock: advance the physics to the node clock's now."""
         now_ns = self.get_clock().now().nanoseconds
         self._check_watchdog(now_ns)
         last, self._last_tick_ns = self._last_tick_ns, now_ns
         if not self.running or last is None or now_ns <= last:
             return
-        dt = (now_ns - last) * 1e-9
-        if dt > MAX_TICK_S:
+        if (now_ns - last) * 1e-9 > MAX_TICK_S:
             # Not simulated (a suspended process, a clock jump): keep stamps on the clock.
             self.clock_jumps += 1
             self._origin_ns += now_ns - last
-            return
-        rho, rate = self._held_command(last)
-        p_ref = self._references.nearest(self.sim_time_ns, self._ref_tolerance_ns)
-        self._step(dt, rho, rate, self._command.tau, p_ref)
-        self._publish_state(self._held_command(now_ns)[0])
+        self._advance_wall(now_ns)
+        self._publish_state(self._command_at(now_ns)[0])
 
     def _check_watchdog(self, now_ns: Optional[int] = None) -> None:
+        """
+        Trip the watchdog if the stream has been silent too long, unless we were stalled.
+
+        A check that comes more than two periods late means this executor was busy (a
+        timer is served before the subscriptions of its node): setpoints may be waiting
+        in the queue, so that one check is deferred to the next tick, never two in a row.
+        """
         if now_ns is None:
             now_ns = self.get_clock().now().nanoseconds
+        last, self._last_check_ns = self._last_check_ns, now_ns
+        if last is not None and now_ns - last > 2 * self._period_ns and not self._deferred:
+            self._deferred = True
+            return
+        self._deferred = False
         if self._watchdog.check(now_ns):
             self._on_watchdog_change('setpoint stream lost')
 
@@ -503,7 +553,7 @@ class WinchSimulatorNode(Node):
         self._start_position = p0
         self._origin_ns = setpoint.stamp_ns if self.lockstep else now_ns
         self._gate.reset(setpoint.stamp_ns)
-        self._command, self._command_arrival_ns = setpoint, now_ns
+        self._command = setpoint
         self._last_tick_ns = now_ns
         self._wall_start = self._wall_last_step = time.monotonic()
         self._rtf_mark = (self._wall_start, 0.0)
@@ -534,18 +584,48 @@ class WinchSimulatorNode(Node):
         self._command = setpoint
         self._publish_state(setpoint.rho, force=False)
 
-    def _held_command(self, at_ns: int) -> Tuple[Vec3, Vec3]:
-        """
-        Return the wall-clock command at ``at_ns``: the last setpoint ramped by its rate.
+    def _schedule(self, setpoint: Setpoint) -> None:
+        """Wall clock: queue a setpoint for its stamp, or put it in force if that is past."""
+        if setpoint.stamp_ns <= self.sim_time_ns:
+            self._command = setpoint  # late: in force now, ramped from its stamp
+            return
+        stamps = [p.stamp_ns for p in self._pending]
+        index = bisect.bisect_left(stamps, setpoint.stamp_ns)
+        if index < len(stamps) and stamps[index] == setpoint.stamp_ns:
+            self._pending[index] = setpoint  # a newer version of the same setpoint
+        else:
+            self._pending.insert(index, setpoint)
 
-        The ramp lasts at most the watchdog timeout; after that the length is frozen, so a
-        lost stream leaves the winches holding, not paying out cable for ever.
+    def _advance_wall(self, end_ns: int) -> None:
+        """Step to ``end_ns``, putting each queued setpoint in force at its stamp."""
+        t_ns = self.sim_time_ns
+        while self._pending and self._pending[0].stamp_ns <= end_ns:
+            setpoint = self._pending.pop(0)
+            if setpoint.stamp_ns > t_ns:
+                self._step_held(t_ns, setpoint.stamp_ns)
+                t_ns = setpoint.stamp_ns
+            self._command = setpoint
+        if end_ns > t_ns:
+            self._step_held(t_ns, end_ns)
+
+    def _step_held(self, start_ns: int, end_ns: int) -> None:
+        rho, rate = self._command_at(start_ns)
+        p_ref = self._references.nearest(start_ns, self._ref_tolerance_ns)
+        self._step((end_ns - start_ns) * 1e-9, rho, rate, self._command.tau, p_ref)
+
+    def _command_at(self, at_ns: int) -> Tuple[Vec3, Vec3]:
+        """
+        Return the wall-clock command at ``at_ns``: the setpoint in force ramped by its rate.
+
+        The ramp runs from the setpoint's stamp for at most the watchdog timeout; after
+        that the length is frozen, so a lost stream leaves the winches holding, not paying
+        out cable for ever.
         """
         cmd = self._command
-        age = (at_ns - self._command_arrival_ns) * 1e-9
+        age = (at_ns - cmd.stamp_ns) * 1e-9
         limit = self._watchdog.timeout_ns * 1e-9
         rate = cmd.rate if age < limit else ZERO3
-        age = min(max(age, 0.0), limit)
+        age = min(max(age, -limit), limit)
         return tuple(r + v * age for r, v in zip(cmd.rho, cmd.rate)), rate
 
     def _step(self, dt: float, rho: Vec3, rate: Vec3, tau: Vec3, p_ref: Optional[Vec3]) -> None:
@@ -644,7 +724,8 @@ class WinchSimulatorNode(Node):
                   'watchdog': self._watchdog.state, 'watchdog trips': self.watchdog_trips,
                   'bad setpoints': self.bad_setpoints,
                   'last bad setpoint': self.last_bad_setpoint or 'none',
-                  'clock jumps': self.clock_jumps}
+                  'clock jumps': self.clock_jumps,
+                  'setpoints restamped on arrival': self.restamped_setpoints}
         values.update(self._run_values())
         return DiagnosticStatus(
             level=level, name=f'{self.get_fully_qualified_name()}: simulated cable drive',
@@ -724,6 +805,11 @@ def main(args: Optional[List[str]] = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # A signal can shut the context down while a callback publishes; only an error
+        # raised while the context is still up is a real one.
+        if rclpy.ok():
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
