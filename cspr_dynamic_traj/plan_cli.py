@@ -10,7 +10,9 @@ import numpy as np
 
 from .core.errors import InvalidInput
 from .core.plan import Plan, plan_sequence
+from .core.segments import margins
 from .core.transitions import Infeasible, Options
+from .core.validate import finite_float
 from .report import fmt, to_json
 from .requests import load_request
 
@@ -37,8 +39,9 @@ def load_plan_request(path: str, mode: str = None) -> tuple:
     steps = request.get('sequence')
     if not isinstance(steps, list) or not steps:
         raise InvalidInput('sequence', 'missing or empty', 'a list of steps, e.g. [{start: {}}]')
-    options = Options(mode or request.get('duration_mode', 'exact'),
-                      float(request.get('safety_margin', 0.10)))
+    margin = finite_float('safety_margin', request.get('safety_margin', 0.10),
+                          'a number in [0, 10]')
+    options = Options(mode or request.get('duration_mode', 'exact'), margin)
     return request, steps, options
 
 
@@ -72,9 +75,9 @@ def plan_report(plan: Plan) -> dict:
         item = segment.to_dict()
         item.setdefault('bound', None)
         item.setdefault('exact', None)
-        if 'min_tension' not in item and math.isfinite(segment.duration):
-            item['min_tension'] = float(plan.sample(np.linspace(
-                segment.t_start, segment.t_end, 64)).tau.min())
+        if 'min_tension' not in item:
+            item['min_tension'] = (margins(plan.robot, segment).tension_min
+                                   if math.isfinite(segment.duration) else None)
         segments.append(item)
     return {'feasible': True, 'duration': plan.end_time, 'segments': segments,
             'robot': plan.robot.to_dict(),
