@@ -209,9 +209,10 @@ def _move_center(robot: Robot, state: tr.State, center: np.ndarray, omega: Optio
 def plan_sequence(robot: Robot, ellipse: Any, omega: Optional[float], steps: list,
                   options: tr.Options = tr.Options()) -> Plan:
     """Plan a whole request sequence from rest at the ellipse centre; all or nothing."""
+    # Every step is validated before any is planned: malformed input is reported as such.
+    parsed = [parse_step(number, step) for number, step in enumerate(steps, 1)]
     plan = Plan(robot, ellipse.center, options)
-    for number, step in enumerate(steps, 1):
-        kind, params = parse_step(number, step)
+    for number, (kind, params) in enumerate(parsed, 1):
         try:
             segments = plan_step(plan, kind, params, ellipse, omega)
         except tr.Infeasible as err:
