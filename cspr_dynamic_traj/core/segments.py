@@ -29,7 +29,7 @@ SAMPLES_PER_REV = 48
 MIN_SAMPLES = 96
 MAX_SAMPLES = 4000
 ZOOM_POINTS = 9
-ZOOM_ROUNDS = 2
+ZOOM_ROUNDS = 5
 
 
 class Kinematics(NamedTuple):
@@ -250,17 +250,6 @@ def _refine(robot: Robot, segment: Segment, tau: np.ndarray, values: np.ndarray,
         best_col = np.where(better, col, best_col)
         best_v = np.where(better, top, best_v)
         h = 2.0 * h / (ZOOM_POINTS - 1)
-    best_v = np.maximum(best_v, _vertex(robot, segment, group, centers, best_col, h))
     k = int(np.argmax(best_v))
     return float(best_v[k]), float(centers[k]), int(best_col[k]) + 1
 
-
-def _vertex(robot: Robot, segment: Segment, group: slice, centers: np.ndarray,
-            cols: np.ndarray, h: float) -> np.ndarray:
-    """Vertex of the parabola through each zoomed maximum and its neighbours at +-h."""
-    grid = centers[:, None] + h * np.array([-1.0, 0.0, 1.0])
-    inside = (grid[:, 0] >= 0.0) & (grid[:, 2] <= segment.duration)
-    vals = _columns(robot, segment, np.clip(grid, 0.0, segment.duration).ravel())[:, group]
-    trio = vals.reshape(len(centers), 3, -1)[np.arange(len(centers)), :, cols]
-    peak = _parabolic_max(trio.T)
-    return np.where(inside, peak, -np.inf)
