@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def plan_report(plan: Plan) -> dict:
-    """The plan as plain data: segments with durations, bounds and minimum tensions."""
+    """Return the plan as plain data: segments with durations, bounds, minimum tensions."""
     segments = []
     for segment in plan.segments:
         if segment.kind == 'rest' and segment.duration == 0.0:

@@ -65,7 +65,7 @@ class Plan:
         return math.isinf(self.segments[-1].duration)
 
     def end_state(self) -> tr.State:
-        """The exact state where the next segment will start."""
+        """Return the exact state where the next segment will start."""
         last = self.segments[-1]
         if math.isinf(last.duration):
             if last.kind != 'rest':
@@ -132,7 +132,7 @@ def _static(kind: str, state: tr.State, options: tr.Options) -> Segment:
 
 
 def hold(plan: Plan, duration: float) -> Segment:
-    """A periodic hold (or a rest) of the given duration from the end state."""
+    """Return a periodic hold, or a rest, of the given duration from the end state."""
     state = plan.end_state()
     return _static('hold' if state.moving else 'rest', state, plan.options) \
         .with_duration(duration)
@@ -188,7 +188,7 @@ def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
 
 def _move_center(robot: Robot, state: tr.State, center: np.ndarray, omega: Optional[float],
                  options: tr.Options, duration: Optional[float]) -> List[Segment]:
-    """A direct shift when omega suits both ellipses, else the three-step connection."""
+    """Plan a direct shift when omega suits both ellipses, else the three-step connection."""
     target = state.omega if omega is None else omega
     if target == state.omega:
         ev_f = state.ellipse_vectors(center)

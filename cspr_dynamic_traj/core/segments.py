@@ -69,11 +69,11 @@ class Segment:
 
     @property
     def phase(self) -> str:
-        """The generator phase name of this kind (REST, RAMP_UP, ...)."""
+        """Return the generator phase name of this kind (REST, RAMP_UP, ...)."""
         return PHASES[self.kind]
 
     def with_duration(self, duration: float) -> 'Segment':
-        """The same segment with another duration (to close an open-ended one)."""
+        """Return the same segment with another duration (to close an open-ended one)."""
         return _replace(self, duration=duration)
 
     def at(self, t: Any) -> Kinematics:
@@ -114,7 +114,7 @@ class Segment:
                           psi.reshape(shape), psi_dot.reshape(shape))
 
     def end_phase(self) -> float:
-        """psi at the end of the segment."""
+        """Return psi at the end of the segment."""
         return float(self.local(np.array([self.duration])).psi[0])
 
     def _phase(self, tau: np.ndarray, xi: np.ndarray) -> tuple:
@@ -203,7 +203,7 @@ def margins(robot: Robot, segment: Segment, samples: Optional[int] = None,
 
 
 def _summary(values: np.ndarray, tau: np.ndarray) -> tuple:
-    """Sampled extremes, each sharpened by a parabola through its neighbours."""
+    """Return the sampled extremes, each sharpened by a parabola through its neighbours."""
     peak = _parabolic_max(values)
     cable = int(np.argmax(peak[:3]))
     k = int(np.argmax(values[:, cable]))
@@ -252,4 +252,3 @@ def _refine(robot: Robot, segment: Segment, tau: np.ndarray, values: np.ndarray,
         h = 2.0 * h / (ZOOM_POINTS - 1)
     k = int(np.argmax(best_v))
     return float(best_v[k]), float(centers[k]), int(best_col[k]) + 1
-

@@ -51,7 +51,7 @@ class State:
     moving: bool
 
     def ellipse_vectors(self, center: Optional[np.ndarray] = None) -> co.EllipseVectors:
-        """The current ellipse as coefficient vectors (optionally at another centre)."""
+        """Return the current ellipse as coefficient vectors (optionally at another centre)."""
         c = self.center if center is None else center
         return co.EllipseVectors(tuple(c), tuple(self.p_dc), tuple(self.p_ds))
 
@@ -304,7 +304,7 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
         report['mode'] = 'given'
     elif options.mode == 'bound':
         if not math.isfinite(bound):
-            raise Infeasible(f'{label}: the paper\'s bound gives no finite duration here '
+            raise Infeasible(f"{label}: the paper's bound gives no finite duration here "
                              '(a range end or a limit binds); use duration_mode exact', report)
         chosen = bound
     else:
@@ -377,10 +377,10 @@ def require_omega(robot: Robot, ev: co.EllipseVectors, omega: float, what: str) 
 
 
 def _segment(kind: str, state: State, duration: float, options: Options, **kw) -> Segment:
-    base = dict(kind=kind, t_start=state.t, duration=duration, p_dc=state.p_dc,
-                p_ds=state.p_ds, center0=state.center, center1=state.center, scale0=1.0,
-                scale1=1.0, omega0=state.omega, omega1=state.omega, psi0=state.psi,
-                law=options.law, frequency_law=options.frequency_law)
+    base = {'kind': kind, 't_start': state.t, 'duration': duration, 'p_dc': state.p_dc,
+            'p_ds': state.p_ds, 'center0': state.center, 'center1': state.center,
+            'scale0': 1.0, 'scale1': 1.0, 'omega0': state.omega, 'omega1': state.omega,
+            'psi0': state.psi, 'law': options.law, 'frequency_law': options.frequency_law}
     base.update(kw)
     return Segment(**base)
 
@@ -422,7 +422,7 @@ def plan_rescale(robot: Robot, state: State, factor: float, options: Options,
 
 def plan_frequency(robot: Robot, state: State, omega_f: float, options: Options,
                    duration: Optional[float] = None) -> Segment:
-    """omega -> omega_f along the same ellipse (Sec. 5)."""
+    """Change omega -> omega_f along the same ellipse (Sec. 5)."""
     ev = state.ellipse_vectors()
     lo, hi = require_omega(robot, ev, omega_f, 'the ellipse')
     bound = frequency_bound(robot, ev, state.omega, omega_f, options.frequency_law)
@@ -448,7 +448,7 @@ def plan_shift(robot: Robot, state: State, center_f: np.ndarray, options: Option
 
 
 def end_state(segment: Segment) -> State:
-    """The exact state at the end of a finite segment."""
+    """Return the exact state at the end of a finite segment."""
     factor = segment.scale1
     return State(segment.t_end, segment.center1, factor * segment.p_dc if factor else
                  segment.p_dc, factor * segment.p_ds if factor else segment.p_ds,
@@ -497,7 +497,7 @@ def _three_steps(robot: Robot, state: State, center_f: np.ndarray, omega_f: floa
 
 def _intermediate(robot: Robot, state: State, center_f: np.ndarray, range_s: tuple,
                   range_f: tuple) -> Optional[tuple]:
-    """A centre between the two whose range overlaps both ranges: (centre, its mid omega)."""
+    """Find a centre between the two whose range overlaps both: (centre, its mid omega)."""
     for fraction in np.linspace(0.5, 0.05, 10).tolist() + np.linspace(0.55, 0.95, 9).tolist():
         center = state.center + fraction * (center_f - state.center)
         lo, hi, _ = periodic_range(robot, state.ellipse_vectors(center))
