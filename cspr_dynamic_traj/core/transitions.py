@@ -213,7 +213,7 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
     def ok(big_t: float) -> bool:
         return slack(big_t) >= 0.0
 
-    upper = bound if math.isfinite(bound) and bound > 0.0 else _first_feasible(ok, hint)
+    upper = bound if 0.0 < bound <= MAX_DURATION else _first_feasible(ok, hint)
     if not math.isfinite(upper):
         return math.inf
     if not ok(upper):
@@ -303,8 +303,9 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
         chosen = duration
         report['mode'] = 'given'
     elif options.mode == 'bound':
-        if not math.isfinite(bound):
-            raise Infeasible(f"{label}: the paper's bound gives no finite duration here "
+        if not bound <= MAX_DURATION:
+            given = f' ({bound:.4g} s > {MAX_DURATION:.0f} s)' if math.isfinite(bound) else ''
+            raise Infeasible(f"{label}: the paper's bound gives no finite duration here{given} "
                              '(a range end or a limit binds); use duration_mode exact', report)
         chosen = bound
     else:
