@@ -8,7 +8,8 @@ rate feed-forward, so a stream that is not dynamically feasible shows up as slac
 and tracking error.  Two clocks:
 
 * wall clock (default): a timer at ``control_rate`` advances the physics by the elapsed
-  node-clock time, holding the latest setpoint;
+  node-clock time, ``stream_delay`` behind the clock so that each setpoint, even one that
+  arrives a little late, takes effect at its stamp;
 * lockstep: each setpoint advances the physics by the difference of successive stamps
   (deterministic: what a test or a batch run wants); a stamp that goes backwards or jumps
   by more than 1 s is rejected, and the stream is re-synchronised on the next consistent
@@ -53,6 +54,11 @@ EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
 NS = 1_000_000_000
 # Lockstep: a stamp step above this is a jump, not a control period (the contract's 1 s).
 MAX_STAMP_STEP_NS = NS
+# Wall clock: how long a held setpoint keeps ramping by its rate before its length is
+# frozen.  Ramping rides out the 10-30 ms gaps of a Python publisher (error ~ rho_ddot t^2
+# / 2, 3 mm after 30 ms on the lab ellipse) where freezing at once would be off by rate x
+# t (6 cm); past ~0.5 s the ramp would be the worse of the two.
+HOLD_RAMP_S = 0.1
 # Wall clock: a tick later than this (suspended process, clock jump) is not simulated.
 MAX_TICK_S = 1.0
 DIAGNOSTICS_PERIOD_S = 0.5
@@ -311,6 +317,10 @@ class WinchSimulatorNode(Node):
         self.lockstep = bool(declare(
             self, 'lockstep', False, 'step the physics by setpoint stamps instead of the '
             'wall clock', read_only=True))
+        self.stream_delay = float(declare(
+            self, 'stream_delay', 0.05, 'wall clock: the physics runs this far behind the '
+            'node clock, so a setpoint arriving up to this late still takes effect at its '
+            'stamp', 's', 0.0, 1.0, read_only=True))
 
     def _declare_physics(self) -> Tuple[CableParams, ServoParams]:
         ea = declare(self, 'cable_ea', 2.0e5, 'cable axial stiffness EA', 'N', 1.0, 1e12,
@@ -340,6 +350,7 @@ class WinchSimulatorNode(Node):
         self._deferred = False
         self._references = ReferenceBuffer()
         self._period_ns = int(round(self.period * NS))
+        self._delay_ns = int(round(self.stream_delay * NS))
         self._ref_tolerance_ns = self._period_ns // 2
         self._last_slot = 0
         self._anchor_rows = [tuple(row) for row in self.robot.anchors.tolist()]
@@ -505,7 +516,7 @@ class WinchSimulatorNode(Node):
             self._references.add(to_ns(msg.header.stamp), point)
 
     def _on_tick(self) -> None:
-        """Wall clock: advance the physics to the node clock's now."""
+        """Wall clock: advance the physics to the node clock's now less ``stream_delay``."""
         now_ns = self.get_clock().now().nanoseconds
         self._check_watchdog(now_ns)
         last, self._last_tick_ns = self._last_tick_ns, now_ns
@@ -515,8 +526,10 @@ class WinchSimulatorNode(Node):
             # Not simulated (a suspended process, a clock jump): keep stamps on the clock.
             self.clock_jumps += 1
             self._origin_ns += now_ns - last
-        self._advance_wall(now_ns)
-        self._publish_state(self._command_at(now_ns)[0])
+        target = now_ns - self._delay_ns
+        if target > self.sim_time_ns:
+            self._advance_wall(target)
+            self._publish_state(self._command_at(target)[0])
 
     def _check_watchdog(self, now_ns: Optional[int] = None) -> None:
         """
@@ -551,7 +564,7 @@ class WinchSimulatorNode(Node):
             return
         self._start_problem = ''
         self._start_position = p0
-        self._origin_ns = setpoint.stamp_ns if self.lockstep else now_ns
+        self._origin_ns = setpoint.stamp_ns
         self._gate.reset(setpoint.stamp_ns)
         self._command = setpoint
         self._last_tick_ns = now_ns
@@ -617,13 +630,13 @@ class WinchSimulatorNode(Node):
         """
         Return the wall-clock command at ``at_ns``: the setpoint in force ramped by its rate.
 
-        The ramp runs from the setpoint's stamp for at most the watchdog timeout; after
-        that the length is frozen, so a lost stream leaves the winches holding, not paying
-        out cable for ever.
+        The ramp runs from the setpoint's stamp for at most ``HOLD_RAMP_S`` (or the
+        watchdog timeout if longer); after that the length is frozen, so a lost stream
+        leaves the winches holding, not paying out cable for ever.
         """
         cmd = self._command
         age = (at_ns - cmd.stamp_ns) * 1e-9
-        limit = self._watchdog.timeout_ns * 1e-9
+        limit = max(self._watchdog.timeout_ns * 1e-9, HOLD_RAMP_S)
         rate = cmd.rate if age < limit else ZERO3
         age = min(max(age, -limit), limit)
         return tuple(r + v * age for r, v in zip(cmd.rho, cmd.rate)), rate
