@@ -321,6 +321,9 @@ def test_watchdog_trips_when_the_stream_stops_and_clears_when_it_resumes(make, l
 
     last = stream_for(0.6)
     assert h.sim.running and not h.sim.watchdog_tripped
+    # The physics runs stream_delay behind the node clock (a jitter buffer for setpoints).
+    lag = (clock.now().nanoseconds - h.sim.sim_time_ns) * 1e-9
+    assert h.sim.stream_delay - 1e-3 <= lag <= h.sim.stream_delay + 3.0 / rate
     sim_before = h.sim.sim_time_ns
     assert h.spin_until(lambda: h.sim.watchdog_tripped, 3.0)
     latency = (clock.now().nanoseconds - last) / period_ns
