@@ -106,7 +106,18 @@ class TrajectoryGenerator(Node):
                         'safety_margin)) or bound (the paper\'s sufficient bound)')).value
         margin = self.declare_parameter('safety_margin', 0.10, ParameterDescriptor(
             description='fraction added to the exact minimum duration, in [0, 10]')).value
-        return Options(mode, float(margin))
+        law = self.declare_parameter('motion_law', 'quintic', ParameterDescriptor(
+            description='law of ramps, rescales and centre shifts: quintic (C2) or septic '
+                        '(C3, smoother jerk)', read_only=True)).value
+        frequency_law = self.declare_parameter('frequency_law', 'quintic', ParameterDescriptor(
+            description='law of frequency changes: quintic (default; its continuous jerk '
+                        'does not ring an elastic cable), septic, or lspb (the paper\'s linear '
+                        'with parabolic blends)', read_only=True)).value
+        try:
+            return Options(mode, float(margin), law, frequency_law)
+        except ValueError as err:
+            raise InvalidInput('parameter duration_mode/safety_margin/motion_law/'
+                               'frequency_law', str(err), 'see msg_docs/interfaces.md') from None
 
     def _declare_requests(self) -> None:
         units = {'center': 'm', 'amplitude': 'm', 'phase': 'rad', 'semi_axes': 'm',
@@ -176,7 +187,13 @@ class TrajectoryGenerator(Node):
     # ------------------------------------------------------------------ time
 
     def plan_time(self) -> float:
-        """Seconds since the generator started (the plan's timeline)."""
+        """
+        Seconds since the generator started (the plan's timeline).
+
+        In manual mode the stream's own time rules: the next grid point to be published.
+        """
+        if self.stream_mode == 'manual':
+            return (self.last_index + 1) / self.rate
         return (self.get_clock().now().nanoseconds - self.origin_ns) * 1e-9
 
     def tick(self) -> None:

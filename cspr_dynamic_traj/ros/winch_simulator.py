@@ -70,6 +70,22 @@ SLACK_DWELL_S = 2.0e-3
 ZERO3 = (0.0, 0.0, 0.0)
 
 
+def _hermite(a: 'Setpoint', b: 'Setpoint', s: float, h: float) -> Tuple[Vec3, Vec3, Vec3]:
+    """Lengths, rates and tensions at fraction s of the way from setpoint a to b (h s apart)."""
+    s2, s3 = s * s, s * s * s
+    h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+    d00, d10, d01, d11 = 6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, -6 * s2 + 6 * s, 3 * s2 - 2 * s
+    rho = tuple(h00 * p + h10 * h * m + h01 * q + h11 * h * n
+                for p, m, q, n in zip(a.rho, a.rate, b.rho, b.rate))
+    rate = tuple((d00 * p + d01 * q) / h + d10 * m + d11 * n
+                 for p, m, q, n in zip(a.rho, a.rate, b.rho, b.rate))
+    tau = tuple(x + s * (y - x) for x, y in zip(a.tau, b.tau))
+    return rho, rate, tau
+
+
+INTERPOLATION_PIECES = 8
+
+
 class Setpoint(NamedTuple):
     """One validated cable setpoint, in anchor order."""
 
@@ -589,11 +605,28 @@ class WinchSimulatorNode(Node):
         return sim
 
     def _advance_lockstep(self, setpoint: Setpoint, step_ns: int) -> None:
-        """Hold the previous setpoint over [its stamp, this stamp), then take this one."""
+        """
+        Follow the previous setpoint to this one over [its stamp, this stamp), then hold it.
+
+        In lockstep the driver knows both ends of the period, as a drive with one sample of
+        look-ahead does: the winch command follows the cubic Hermite curve through both
+        lengths and rates (tensions linearly), in ``INTERPOLATION_PIECES`` linear ramps, so
+        a stiff cable does not see the zero-order-hold error 0.5 rho_ddot dt^2 as tension;
+        the rate feed-forward includes the tension's rate, known from the two ends.
+        """
         held = self._command
         if step_ns > 0:
             p_ref = self._references.nearest(held.stamp_ns, self._ref_tolerance_ns)
-            self._step(step_ns * 1e-9, held.rho, held.rate, held.tau, p_ref)
+            h = step_ns * 1e-9
+            ea = self.cable.ea
+            tau_rate = [(q - p) / h for p, q in zip(held.tau, setpoint.tau)]
+            for j in range(INTERPOLATION_PIECES):
+                rho, rate, tau = _hermite(held, setpoint, j / INTERPOLATION_PIECES, h)
+                # The unstretched command rho EA / (EA + tau) also moves with the tension.
+                rate = tuple(v - r * dt / (ea + t) for v, r, dt, t in zip(rate, rho, tau_rate,
+                                                                          tau))
+                # The reference is for the period's start: compare there only.
+                self._step(h / INTERPOLATION_PIECES, rho, rate, tau, p_ref if j == 0 else None)
         self._command = setpoint
         self._publish_state(setpoint.rho, force=False)
 
