@@ -6,7 +6,8 @@ These functions are the physics ground truth: tensions come from solving Newton'
 closed forms, so they also serve to verify them.
 """
 
-from typing import Any, NamedTuple
+import math
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
@@ -56,3 +57,37 @@ def periodic_motion(ellipse: Any, omega: float, t: Any, psi0: float = 0.0) -> tu
     psi = psi0 + omega * np.asarray(t, dtype=float)
     d = ellipse.displacement(psi)
     return np.array(ellipse.center) + d, omega * ellipse.derivative(psi), -omega * omega * d
+
+
+def trilaterate(anchors: np.ndarray, lengths: Sequence[float], down: np.ndarray) -> np.ndarray:
+    """
+    Return the point at the given distances from the three anchors, on the ``down`` side.
+
+    Of the two mirror solutions about the anchor plane, the one with a positive component
+    along ``down`` (the direction gravity pulls) is returned.  ValueError if the three
+    spheres do not meet.
+    """
+    a1, a2, a3 = (np.asarray(row, dtype=float) for row in anchors)
+    r1, r2, r3 = lengths
+    d = float(np.linalg.norm(a2 - a1))
+    ex = (a2 - a1) / d
+    i = float(ex @ (a3 - a1))
+    ey = a3 - a1 - i * ex
+    j = float(np.linalg.norm(ey))
+    ey = ey / j
+    ez = np.cross(ex, ey)
+    x = (r1 * r1 - r2 * r2 + d * d) / (2.0 * d)
+    y = (r1 * r1 - r3 * r3 + i * i + j * j) / (2.0 * j) - i * x / j
+    z2 = r1 * r1 - x * x - y * y
+    if z2 < 0.0:
+        raise ValueError(f'cable lengths {list(lengths)} m do not meet at a point '
+                         f'(they miss by {math.sqrt(-z2):.3g} m)')
+    z = math.sqrt(z2)
+    if float(ez @ down) < 0.0:
+        z = -z
+    return a1 + x * ex + y * ey + z * ez
+
+
+def position_from_lengths(robot: Robot, lengths: Sequence[float]) -> np.ndarray:
+    """Return the end-effector position below the anchor plane for three cable lengths."""
+    return trilaterate(robot.anchors, lengths, robot.gravity_vector)

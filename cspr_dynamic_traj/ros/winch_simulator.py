@@ -39,6 +39,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 import yaml
 
 from .params import declare, declare_robot_parameters
+from ..core.dynamics import trilaterate
 from ..core.errors import InvalidInput
 from ..core.robot import Robot
 from ..sim.physics import CableParams, ServoParams, SlackEvent, WinchSimulator
@@ -146,35 +147,6 @@ def parse_setpoint(msg: JointState) -> 'Setpoint | BadSetpoint':
     if min(fields[0]) <= 0.0:
         return BadSetpoint('lengths', f'lengths must be > 0 m, got {list(fields[0])}')
     return Setpoint(to_ns(msg.header.stamp), *fields)
-
-
-def trilaterate(anchors: np.ndarray, lengths: Vec3, down: np.ndarray) -> np.ndarray:
-    """
-    Return the point at the given distances from the three anchors, on the ``down`` side.
-
-    Of the two mirror solutions about the anchor plane, the one with a positive component
-    along ``down`` (the direction gravity pulls) is returned.  ValueError if the three
-    spheres do not meet.
-    """
-    a1, a2, a3 = (np.asarray(row, dtype=float) for row in anchors)
-    r1, r2, r3 = lengths
-    d = float(np.linalg.norm(a2 - a1))
-    ex = (a2 - a1) / d
-    i = float(ex @ (a3 - a1))
-    ey = a3 - a1 - i * ex
-    j = float(np.linalg.norm(ey))
-    ey = ey / j
-    ez = np.cross(ex, ey)
-    x = (r1 * r1 - r2 * r2 + d * d) / (2.0 * d)
-    y = (r1 * r1 - r3 * r3 + i * i + j * j) / (2.0 * j) - i * x / j
-    z2 = r1 * r1 - x * x - y * y
-    if z2 < 0.0:
-        raise ValueError(f'cable lengths {list(lengths)} m do not meet at a point '
-                         f'(they miss by {math.sqrt(-z2):.3g} m)')
-    z = math.sqrt(z2)
-    if float(ez @ down) < 0.0:
-        z = -z
-    return a1 + x * ex + y * ey + z * ez
 
 
 class StampGate:
