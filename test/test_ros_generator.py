@@ -18,7 +18,7 @@ import yaml
 LAB = [Parameter('anchors', value=[1.6, 0.0, 3.0, -0.8, 1.4, 2.9, -0.8, -1.4, 3.1]),
        Parameter('mass', value=2.0), Parameter('tension_min', value=2.0),
        Parameter('tension_max', value=200.0), Parameter('cable_speed_max', value=4.0),
-       Parameter('rest_position', value=[0.0, 0.0, 1.5])]
+       Parameter('rest_position', value=[0.0, 0.0, 1.5]), Parameter('require_state', value=False)]
 ELLIPSE = {'center': [0.0, 0.0, 1.5], 'amplitude': [1.1, 0.9, 0.25],
            'phase': [0.0, 1.5707963267948966, 0.6]}
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -142,4 +142,51 @@ def test_bad_robot_parameters_refuse_to_start():
             with pytest.raises(InvalidInput, match=needle):
                 TrajectoryGenerator(context=context, parameter_overrides=params)
     finally:
+        rclpy.shutdown(context=context)
+
+
+def _robot_joint_state(node, robot, point, rates=(0.0, 0.0, 0.0)):
+    from cspr_dynamic_traj.core.dynamics import cable_lengths
+    from cspr_dynamic_traj.ros import messages
+    return messages.cable_state(node.get_clock().now().nanoseconds,
+                                cable_lengths(robot, point), rates, [5.0, 5.0, 5.0])
+
+
+@pytest.mark.parametrize('rates, adopted', [((0.0, 0.0, 0.0), True), ((0.2, -0.1, 0.0), False)])
+def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted):
+    """A generator started while the robot already reports its state (a restart)."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    gen = TrajectoryGenerator(context=context, parameter_overrides=LAB[:-1] + [
+        Parameter('stream_mode', value='manual')])
+    node = rclpy.create_node('robot_driver', context=context)
+    pub = node.create_publisher(JointState, '/cspr/joint_states', 10)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(gen)
+    executor.add_node(node)
+    try:
+        client = GeneratorClient(node, executor=executor)
+        assert client.wait(10.0)
+        ok, message = client.request('start', omega=2.6, **ELLIPSE)
+        assert not ok and 'state is not known' in message
+        assert not gen.may_stream() or gen.state == 'unknown'
+        elsewhere = np.array([0.1, -0.1, 1.4])
+        target = 'known' if adopted else 'unsafe'
+        assert _spin_until(executor, lambda: (pub.publish(_robot_joint_state(
+            node, gen.robot, elsewhere, rates)) or gen.state == target))
+        if adopted:
+            np.testing.assert_allclose(gen.core.plan.segments[0].center0, elsewhere, atol=1e-9)
+            assert gen.may_stream()
+            ok, message = client.request('start', omega=2.4, **{**ELLIPSE,
+                                                               'center': elsewhere.tolist()})
+            assert ok, message
+        else:
+            assert not gen.may_stream()
+            assert 'moves' in gen.state_detail
+            ok, message = client.request('start', omega=2.6, **ELLIPSE)
+            assert not ok
+    finally:
+        executor.shutdown()
+        gen.destroy_node()
+        node.destroy_node()
         rclpy.shutdown(context=context)

@@ -30,6 +30,7 @@ import yaml
 
 from . import messages
 from .params import declare_robot_parameters
+from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
 from ..core.transitions import Options
 from ..generator import Generator, KINDS, request_from_values, Verdict
@@ -39,6 +40,8 @@ STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CATCH_UP_PERIODS = 10
+STATE_SPEED_TOL = 5e-3   # m/s: below this the robot counts as at rest
+STATE_POSITION_TOL = 0.01   # m: how far the measured rest may be from the commanded one
 REQUEST_KEYS = ('center', 'amplitude', 'phase', 'semi_axes', 'normal', 'major_axis', 'omega',
                 'factor', 'duration')
 REQUEST_SIZES = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'normal': 3,
@@ -73,6 +76,7 @@ class TrajectoryGenerator(Node):
         self._cond = threading.Condition()
         self._barrier = math.inf
         self._buffer = SetpointBuffer(self.core.sample, self.rate)
+        self._declare_state_watch()
         self._make_interfaces()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.stream_mode = self._declare_stream_mode()
@@ -136,6 +140,76 @@ class TrajectoryGenerator(Node):
             description='Float64MultiArray topic for tensions [N]; empty = off',
             read_only=True))
 
+    def _declare_state_watch(self) -> None:
+        self.require_state = bool(self.declare_parameter('require_state', True,
+                                                         ParameterDescriptor(
+            description='refuse motion until joint_states show the robot; a generator '
+                        'started while the robot rests elsewhere adopts that rest point, and '
+                        'streams nothing while the robot moves without a plan',
+            read_only=True)).value)
+        self.state_timeout = float(self.declare_parameter('state_timeout', 1.0,
+                                                          ParameterDescriptor(
+            description='seconds to listen for joint_states at start-up before assuming a '
+                        'fresh robot at rest_position [s]', read_only=True)).value)
+        self.state = 'unknown'
+        self.state_detail = 'no joint_states received yet'
+        self.streamed = False
+        self._startup_ns = self.get_clock().now().nanoseconds
+
+    def may_stream(self) -> bool:
+        """Whether setpoints may go out: the robot's state is known, or no robot spoke up."""
+        if not self.require_state or self.state == 'known' or self.streamed:
+            return True
+        silent = self.get_clock().now().nanoseconds - self._startup_ns > self.state_timeout * 1e9
+        return self.state == 'unknown' and silent
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        """Learn the robot's state from measured lengths and rates (cable_1..3)."""
+        if self.state == 'known' or not self.require_state:
+            return
+        measured = _measured(msg)
+        if measured is None:
+            return
+        lengths, rates = measured
+        try:
+            point = position_from_lengths(self.robot, lengths)
+        except ValueError:
+            return
+        speed = float(np.max(np.abs(rates)))
+        with self._cond:
+            self._learn_state(point, speed)
+
+    def _learn_state(self, point: np.ndarray, speed: float) -> None:
+        rest = self.core.plan.segments[0].center0
+        if self.streamed:
+            # Our own rest setpoints went out first: the robot must be where they say.
+            if np.linalg.norm(point - rest) <= STATE_POSITION_TOL:
+                self._set_state('known', 'the robot rests where the generator says')
+            else:
+                self._set_state('unsafe', f'the robot is at {np.round(point, 4).tolist()} m, '
+                                f'not at the commanded rest {np.round(rest, 4).tolist()} m')
+            return
+        if speed > STATE_SPEED_TOL:
+            self._set_state('unsafe', f'the robot moves (cable speed {speed:.3g} m/s) with no '
+                            'plan: streaming nothing until it is at rest')
+        elif not bool(self.robot.in_static_workspace(point)):
+            self._set_state('unsafe', f'the robot rests at {np.round(point, 4).tolist()} m, '
+                            'outside the static workspace')
+        else:
+            self.core = Generator(self.robot, self.core.options, point, self.core.lead)
+            self._buffer = SetpointBuffer(self.core.sample, self.rate)
+            self._set_state('known', f'adopted the robot at rest at '
+                            f'{np.round(point, 4).tolist()} m')
+
+    def _set_state(self, state: str, detail: str) -> None:
+        if (state, detail) == (self.state, self.state_detail):
+            return
+        self.state, self.state_detail = state, detail
+        if state == 'known':
+            self.get_logger().info(f'robot state known: {detail}')
+        else:
+            self.get_logger().error(f'robot state {state}: {detail}')
+
     def _declare_stream_mode(self) -> str:
         mode = self.declare_parameter('stream_mode', 'thread', ParameterDescriptor(
             description='thread: a dedicated thread publishes on the control grid; timer: an '
@@ -176,6 +250,7 @@ class TrajectoryGenerator(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.length_pub = self._optional_array('length_command_topic')
         self.tension_pub = self._optional_array('tension_command_topic')
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states, STREAM_QOS)
         self.create_service(Trigger, '~/check', self._on_check)
         for kind in KINDS:
             self.create_service(Trigger, f'~/{kind}', self._trigger(kind))
@@ -199,7 +274,7 @@ class TrajectoryGenerator(Node):
     def tick(self) -> None:
         """Publish the setpoint of the current control-grid time, once per grid point."""
         index = int(round(self.plan_time() * self.rate))
-        if index > self.last_index:
+        if index > self.last_index and self.may_stream():
             with self._cond:
                 self.publish_at(index)
 
@@ -219,6 +294,12 @@ class TrajectoryGenerator(Node):
             delay = (target - now) * 1e-9
             if delay > 0.0:
                 time.sleep(delay)
+            if not self.may_stream():
+                # Nothing goes out until the robot's state allows; the plan rests meanwhile.
+                time.sleep(0.01)
+                self.last_index = int((self.get_clock().now().nanoseconds - self.origin_ns)
+                                      / period_ns)
+                continue
             with self._cond:
                 while self._streaming and index / self.rate >= self._barrier:
                     self._cond.wait(0.05)
@@ -250,6 +331,7 @@ class TrajectoryGenerator(Node):
         if self.tension_pub:
             self.tension_pub.publish(messages.float_array(tau))
         self.published += 1
+        self.streamed = True
         phase = self.core.phase(t)
         if phase != self.last_phase:
             self.last_phase = phase
@@ -280,6 +362,10 @@ class TrajectoryGenerator(Node):
         return callback
 
     def _with_request(self, action, kind: str) -> Verdict:
+        if kind != 'check' and self.require_state and self.state != 'known':
+            return Verdict(False, f'rejected {kind}: the robot\'s state is not known '
+                           f'({self.state}: {self.state_detail}); refusing to move',
+                           {'request': kind, 'state': self.state})
         values = {k: p.value for k, p in self.get_parameters_by_prefix('request').items()}
         try:
             request = request_from_values(values)
@@ -334,12 +420,15 @@ class TrajectoryGenerator(Node):
         level, text = DiagnosticStatus.OK, 'streaming'
         if subscribers == 0 and self.subscribers_seen:
             level, text = DiagnosticStatus.WARN, 'cable_setpoints lost its subscriber'
+        if self.require_state and self.state == 'unsafe':
+            level, text = DiagnosticStatus.ERROR, f'robot state unsafe: {self.state_detail}'
         t = max(self.last_index, 0) / self.rate
         status = messages.diagnostic(
             f'{self.get_name()}: generator', self.get_fully_qualified_name(), level, text,
             {'phase': self.core.phase(t), 'plan_time': t, 'setpoints_published':
              self.published, 'subscribers': subscribers, 'control_rate': self.rate,
-             'skipped_ahead': self.late, **self.lateness.to_dict()})
+             'skipped_ahead': self.late, 'robot_state': self.state,
+             'robot_state_detail': self.state_detail, **self.lateness.to_dict()})
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
@@ -390,6 +479,20 @@ class SetpointBuffer:
             self._start = index
         k = index - self._start
         return tuple(x[k] for x in self._rows)
+
+
+def _measured(msg: JointState) -> Optional[tuple]:
+    """Lengths and rates of cable_1..3 from a JointState, or None if it is not that."""
+    names = list(msg.name)
+    if sorted(names) != list(messages.CABLE_NAMES) or len(msg.position) != 3 or \
+            len(msg.velocity) != 3:
+        return None
+    order = [names.index(n) for n in messages.CABLE_NAMES]
+    lengths = np.array([msg.position[k] for k in order])
+    rates = np.array([msg.velocity[k] for k in order])
+    if not (np.all(np.isfinite(lengths)) and np.all(np.isfinite(rates))):
+        return None
+    return lengths, rates
 
 
 def _bad_request_value(key: str, value) -> Optional[str]:
