@@ -454,14 +454,14 @@ def _bench_brute(ctx: Context, fig2: tuple, cases: list, checks: list) -> dict:
 
 
 def _brute_refined(robot: Robot, ellipse: Ellipse) -> tuple:
-    """The brute force at the closed form's accuracy: sampled direct solves, refined."""
+    """Return the range from sampled direct solves refined to the closed form's accuracy."""
     from .core.feasibility import limited_range
     result = limited_range(robot, ellipse)
     return result.omega_min, result.omega_max
 
 
 def _bench_equal_accuracy(ctx: Context, fig2: tuple) -> dict:
-    """Closed form against direct solves refined to 1e-9 rad/s (feasibility.limited_range)."""
+    """Time the closed form against direct solves refined to 1e-9 rad/s (limited_range)."""
     eff = ctx.effort
     robot, ellipse, _ = fig2
     closed = time_calls(check_periodic, (robot, ellipse), eff.brute_number, eff.brute_repeat)

@@ -51,7 +51,7 @@ DEMO_KEYS = {'robot', 'ellipse', 'omega_med', 'omega_sup', 'omega_inf', 'shift_c
 
 def register_cli(sub: argparse._SubParsersAction) -> None:
     """Add the demo subcommand."""
-    parser = sub.add_parser('demo', help='run the paper\'s experiment on the simulated robot')
+    parser = sub.add_parser('demo', help="run the paper's experiment on the simulated robot")
     parser.add_argument('--out', default='demo_output', help='folder for the bag and plots')
     parser.add_argument('--config', default=None, help='demo YAML (default config/lab_demo.yaml)')
     parser.add_argument('--short', action='store_true', help='hold half a period per step')

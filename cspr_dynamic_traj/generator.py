@@ -127,7 +127,7 @@ class Generator:
         return Verdict(True, _accepted_summary(kind, new), report)
 
     def _trial(self, kind: str, now: float) -> tuple:
-        """A copy of the plan cut where the new request may start: (plan, start time)."""
+        """Return a copy of the plan cut where the new request may start, and that time."""
         trial = _copy_plan(self.plan)
         t = now + self.lead
         k = trial.index_at(t)
@@ -190,7 +190,7 @@ class Generator:
         return self.plan.sample(t)
 
     def phase(self, t: float) -> str:
-        """The phase name at time t (REST, RAMP_UP, PERIODIC, ...)."""
+        """Return the phase name at time t (REST, RAMP_UP, PERIODIC, ...)."""
         return self.plan.segments[self.plan.index_at(t)].phase
 
     def status(self, t: float) -> dict:
@@ -203,7 +203,7 @@ class Generator:
 
 
 def segment_dict(segment: Segment) -> dict:
-    """A segment's report plus its ellipse shape vectors, enough to rebuild it."""
+    """Return a segment's report plus its ellipse shape vectors, enough to rebuild it."""
     return {**segment.to_dict(), 'p_dc': segment.p_dc.tolist(), 'p_ds': segment.p_ds.tolist(),
             'phase': segment.phase}
 
@@ -271,7 +271,7 @@ def _plain(value: Any) -> Any:
 
 
 def reposition(robot: Robot, state: Any, center: np.ndarray, options: Options) -> Segment:
-    """A rest-to-rest move along a straight line (quintic law), verified by a dense solve."""
+    """Plan a rest-to-rest move along a straight line, verified by a dense solve."""
     if not bool(robot.in_static_workspace(center)):
         raise Infeasible(f'the ellipse centre {np.round(center, 6).tolist()} is outside the '
                          'static workspace: the robot cannot rest there')

@@ -24,7 +24,7 @@ def _future(gen, t0, t1):
 
 
 def test_check_never_moves(gen):
-    """check answers with the range and leaves the plan as it was."""
+    """A check answers with the range and leaves the plan as it was."""
     before = list(gen.plan.segments)
     verdict = gen.check(request_from_values({**ELLIPSE, 'omega': 2.6}))
     assert verdict.success and 'range [1.2743, 3.1890] rad/s' in verdict.summary

@@ -76,7 +76,7 @@ class Loop:
 
 @pytest.fixture
 def loop():
-    """A generator and a lockstep simulator, stepped by the test."""
+    """Yield a generator and a lockstep simulator, stepped by the test."""
     run = Loop()
     yield run
     run.close()

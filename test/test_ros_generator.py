@@ -18,7 +18,8 @@ import yaml
 LAB = [Parameter('anchors', value=[1.6, 0.0, 3.0, -0.8, 1.4, 2.9, -0.8, -1.4, 3.1]),
        Parameter('mass', value=2.0), Parameter('tension_min', value=2.0),
        Parameter('tension_max', value=200.0), Parameter('cable_speed_max', value=4.0),
-       Parameter('rest_position', value=[0.0, 0.0, 1.5]), Parameter('require_state', value=False)]
+       Parameter('rest_position', value=[0.0, 0.0, 1.5]),
+       Parameter('require_state', value=False)]
 ELLIPSE = {'center': [0.0, 0.0, 1.5], 'amplitude': [1.1, 0.9, 0.25],
            'phase': [0.0, 1.5707963267948966, 0.6]}
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -27,7 +28,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 @pytest.fixture
 def ros():
-    """A private context with a generator, a client node and one executor."""
+    """Yield a private context with a generator, a client node and one executor."""
     context = rclpy.Context()
     rclpy.init(context=context)
     extra = [Parameter('length_command_topic', value='/cspr/lengths'),
@@ -54,7 +55,7 @@ def _spin_until(executor, condition, timeout=5.0):
 
 
 def test_check_start_stop_round_trip(ros):
-    """check is feasible and never moves; start moves; stop returns to rest."""
+    """Check is feasible and never moves; start moves; stop returns to rest."""
     gen, _, _, client = ros
     before = list(gen.core.plan.segments)
     ok, message = client.request('check', omega=2.6, **ELLIPSE)
@@ -136,9 +137,9 @@ def test_bad_robot_parameters_refuse_to_start():
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
-        for params, needle in (
-                ([Parameter('anchors', value=[0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0])], 'collinear'),
-                ([Parameter('mass', value=-1.0)], 'mass')):
+        collinear = [0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0]
+        for params, needle in (([Parameter('anchors', value=collinear)], 'collinear'),
+                               ([Parameter('mass', value=-1.0)], 'mass')):
             with pytest.raises(InvalidInput, match=needle):
                 TrajectoryGenerator(context=context, parameter_overrides=params)
     finally:
@@ -177,8 +178,8 @@ def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted)
         if adopted:
             np.testing.assert_allclose(gen.core.plan.segments[0].center0, elsewhere, atol=1e-9)
             assert gen.may_stream()
-            ok, message = client.request('start', omega=2.4, **{**ELLIPSE,
-                                                               'center': elsewhere.tolist()})
+            moved = {**ELLIPSE, 'center': elsewhere.tolist()}
+            ok, message = client.request('start', omega=2.4, **moved)
             assert ok, message
         else:
             assert not gen.may_stream()

@@ -103,4 +103,3 @@ def markers(frame_id: str, nanoseconds: int, anchors: np.ndarray, position: np.n
 
 def _point(p: Sequence[float]) -> Point:
     return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-

@@ -107,7 +107,7 @@ class TrajectoryGenerator(Node):
     def _declare_options(self) -> Options:
         mode = self.declare_parameter('duration_mode', 'exact', ParameterDescriptor(
             description='how transition durations are chosen: exact (exact minimum x (1 + '
-                        'safety_margin)) or bound (the paper\'s sufficient bound)')).value
+                        "safety_margin)) or bound (the paper's sufficient bound)")).value
         margin = self.declare_parameter('safety_margin', 0.10, ParameterDescriptor(
             description='fraction added to the exact minimum duration, in [0, 10]')).value
         law = self.declare_parameter('motion_law', 'quintic', ParameterDescriptor(
@@ -115,7 +115,7 @@ class TrajectoryGenerator(Node):
                         '(C3, smoother jerk)', read_only=True)).value
         frequency_law = self.declare_parameter('frequency_law', 'quintic', ParameterDescriptor(
             description='law of frequency changes: quintic (default; its continuous jerk '
-                        'does not ring an elastic cable), septic, or lspb (the paper\'s linear '
+                        "does not ring an elastic cable), septic, or lspb (the paper's linear "
                         'with parabolic blends)', read_only=True)).value
         try:
             return Options(mode, float(margin), law, frequency_law)
@@ -141,16 +141,15 @@ class TrajectoryGenerator(Node):
             read_only=True))
 
     def _declare_state_watch(self) -> None:
-        self.require_state = bool(self.declare_parameter('require_state', True,
-                                                         ParameterDescriptor(
+        require = ParameterDescriptor(
             description='refuse motion until joint_states show the robot; a generator '
                         'started while the robot rests elsewhere adopts that rest point, and '
-                        'streams nothing while the robot moves without a plan',
-            read_only=True)).value)
-        self.state_timeout = float(self.declare_parameter('state_timeout', 1.0,
-                                                          ParameterDescriptor(
+                        'streams nothing while the robot moves without a plan', read_only=True)
+        self.require_state = bool(self.declare_parameter('require_state', True, require).value)
+        timeout = ParameterDescriptor(
             description='seconds to listen for joint_states at start-up before assuming a '
-                        'fresh robot at rest_position [s]', read_only=True)).value)
+                        'fresh robot at rest_position [s]', read_only=True)
+        self.state_timeout = float(self.declare_parameter('state_timeout', 1.0, timeout).value)
         self.state = 'unknown'
         self.state_detail = 'no joint_states received yet'
         self.streamed = False
@@ -363,7 +362,7 @@ class TrajectoryGenerator(Node):
 
     def _with_request(self, action, kind: str) -> Verdict:
         if kind != 'check' and self.require_state and self.state != 'known':
-            return Verdict(False, f'rejected {kind}: the robot\'s state is not known '
+            return Verdict(False, f"rejected {kind}: the robot's state is not known "
                            f'({self.state}: {self.state_detail}); refusing to move',
                            {'request': kind, 'state': self.state})
         values = {k: p.value for k, p in self.get_parameters_by_prefix('request').items()}
