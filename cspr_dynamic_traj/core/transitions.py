@@ -200,7 +200,9 @@ def frequency_bound(robot: Robot, ev: co.EllipseVectors, omega_i: float, omega_f
 def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
                   hint: float) -> float:
     """
-    Smallest duration whose dense direct solve keeps every limit; inf if none <= 600 s.
+    Return the smallest duration whose dense direct solve keeps every limit.
+
+    inf if none is found up to the bound (when it verifies) or MAX_DURATION.
 
     Feasibility need not be monotone in the duration, so the search scans upward from far
     below both the certified (or first found) feasible duration and the hint (a period: the
@@ -213,12 +215,12 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
     def ok(big_t: float) -> bool:
         return slack(big_t) >= 0.0
 
-    upper = bound if 0.0 < bound <= MAX_DURATION else _first_feasible(ok, hint)
-    if not math.isfinite(upper):
-        return math.inf
-    if not ok(upper):
-        # A certificate that does not hold means the tension_max or speed limits bind.
-        upper = _first_feasible(ok, upper)
+    if 0.0 < bound < math.inf and ok(bound):
+        upper = bound
+    else:
+        # No certificate, or one that does not hold (tension_max or speed limits bind, or
+        # rounding left an astronomic bound at a range end): look up to MAX_DURATION.
+        upper = _first_feasible(ok, hint)
         if not math.isfinite(upper):
             return math.inf
     low = min(upper, hint) / SCAN_SPAN
@@ -285,11 +287,13 @@ def _golden_peak(slack: Callable[[float], float], a: float, b: float) -> Optiona
 
 def _first_feasible(ok: Callable[[float], bool], start: float) -> float:
     t = max(start, 1e-2)
-    while t <= MAX_DURATION:
+    while True:
+        t = min(t, MAX_DURATION)
         if ok(t):
             return t
+        if t >= MAX_DURATION:
+            return math.inf
         t *= 1.5
-    return math.inf
 
 
 def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: float,
