@@ -66,6 +66,9 @@ DIAGNOSTICS_PERIOD_S = 0.5
 # Bad setpoints may come at the stream rate: report them at most this often.
 BAD_REPORT_INTERVAL_S = 0.1
 REFERENCE_HISTORY = 64
+# Stamp-to-receipt latency histogram: 10 us bins up to 10 ms, then one overflow bin.
+LATENCY_BIN_NS = 10_000
+LATENCY_BINS = 1000
 # A slack event closes once the cable has been taut this long (the physics' default).
 SLACK_DWELL_S = 2.0e-3
 ZERO3 = (0.0, 0.0, 0.0)
@@ -235,6 +238,56 @@ class Watchdog:
         return 'tripped' if self.tripped else 'ok'
 
 
+class LatencyHistogram:
+    """
+    Stamp-to-receipt latencies [ns] in a bounded histogram: 10 us bins, then an overflow.
+
+    Only latencies within 1 s either way are counted: a stamp further off is on another
+    clock (sim time, a test's base), not late.  A negative latency (a stamp a little ahead
+    of the node clock) counts in the first bin.  A percentile is the upper edge of its bin
+    (at most 10 us pessimistic), or the largest latency seen when it falls in the overflow.
+    """
+
+    def __init__(self) -> None:
+        """Start empty."""
+        self.counts = [0] * (LATENCY_BINS + 1)
+        self.count = 0
+        self.max_ns = 0
+
+    def add(self, latency_ns: int) -> None:
+        """Count one latency (well under a microsecond: this runs for every setpoint)."""
+        if not -NS <= latency_ns <= NS:
+            return
+        index = latency_ns // LATENCY_BIN_NS
+        if index < 0:
+            index = 0
+        elif index > LATENCY_BINS:
+            index = LATENCY_BINS
+        self.counts[index] += 1
+        self.count += 1
+        if latency_ns > self.max_ns:
+            self.max_ns = latency_ns
+
+    def percentile_ms(self, q: float) -> float:
+        """Return the q-th percentile (0 < q <= 100) in ms; nan before any latency."""
+        if not self.count:
+            return math.nan
+        rank = q / 100.0 * self.count
+        total = 0
+        for index, n in enumerate(self.counts):
+            total += n
+            if n and total >= rank:
+                if index == LATENCY_BINS:
+                    break
+                return (index + 1) * LATENCY_BIN_NS * 1e-6
+        return self.max_ns * 1e-6
+
+    def to_dict(self) -> dict:
+        """Return p50 and p99 [ms] (the keys of stats() and of the diagnostics)."""
+        return {'latency_p50_ms': self.percentile_ms(50.0),
+                'latency_p99_ms': self.percentile_ms(99.0)}
+
+
 class ReferenceBuffer:
     """The latest reference positions, looked up by stamp."""
 
@@ -356,6 +409,7 @@ class WinchSimulatorNode(Node):
         self._known_events = 0
         self._open_events: List[int] = []
         self._physics_seconds = 0.0  # wall time spent inside WinchSimulator.step
+        self.latency = LatencyHistogram()  # receipt less stamp of accepted setpoints
         self._wall_start: Optional[float] = None
         self._wall_last_step: Optional[float] = None
         self._rtf_mark: Tuple[float, float] = (time.monotonic(), 0.0)
@@ -411,7 +465,9 @@ class WinchSimulatorNode(Node):
                'setpoints': self.setpoints_accepted, 'bad_setpoints': self.bad_setpoints,
                'bad_setpoint_kinds': dict(self.bad_setpoint_kinds),
                'watchdog_trips': self.watchdog_trips, 'clock_jumps': self.clock_jumps,
-               'restamped_setpoints': self.restamped_setpoints}
+               'restamped_setpoints': self.restamped_setpoints,
+               **self.latency.to_dict(), 'latency_count': self.latency.count,
+               'latency_max_ms': self.latency.max_ns * 1e-6}
         if self.sim is None:
             out.update(sim_time=0.0, slack_event_count=0, slack_events=[])
             return out
@@ -441,6 +497,7 @@ class WinchSimulatorNode(Node):
             self._reject(setpoint)
             return
         now_ns = self.get_clock().now().nanoseconds
+        stamp_ns = setpoint.stamp_ns  # as sent: the wall clock may restamp it below
         step_ns = 0
         if self.running and self.lockstep:
             step_ns = self._admit_lockstep(setpoint)
@@ -451,6 +508,7 @@ class WinchSimulatorNode(Node):
             if setpoint is None:
                 return
         self.setpoints_accepted += 1
+        self.latency.add(now_ns - stamp_ns)
         if self._watchdog.feed(now_ns):
             self._on_watchdog_change('setpoint stream resumed')
         if not self.running:
@@ -745,6 +803,7 @@ class WinchSimulatorNode(Node):
                   'clock jumps': self.clock_jumps,
                   'setpoints restamped on arrival': self.restamped_setpoints}
         values.update(self._run_values())
+        values.update(self.latency.to_dict())
         return DiagnosticStatus(
             level=level, name=f'{self.get_fully_qualified_name()}: simulated cable drive',
             message=message, hardware_id='cspr_winch_simulator',
