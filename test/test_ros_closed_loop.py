@@ -121,3 +121,23 @@ def test_rejected_request_leaves_the_simulated_motion_unchanged(loop):
     ok, message = loop.client.request('change_frequency', omega=3.5)
     assert not ok and 'outside the admissible range' in message
     assert loop.gen.core.plan.segments == before
+
+
+def test_stream_gaps_do_not_upset_the_lockstep_simulator(loop):
+    """Grid points lost in bursts of up to 100 ms: still no slack, tensions within 10 %."""
+    rng = np.random.default_rng(7)
+    loop.advance(0.2)
+    ok, message = loop.client.request('start', omega=2.26, **ELLIPSE)
+    assert ok, message
+    end = loop.gen.core.plan.end_time + 2.0
+    while loop.gen.last_index / RATE < end:
+        if rng.uniform() < 0.02:
+            loop.gen.last_index += int(rng.integers(2, 50))  # a stall: these points never go
+        loop.advance(1.0 / RATE)
+    loop.settle()
+    stats = loop.sim.stats()
+    assert stats['slack_event_count'] == 0, stats['slack_events']
+    planned = dict(loop.planned)
+    errors = [np.max(np.abs(effort - planned[stamp]) / planned[stamp])
+              for stamp, effort in loop.measured if stamp in planned]
+    assert max(errors) < 0.10, max(errors)

@@ -650,13 +650,17 @@ class WinchSimulatorNode(Node):
             h = step_ns * 1e-9
             ea = self.cable.ea
             tau_rate = [(q - p) / h for p, q in zip(held.tau, setpoint.tau)]
-            for j in range(INTERPOLATION_PIECES):
-                rho, rate, tau = _hermite(held, setpoint, j / INTERPOLATION_PIECES, h)
+            # Each linear ramp spans at most 1/INTERPOLATION_PIECES of a period, however
+            # long the gap: a ramp's miss of the curve, 0.5 rho_ddot dt^2, is tension too.
+            pieces = max(INTERPOLATION_PIECES,
+                         math.ceil(INTERPOLATION_PIECES * h / self.period - 1e-9))
+            for j in range(pieces):
+                rho, rate, tau = _hermite(held, setpoint, j / pieces, h)
                 # The unstretched command rho EA / (EA + tau) also moves with the tension.
                 rate = tuple(v - r * dt / (ea + t) for v, r, dt, t in zip(rate, rho, tau_rate,
                                                                           tau))
                 # The reference is for the period's start: compare there only.
-                self._step(h / INTERPOLATION_PIECES, rho, rate, tau, p_ref if j == 0 else None)
+                self._step(h / pieces, rho, rate, tau, p_ref if j == 0 else None)
         self._command = setpoint
         self._publish_state(setpoint.rho, force=False)
 
