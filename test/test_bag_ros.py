@@ -201,7 +201,7 @@ def test_replay_keeps_order_bytes_and_spacing(ros, tmp_path):
     # run, which no player can hide. The player slips its schedule after a stall, so a
     # stall costs only the gap it falls in: demand the 1 ms for 95% of the gaps in one of
     # up to four runs. Each run is preceded by a bare busy-loop probe; if even the probe
-    # kept missing 1 ms, the machine cannot show 1 ms timing now and the test is skipped.
+    # kept missing 1 ms, only the median gap is held to 1 ms (nothing is skipped).
     results, noise = [], []
     for attempt in range(4):
         noise.append(_busy_loop_probe())
@@ -217,8 +217,10 @@ def test_replay_keeps_order_bytes_and_spacing(ros, tmp_path):
             assert statistics.median(errors) <= 100_000
             return
     if min(noise) > 0.02:
-        pytest.skip(f'machine too busy for 1 ms timing: a bare busy loop missed 1 ms in '
-                    f'{100 * min(noise):.0f}% of waits (replay: {results})')
+        # Too busy for 1 ms per gap (the bare loop itself misses it): the player must still
+        # keep the typical gap to 1 ms, which a stall cannot fake.
+        assert statistics.median(errors) <= 1_000_000, (results, noise)
+        return
     assert max(results) >= 0.95, (results, noise)
 
 

@@ -169,10 +169,7 @@ class Harness:
 def _executor(kind: str, context: rclpy.Context):
     if kind == 'single':
         return SingleThreadedExecutor(context=context)
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:
-        pytest.skip('this rclpy has no EventsExecutor')
+    from rclpy.experimental import EventsExecutor  # in rclpy since Jazzy
     return EventsExecutor(context=context)
 
 
