@@ -30,6 +30,7 @@ MIN_SAMPLES = 96
 MAX_SAMPLES = 4000
 ZOOM_POINTS = 9
 ZOOM_ROUNDS = 5
+MAX_CANDIDATES = 64
 
 
 class Kinematics(NamedTuple):
@@ -222,16 +223,37 @@ def _parabolic_max(values: np.ndarray) -> np.ndarray:
     return np.maximum(values.max(axis=0), vertex.max(axis=0))
 
 
-def _refine(robot: Robot, segment: Segment, tau: np.ndarray, values: np.ndarray,
-            group: slice) -> tuple:
-    """Zoom on the best three separated sample maxima of a column group, all at once."""
-    per_t = values[:, group].max(axis=1)
+def _candidates(per_t: np.ndarray) -> list:
+    """
+    Return the sample indices to zoom on: the best three separated maxima, and every local one.
+
+    A local maximum can hold the global one when it plus its rise over the lower neighbour
+    reaches the best sample (a bound for smooth peaks and for corners alike); on long
+    segments, sampled coarsely, many revolutions have nearly equal extremes.
+    """
     chosen: list = []
     for k in np.argsort(per_t)[::-1][:24]:
         if all(abs(int(k) - c) > 2 for c in chosen):
             chosen.append(int(k))
         if len(chosen) == 3:
             break
+    left = np.concatenate(([per_t[0]], per_t[:-1]))
+    right = np.concatenate((per_t[1:], [per_t[-1]]))
+    peak = (per_t >= left) & (per_t >= right)
+    reach = per_t + np.maximum(per_t - left, per_t - right)
+    extra = np.flatnonzero(peak & (reach >= per_t.max()))
+    extra = extra[np.argsort(reach[extra])[::-1]]
+    for k in extra[:MAX_CANDIDATES].tolist():
+        if all(abs(k - c) > 2 for c in chosen):
+            chosen.append(k)
+    return chosen
+
+
+def _refine(robot: Robot, segment: Segment, tau: np.ndarray, values: np.ndarray,
+            group: slice) -> tuple:
+    """Zoom on every sampled maximum of a column group that may hold the global one."""
+    per_t = values[:, group].max(axis=1)
+    chosen = _candidates(per_t)
     centers = tau[chosen]
     best_v = per_t[chosen].copy()
     best_col = values[chosen, group].argmax(axis=1)
