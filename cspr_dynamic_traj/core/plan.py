@@ -217,6 +217,10 @@ def plan_sequence(robot: Robot, ellipse: Any, omega: Optional[float], steps: lis
             segments = plan_step(plan, kind, params, ellipse, omega)
         except tr.Infeasible as err:
             raise tr.Infeasible(f'step {number} ({kind}): {err}', err.report) from None
+        except InvalidInput as err:
+            # Found while planning (a missing omega, a duration for a three-step shift).
+            raise InvalidInput(f'sequence[{number}].{err.field}', err.problem,
+                               err.accepted) from None
         plan.append(segments, open_end=False)
     if plan.segments[-1].kind != 'rest' or len(plan.segments) == 1:
         plan.append([], open_end=True)
