@@ -42,6 +42,7 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 CATCH_UP_PERIODS = 10
 STATE_SPEED_TOL = 5e-3   # m/s: below this the robot counts as at rest
 STATE_POSITION_TOL = 0.01   # m: how far the measured rest may be from the commanded one
+STATE_REST_DWELL = 0.5   # s: a robot is adopted only after it stayed at rest this long
 REQUEST_KEYS = ('center', 'amplitude', 'phase', 'semi_axes', 'normal', 'major_axis', 'omega',
                 'factor', 'duration')
 REQUEST_SIZES = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'normal': 3,
@@ -147,20 +148,37 @@ class TrajectoryGenerator(Node):
                         'streams nothing while the robot moves without a plan', read_only=True)
         self.require_state = bool(self.declare_parameter('require_state', True, require).value)
         timeout = ParameterDescriptor(
-            description='seconds to listen for joint_states at start-up before assuming a '
-                        'fresh robot at rest_position [s]', read_only=True)
-        self.state_timeout = float(self.declare_parameter('state_timeout', 1.0, timeout).value)
+            description='seconds to listen for joint_states, counted from the last time a '
+                        'cable_setpoints subscriber or joint_states publisher appeared, before '
+                        'assuming a fresh robot at rest_position [s]', read_only=True)
+        self.state_timeout = float(self.declare_parameter('state_timeout', 3.0, timeout).value)
         self.state = 'unknown'
         self.state_detail = 'no joint_states received yet'
         self.streamed = False
-        self._startup_ns = self.get_clock().now().nanoseconds
+        self._heard = False  # a usable joint_states message came in
+        self._peers = (0, 0)  # cable_setpoints subscribers, joint_states publishers
+        self._silent_since_ns = self.get_clock().now().nanoseconds
+        self._rest_since_ns = None
+        self._rest_point = None
 
     def may_stream(self) -> bool:
-        """Whether setpoints may go out: the robot's state is known, or no robot spoke up."""
+        """
+        Whether setpoints may go out: the robot's state is known, or no robot spoke up.
+
+        No robot spoke up: someone subscribes to cable_setpoints, no usable joint_states
+        came in, and for state_timeout no subscriber or joint_states publisher appeared.
+        Discovery on a loaded machine can take seconds; a running robot found late must not
+        get the rest setpoints meant for a fresh one (the first one would yank it there).
+        """
         if not self.require_state or self.state == 'known' or self.streamed:
             return True
-        silent = self.get_clock().now().nanoseconds - self._startup_ns > self.state_timeout * 1e9
-        return self.state == 'unknown' and silent
+        if self.state != 'unknown' or self._heard:
+            return False
+        now = self.get_clock().now().nanoseconds
+        peers = (self.setpoint_pub.get_subscription_count(), self._state_sub.get_publisher_count())
+        if peers != self._peers:
+            self._peers, self._silent_since_ns = peers, now
+        return peers[0] > 0 and now - self._silent_since_ns > self.state_timeout * 1e9
 
     def _on_joint_states(self, msg: JointState) -> None:
         """Learn the robot's state from measured lengths and rates (cable_1..3)."""
@@ -174,11 +192,12 @@ class TrajectoryGenerator(Node):
             point = position_from_lengths(self.robot, lengths)
         except ValueError:
             return
+        self._heard = True
         speed = float(np.max(np.abs(rates)))
         with self._cond:
-            self._learn_state(point, speed)
+            self._learn_state(point, speed, self.get_clock().now().nanoseconds)
 
-    def _learn_state(self, point: np.ndarray, speed: float) -> None:
+    def _learn_state(self, point: np.ndarray, speed: float, now_ns: int) -> None:
         rest = self.core.plan.segments[0].center0
         if self.streamed:
             # Our own rest setpoints went out first: the robot must be where they say.
@@ -189,12 +208,20 @@ class TrajectoryGenerator(Node):
                                 f'not at the commanded rest {np.round(rest, 4).tolist()} m')
             return
         if speed > STATE_SPEED_TOL:
+            self._rest_since_ns = None
             self._set_state('unsafe', f'the robot moves (cable speed {speed:.3g} m/s) with no '
                             'plan: streaming nothing until it is at rest')
         elif not bool(self.robot.in_static_workspace(point)):
+            self._rest_since_ns = None
             self._set_state('unsafe', f'the robot rests at {np.round(point, 4).tolist()} m, '
                             'outside the static workspace')
         else:
+            # One slow sample is no rest: a swinging robot passes a turning point.
+            if self._rest_since_ns is None or \
+                    np.linalg.norm(point - self._rest_point) > STATE_POSITION_TOL:
+                self._rest_since_ns, self._rest_point = now_ns, point
+            if now_ns - self._rest_since_ns < STATE_REST_DWELL * 1e9:
+                return
             self.core = Generator(self.robot, self.core.options, point, self.core.lead)
             self._buffer = SetpointBuffer(self.core.sample, self.rate)
             self._set_state('known', f'adopted the robot at rest at '
@@ -203,11 +230,15 @@ class TrajectoryGenerator(Node):
     def _set_state(self, state: str, detail: str) -> None:
         if (state, detail) == (self.state, self.state_detail):
             return
+        changed = state != self.state
         self.state, self.state_detail = state, detail
         if state == 'known':
             self.get_logger().info(f'robot state known: {detail}')
-        else:
+        elif changed:
             self.get_logger().error(f'robot state {state}: {detail}')
+        else:
+            # The detail carries live numbers that change with every joint_states message.
+            self.get_logger().error(f'robot state {state}: {detail}', throttle_duration_sec=1.0)
 
     def _declare_stream_mode(self) -> str:
         mode = self.declare_parameter('stream_mode', 'thread', ParameterDescriptor(
@@ -249,7 +280,8 @@ class TrajectoryGenerator(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.length_pub = self._optional_array('length_command_topic')
         self.tension_pub = self._optional_array('tension_command_topic')
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states, STREAM_QOS)
+        self._state_sub = self.create_subscription(JointState, 'joint_states',
+                                                   self._on_joint_states, STREAM_QOS)
         self.create_service(Trigger, '~/check', self._on_check)
         for kind in KINDS:
             self.create_service(Trigger, f'~/{kind}', self._trigger(kind))
