@@ -648,6 +648,135 @@ def bench_transitions(ctx: Context) -> dict:
     return out
 
 
+# ---------------------------------------------------------------------- stream section
+
+# Targets (issue 4 section 4), on this 2-core machine.
+STREAM_ON_TIME_TARGET = 99.9  # % of periods published within 0.5 ms of their time
+STREAM_P99_TARGET_MS = 1.0  # stamp to receipt in the simulator
+STREAM_CPU_TARGET = 30.0  # generator, % of one core
+LOCKSTEP_RTF_TARGET = 5.0  # simulated s / wall s
+STREAM_PRIORITY = 50  # the second line: SCHED_FIFO priority of the generator's stream thread
+
+
+def bench_stream(ctx: Context) -> dict:
+    """Issue 4 section 4: 1000 Hz between two node processes; the lockstep real-time factor."""
+    if not sys.platform.startswith('linux'):
+        raise SectionSkipped('needs Linux (/proc for the CPU time of processes)')
+    from .bag.ament_env import ensure_ament_prefix_path
+    ensure_ament_prefix_path()
+    try:
+        import rclpy  # noqa: F401
+        from diagnostic_msgs.msg import DiagnosticArray  # noqa: F401
+        from sensor_msgs.msg import JointState  # noqa: F401
+    except ImportError as err:
+        raise SectionSkipped(f'rclpy cannot be imported ({err})') from None
+    from . import bench_stream as bs
+    from .requests import config_dir
+    # Discovery stays on this machine, for this process as for the node processes.
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    params = os.path.join(config_dir(), 'lab_robot.yaml')
+    window = 5.0 if ctx.quick else 30.0
+    moving = (True,) if ctx.quick else (False, True)
+    root = hasattr(os, 'geteuid') and os.geteuid() == 0
+    ctx.say(f'stream: trajectory_generator and winch_simulator (wall clock) as two processes '
+            f'at {bs.RATE:g} Hz, lab robot, {window:g} s per run, each on a DDS domain of its '
+            f'own (localhost); generator on the lab ellipse (start, omega '
+            f'{bs.ELLIPSE["omega"]} rad/s) or at rest')
+    how = 'as root, so it can apply' if root else 'without root: it may fall back'
+    ctx.say(f'  stream_priority {STREAM_PRIORITY} = SCHED_FIFO for the stream thread: this '
+            f'bench runs {how}')
+    ctx.say(f'  {"run":22s} {"on time":>8s} {"periods":>7s} {"pub.":>6s} {"worst*":>8s}   '
+            f'{"latency p50 / p99*":>20s}   {"CPU gen":>7s}   {"sim":>6s} {"others":>6s} '
+            f'{"runnable":>8s}')
+    saved = bs.terminate_as_interrupt()
+    runs = []
+    try:
+        for priority in (0, STREAM_PRIORITY):
+            for move in moving:
+                run = bs.stream_run(params, priority, move, window, bs.new_domain_id())
+                runs.append(run)
+                _say_stream_run(ctx, run)
+        ctx.say('  * worst lateness: since the generator started (its stats are cumulative); '
+                'latency: since the simulator started (start-up and ~1 s of settling '
+                'included). The rest is over the window: differences of the diagnostics '
+                'that open and close it, CPU from /proc/<pid>/stat as % of one core, others '
+                '= CPUs kept busy by other processes (/proc/stat), runnable = threads '
+                'runnable on the machine (median/max of ~3 samples a second; above the CPU '
+                'count, threads wait for a CPU)')
+        lockstep = _bench_lockstep(ctx, bs, params)
+    finally:
+        bs.restore_terminate(saved)
+    return {'rate_hz': bs.RATE, 'window_s': window, 'ellipse': bs.ELLIPSE, 'root': root,
+            'runs': runs, 'lockstep': lockstep}
+
+
+def _say_stream_run(ctx: Context, run: dict) -> None:
+    where = 'moving' if run['moving'] else 'rest'
+    fifo = ' FIFO' if run['stream_thread_fifo'] else ''
+    label = f'{where}, priority {run["priority"]}{fifo}'
+    tag = f'{where}_prio{run["priority"]}'
+    cpu = run['cpu_percent']
+    on_time = ctx.target(f'stream_on_time_percent_{tag}', run['on_time_percent'], '>=',
+                         STREAM_ON_TIME_TARGET, '%')
+    p99 = ctx.target(f'stream_latency_p99_ms_{tag}', run['latency_p99_ms'], '<=',
+                     STREAM_P99_TARGET_MS, 'ms')
+    gen = ctx.target(f'stream_generator_cpu_percent_{tag}', cpu['generator'], '<=',
+                     STREAM_CPU_TARGET, '%')
+    ctx.say(f'  {label:22s} {run["on_time_percent"]:7.3f}% {run["periods"]:7d} '
+            f'{run["published_percent"]:5.1f}% {run["worst_lateness_ms_since_start"]:6.1f} ms'
+            f'   {run["latency_p50_ms"]:6.2f} / {run["latency_p99_ms"]:6.2f} ms   '
+            f'{cpu["generator"]:5.1f} %   {cpu["simulator"]:5.1f} % '
+            f'{run["others_busy_cpus"]:6.2f} {run["runnable_median"]:4.0f}/'
+            f'{run["runnable_max"]:<3.0f}')
+    ctx.say(f'    on time >= {STREAM_ON_TIME_TARGET:g} % {on_time}, p99 <= '
+            f'{STREAM_P99_TARGET_MS:g} ms {p99}, generator <= {STREAM_CPU_TARGET:g} % {gen}')
+    sim = run['simulator']
+    notes = [f'skipped ahead {run["skipped_ahead"]}', f'watchdog trips {sim["watchdog_trips"]}',
+             f'slack events {sim["slack_events"]}', f'bad setpoints {sim["bad_setpoints"]}',
+             f'max tracking error {1e3 * sim["max_tracking_error_m"]:.2f} mm',
+             f'start-up {run["startup_s"]:.1f} s',
+             f'load average {run["loadavg_1min_end"]:.2f} at the end']
+    if run['priority'] and not run['stream_thread_fifo']:
+        notes.append('SCHED_FIFO NOT applied' + (' (see the warning in its log)'
+                                                 if run['priority_warning'] else ''))
+    if run['stream_endpoints'] != [1, 1]:
+        notes.append(f'WARNING: {run["stream_endpoints"][0]} publishers, '
+                     f'{run["stream_endpoints"][1]} subscribers on cable_setpoints (another '
+                     'run on this domain?)')
+    ctx.say('    ' + ', '.join(notes))
+
+
+def _bench_lockstep(ctx: Context, bs: Any, params: str) -> dict:
+    """Lockstep simulator fed in this process at the 1000 Hz stamp spacing: RTF."""
+    seconds, repeat = (1.0, 1) if ctx.quick else (5.0, 3)
+    setpoints = bs.lockstep_setpoints(seconds)
+    single = [bs.lockstep_rtf(params, setpoints, 'single', bs.new_domain_id())
+              for _ in range(repeat)]
+    try:
+        events = bs.lockstep_rtf(params, setpoints, 'events', bs.new_domain_id())
+    except ImportError:
+        events = None
+    rtf = float(np.median([r['rtf'] for r in single]))
+    per_cpu = float(np.median([r['rtf_per_cpu_s'] for r in single]))
+    physics = float(np.median([r['physics_rtf'] for r in single]))
+    each = ', '.join(f'{r["rtf"]:.2f}' for r in single)
+    verdict = ctx.target('lockstep_rtf', rtf, '>=', LOCKSTEP_RTF_TARGET, 'x')
+    ctx.say(f'stream: lockstep winch_simulator (control_rate {bs.RATE:g}), {len(setpoints)} '
+            f'setpoints of the lab ellipse from rest fed in-process as fast as it takes them '
+            f'({repeat} x {seconds:g} s simulated)')
+    ctx.say(f'  real-time factor, SingleThreadedExecutor (rclpy.spin)  median {rtf:5.2f} x   '
+            f'(runs {each}; per CPU second of this process {per_cpu:.2f}; inside '
+            f'WinchSimulator.step alone {physics:.2f})   target >= {LOCKSTEP_RTF_TARGET:g} x  '
+            f'{verdict}')
+    if events is not None:
+        ctx.say(f'  real-time factor, EventsExecutor (information)         '
+                f'{events["rtf"]:5.2f} x   (per CPU second {events["rtf_per_cpu_s"]:.2f}; '
+                f'step alone {events["physics_rtf"]:.2f})')
+    return {'seconds': seconds, 'setpoints': len(setpoints), 'single': single,
+            'rtf_median': rtf, 'rtf_per_cpu_s_median': per_cpu, 'physics_rtf_median': physics,
+            'events': events}
+
+
 # ------------------------------------------------------------------------------ runner
 
 # (name, function) run in order; see the module docstring. Planned additions: the ROS
@@ -656,6 +785,7 @@ def bench_transitions(ctx: Context) -> dict:
 SECTIONS: List[Tuple[str, Callable[[Context], dict]]] = [
     ('core', bench_core),
     ('transitions', bench_transitions),
+    ('stream', bench_stream),
 ]
 
 
