@@ -1,0 +1,239 @@
+"""cspr-traj plan: JSON report, CSV samples, duration modes, exit codes, nothing partial."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from reference import solve_tensions
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CONFIG = os.path.join(ROOT, 'config')
+FIG2_PLAN = os.path.join('config', 'fig2_plan.yaml')
+ANCHORS = np.array([[2.0, 1.0, 0.0], [-3.0, -2.0, 0.0], [-1.0, 3.0, 0.0]])
+COLUMNS = ['t', 'x', 'y', 'z', 'vx', 'vy', 'vz', 'ax', 'ay', 'az', 'rho1', 'rho2', 'rho3',
+           'rhodot1', 'rhodot2', 'rhodot3', 'tau1', 'tau2', 'tau3', 'segment']
+KINDS = ['start', 'hold', 'change_frequency', 'rescale', 'move_center', 'stop', 'rest']
+TRANSITIONS = {'start', 'change_frequency', 'rescale', 'move_center', 'stop'}
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, '-m', 'cspr_dynamic_traj.cli', 'plan', *args],
+                          capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+def _read_csv(path):
+    with open(path, newline='', encoding='utf-8') as stream:
+        rows = list(csv.reader(stream))
+    header, body = rows[0], rows[1:]
+    data = np.array([[float(x) for x in row[:-1]] for row in body])
+    return header, data, [row[-1] for row in body]
+
+
+@pytest.fixture(scope='module')
+def fig2(tmp_path_factory):
+    """Plan the shipped example once: (JSON report, CSV header, data, segment names)."""
+    out = tmp_path_factory.mktemp('plan') / 'out.csv'
+    result = _run(FIG2_PLAN, '--json', '--csv', str(out), '--rate', '200')
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == ''
+    return (json.loads(result.stdout),) + _read_csv(out)
+
+
+def test_fig2_json_report(fig2):
+    """Segments in order with kind, t_start, duration, bound, exact and min_tension."""
+    report = fig2[0]
+    assert report['feasible'] is True
+    segments = report['segments']
+    assert [s['kind'] for s in segments] == KINDS
+    for s in segments:
+        assert {'kind', 't_start', 'duration', 'bound', 'exact', 'min_tension'} <= set(s)
+    for a, b in zip(segments[:-1], segments[1:]):
+        assert b['t_start'] == pytest.approx(a['t_start'] + a['duration'], abs=1e-9)
+    for s in segments[:-1]:
+        assert s['min_tension'] >= 0.0
+        if s['kind'] in TRANSITIONS:
+            assert s['mode'] == 'exact'
+            assert s['bound'] >= s['exact'] > 0.0
+            assert s['duration'] == pytest.approx(1.1 * s['exact'], rel=1e-9)
+        else:
+            assert s['bound'] is None and s['exact'] is None
+    assert segments[1]['duration'] == pytest.approx(3 * 2 * np.pi / 2.0, rel=1e-12)
+    last = segments[-1]
+    assert last['duration'] is None and last['min_tension'] is None
+    assert report['duration'] == pytest.approx(last['t_start'], abs=1e-12)
+    assert report['options'] == {'duration_mode': 'exact', 'safety_margin': 0.1}
+    assert report['robot']['anchors'] == ANCHORS.tolist()
+    frequency = segments[2]
+    assert frequency['omega'] == [2.0, 2.5]
+    assert frequency['range'] == pytest.approx([1.36593, 2.71304], abs=1e-5)
+
+
+def test_fig2_csv_samples(fig2):
+    """Columns, 200 Hz rows over the plan, and tensions from an independent solve of p, a."""
+    report, header, data, names = fig2
+    assert header == COLUMNS
+    duration = report['duration']
+    assert abs(len(data) - (duration * 200 + 1)) <= 1
+    t = data[:, 0]
+    np.testing.assert_allclose(np.diff(t), 0.005, atol=1e-8)
+    assert t[0] == 0.0 and t[-1] == pytest.approx(duration, abs=0.005)
+    p, v, a = data[:, 1:4], data[:, 4:7], data[:, 7:10]
+    rho, rho_dot, tau = data[:, 10:13], data[:, 13:16], data[:, 16:19]
+    expected = solve_tensions(ANCHORS, 1.0, 9.81, p, a)
+    np.testing.assert_allclose(tau, expected, rtol=1e-6, atol=1e-6)
+    assert tau.min() >= -1e-6
+    diff = p[:, None, :] - ANCHORS[None]
+    np.testing.assert_allclose(rho, np.linalg.norm(diff, axis=2), rtol=1e-7)
+    np.testing.assert_allclose(rho_dot, np.einsum('nij,nj->ni', diff, v) / rho, atol=1e-6)
+    # smooth samples: the CSV's velocity and acceleration are the derivatives of its samples
+    h = 0.005
+    np.testing.assert_allclose((p[2:] - p[:-2]) / (2 * h), v[1:-1], atol=5e-3)
+    np.testing.assert_allclose((v[2:] - v[:-2]) / (2 * h), a[1:-1], atol=0.2)
+    # the segment column follows the report's timeline; the plan ends at rest
+    for s in report['segments'][:-1]:
+        inside = (t > s['t_start'] + 1e-6) & (t < s['t_start'] + s['duration'] - 1e-6)
+        assert set(np.array(names)[inside]) <= {s['kind']}
+    assert names[-1] == 'rest'
+    np.testing.assert_allclose(p[-1], [-0.8, 1.1, -2.1], atol=1e-9)
+    assert np.abs(v[-1]).max() < 1e-9 and np.abs(a[-1]).max() < 1e-9
+
+
+def test_duration_mode_bound(tmp_path):
+    """--duration-mode bound: every transition lasts exactly its bound."""
+    out = tmp_path / 'b.csv'
+    result = _run(FIG2_PLAN, '--json', '--duration-mode', 'bound', '--csv', str(out),
+                  '--rate', '50')
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert report['options']['duration_mode'] == 'bound'
+    transitions = [s for s in report['segments'] if s['kind'] in TRANSITIONS]
+    assert len(transitions) == 5
+    for s in transitions:
+        assert s['duration'] == s['bound'] and s['mode'] == 'bound'
+        assert s['bound'] >= s['exact']
+    _, data, _ = _read_csv(out)
+    assert abs(len(data) - (report['duration'] * 50 + 1)) <= 1
+
+
+def test_readable_report(tmp_path):
+    """Without --json: a table and the CSV path."""
+    out = tmp_path / 'r.csv'
+    result = _run(FIG2_PLAN, '--csv', str(out), '--rate', '20')
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith('PLANNED: 7 segments, ')
+    assert 'move_center' in result.stdout and f'wrote {out}' in result.stdout
+    assert out.exists()
+
+
+def _request(tmp_path, body, head=None):
+    request = tmp_path / 'plan.yaml'
+    head = head or ('robot: fig2_robot.yaml\nellipse: {center: [-1, 1, -2], '
+                    'semi_axes: [1.2, 1.2], normal: [1, 2, -3]}\nomega: 2.0\n')
+    request.write_text(head + body)
+    return str(request)
+
+
+INFEASIBLE = [
+    ('sequence: [{start: {omega: 3.1}}]\n',
+     'omega 3.1 rad/s is outside the admissible range [1.366, 2.713] rad/s of the target '
+     'ellipse'),
+    ('sequence: [{start: {}}, {change_frequency: {omega: 3.1}}]\n',
+     'omega 3.1 rad/s is outside the admissible range [1.366, 2.713] rad/s of the ellipse'),
+    ('sequence: [{start: {}}, {rescale: {factor: 3}}]\n',
+     'the ellipse scaled by 3 is infeasible'),
+    ('sequence: [{start: {}}, {move_center: {center: [5, 5, -2]}}]\n',
+     'the ellipse about [5.0, 5.0, -2.0] is infeasible'),
+    ('sequence: [{hold: {periods: 2}}, {start: {}}]\n', 'a start must come first'),
+    ('sequence: [{start: {}}, {start: {}}]\n', 'already moving'),
+    ('sequence: [{start: {duration: 0.5}}]\n',
+     'duration 0.5 s is unsafe: cable 1 tension falls to -18.33 N < tension_min 0 N'),
+]
+
+
+@pytest.mark.parametrize('body, needle', INFEASIBLE)
+def test_infeasible_exit_1_nothing_written(tmp_path, body, needle):
+    """Well-formed but infeasible: exit 1, JSON says so with the reason, no CSV."""
+    out = tmp_path / 'never.csv'
+    result = _run(_request(tmp_path, body), '--json', '--csv', str(out))
+    assert result.returncode == 1, (result.stdout, result.stderr)
+    report = json.loads(result.stdout)
+    assert report['feasible'] is False and report['segments'] == []
+    assert needle in report['reason']
+    assert not out.exists()
+
+
+def test_infeasible_readable(tmp_path):
+    """Without --json an infeasible plan prints one INFEASIBLE line with the numbers."""
+    out = tmp_path / 'never.csv'
+    body, needle = INFEASIBLE[0]
+    result = _run(_request(tmp_path, body), '--csv', str(out))
+    assert result.returncode == 1 and result.stdout.startswith('INFEASIBLE: step 1 (start): ')
+    assert needle in result.stdout and not out.exists()
+
+
+def test_no_overlap_no_intermediate_exit_1(tmp_path):
+    """A shift whose ranges do not overlap and no centre between helps: exit 1 with why."""
+    head = ('robot: fig2_robot.yaml\nellipse: {center: [-1, 1, -1], semi_axes: [2.4, 2.4], '
+            'normal: [0, 0, 1]}\nomega: 3.0\n')
+    body = 'sequence: [{start: {}}, {move_center: {center: [-1, 1, -12], omega: 0.9}}]\n'
+    out = tmp_path / 'never.csv'
+    result = _run(_request(tmp_path, body, head), '--json', '--csv', str(out))
+    assert result.returncode == 1
+    reason = json.loads(result.stdout)['reason']
+    assert 'do not overlap and no intermediate centre between them overlaps both' in reason
+    assert not out.exists()
+
+
+MALFORMED = [
+    ('sequence: [{start: {}}, {rescale: {factor: -1}}]\n', 'sequence[2].rescale.factor'),
+    ('sequence: [{start: {}}, {rescale: {factor: 0}}]\n', 'sequence[2].rescale.factor'),
+    ('sequence: [{start: {duration: 0}}]\n', 'sequence[1].start.duration: got 0.0'),
+    ('sequence: [{start: {duration: -3}}]\n', 'sequence[1].start.duration: got -3.0'),
+    ('sequence: [{start: {}}, {jump: {}}]\n', "sequence[2]: unknown step 'jump'"),
+    ('sequence: [{start: {}}, {hold: {periods: 1, speed: 2}}]\n',
+     'sequence[2].hold.speed: unknown key'),
+    ('sequence: [{start: {}}, {hold: {periods: 1, duration: 2}}]\n',
+     'sequence[2].hold: needs exactly one of periods or duration'),
+    ('sequence: [{start: {omega: 3.1}}, {hold: {periods: 1, duration: 2}}]\n',
+     'sequence[2].hold: needs exactly one of periods or duration'),
+    ('sequence: []\n', 'sequence: missing or empty'),
+    ('steps: [{start: {}}]\nsequence: [{start: {}}]\n', 'steps: unknown key'),
+    ('sequence: [{start: {}}]\nduration_mode: fast\n', 'duration_mode'),
+    ('sequence: [{start: {}}]\nsafety_margin: abc\n', 'safety_margin'),
+    ('sequence: [{start: {}}]\nsafety_margin: -1\n', 'safety_margin'),
+    ('sequence: [{start: {}}, {move_center: {center: [1, 2]}}]\n',
+     'sequence[2].move_center.center'),
+    ('sequence: [{start: {}}, {move_center: {center: [-1, 1, -3], omega: 1.5, '
+     'duration: 3}}]\n', 'sequence[2].move_center.duration'),
+]
+
+
+@pytest.mark.parametrize('body, needle', MALFORMED)
+def test_malformed_exit_2_one_line(tmp_path, body, needle):
+    """Malformed: exit 2, one line on stderr naming the field, no traceback, no CSV."""
+    out = tmp_path / 'never.csv'
+    result = _run(_request(tmp_path, body), '--json', '--csv', str(out))
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    assert result.stdout == ''
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'Traceback' not in result.stderr
+    assert lines[0].startswith('cspr-traj plan: error: ') and needle in lines[0]
+    assert not out.exists()
+
+
+def test_bad_rate_and_missing_omega(tmp_path):
+    """--rate outside [1, 100000] Hz and a start without any omega: exit 2."""
+    request = _request(tmp_path, 'sequence: [{start: {}}]\n')
+    for rate in ('0', '-5', 'nan', '1e6'):
+        result = _run(request, '--rate', rate)
+        assert result.returncode == 2 and '--rate' in result.stderr, (rate, result.stderr)
+    head = ('robot: fig2_robot.yaml\nellipse: {center: [-1, 1, -2], semi_axes: [1.2, 1.2], '
+            'normal: [1, 2, -3]}\n')
+    result = _run(_request(tmp_path, 'sequence: [{start: {}}]\n', head))
+    assert result.returncode == 2 and 'sequence[1].omega: missing' in result.stderr
+    result = _run(os.path.join(tmp_path, 'missing.yaml'))
+    assert result.returncode == 2 and 'no such file' in result.stderr
