@@ -727,7 +727,7 @@ def _say_stream_run(ctx: Context, run: dict) -> None:
             f'   {run["latency_p50_ms"]:6.2f} / {run["latency_p99_ms"]:6.2f} ms   '
             f'{cpu["generator"]:5.1f} %   {cpu["simulator"]:5.1f} % '
             f'{run["others_busy_cpus"]:6.2f} {run["runnable_median"]:4.0f}/'
-            f'{run["runnable_max"]:<3.0f}')
+            f'{run["runnable_max"]:.0f}')
     ctx.say(f'    on time >= {STREAM_ON_TIME_TARGET:g} % {on_time}, p99 <= '
             f'{STREAM_P99_TARGET_MS:g} ms {p99}, generator <= {STREAM_CPU_TARGET:g} % {gen}')
     sim = run['simulator']
