@@ -99,7 +99,8 @@ def plan_text(report: dict) -> str:
 
 def write_csv(plan: Plan, path: str, rate: float) -> None:
     """Sample the plan at rate [Hz] and write the CSV columns of msg_docs/requests.md."""
-    t = np.arange(0.0, plan.end_time + 0.5 / rate, 1.0 / rate)
+    # One sample at or past the end, so the last row shows the plan's final state.
+    t = np.arange(0.0, plan.end_time + 1.0 / rate, 1.0 / rate)
     sample = plan.sample(t)
     kinds = [plan.segments[i].kind for i in sample.index]
     try:

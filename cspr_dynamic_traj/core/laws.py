@@ -327,9 +327,22 @@ class LinearParabolicBlendLaw:
         return _output(np.zeros_like(x))
 
     def table(self, xi: np.ndarray) -> np.ndarray:
-        """Return u, v, w and the integral at xi in [0, 1], shape (n, 4)."""
-        x = np.ravel(xi)
-        return np.stack([self.u(x), self.v(x), self.w(x), self.integral(x)], axis=-1)
+        """Return u, v, w and the integral at xi in [0, 1], shape (n, 4), in one pass (fast)."""
+        s = np.clip(np.ravel(xi), 0.0, 1.0)
+        b, v_e = self.blend, self.v_e
+        r = 1.0 - s
+        head, tail = s < b, s > 1.0 - b
+        k = v_e / (2.0 * b)
+        out = np.empty((s.size, 4))
+        out[:, 0] = np.where(head, k * s * s, np.where(tail, 1.0 - k * r * r,
+                                                       v_e * (s - 0.5 * b)))
+        slope = v_e / b
+        out[:, 1] = np.where(head, slope * s, np.where(tail, slope * r, v_e))
+        out[:, 2] = np.where(head, self.w_e, np.where(tail, -self.w_e, 0.0))
+        mid = v_e * (0.5 * (s - 0.5 * b) ** 2 + b * b / 24.0)
+        out[:, 3] = np.where(head, v_e * s ** 3 / (6.0 * b),
+                             np.where(tail, s - 0.5 + v_e * r ** 3 / (6.0 * b), mid))
+        return out
 
     def integral(self, xi: npt.ArrayLike) -> FloatOrArray:
         """Return the integral of u from 0 to s, continued with slope 1 after s = 1."""

@@ -25,7 +25,7 @@ from .segments import margins, Segment
 MODES = ('exact', 'bound')
 SCAN_RATIO = 1.3
 SCAN_SPAN = 32.0
-BISECT_REL = 1e-3
+BISECT_REL = 5e-3
 GOLDEN_STEPS = 24
 MAX_DURATION = 600.0
 
