@@ -276,6 +276,10 @@ def test_user_duration_safe_unsafe_and_bound_mode():
     at = float(re.search(r'at t = (\S+) s', message).group(1))
     assert at == pytest.approx(when, abs=2e-3 * unsafe)
     assert err.value.report['exact'] == exact
+    for tiny in (5e-324, 1e-300, 1e-160):
+        # too short to sample: as unsafe as any other unsafe duration
+        with pytest.raises(tr.Infeasible, match='is unsafe: too short for the dense solve'):
+            tr.plan_start(robot, rest, circle.p_dc, circle.p_ds, 2.0, OPTIONS, tiny)
     by_bound = tr.plan_start(robot, rest, circle.p_dc, circle.p_ds, 2.0, tr.Options('bound'))
     assert by_bound.duration == bound and by_bound.report['mode'] == 'bound'
     for margin in (0.0, 0.5):

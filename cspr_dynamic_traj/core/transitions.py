@@ -19,7 +19,7 @@ from . import coefficients as co
 from .feasibility import limited_range
 from .laws import get_frequency_law, get_law
 from .periodic import check_periodic
-from .robot import Robot
+from .robot import Limits, Robot
 from .segments import margins, Segment
 
 MODES = ('exact', 'bound')
@@ -298,10 +298,17 @@ def _first_feasible(ok: Callable[[float], bool], start: float) -> float:
 
 def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: float,
                     hint: float, options: Options, duration: Optional[float],
-                    label: str) -> Segment:
-    """Pick and verify the duration; attach bound/exact/duration and margins to the report."""
+                    label: str, paper_bound: Optional[float] = None) -> Segment:
+    """
+    Pick and verify the duration; attach bound/exact/duration and margins to the report.
+
+    ``bound`` certifies the robot's tension_min; ``paper_bound``, the paper's own bound,
+    certifies only tau > 0 (the same number when tension_min is 0).
+    """
     exact = exact_minimum(robot, build, bound, hint)
+    paper = bound if paper_bound is None else paper_bound
     report = {'bound': bound if math.isfinite(bound) else None,
+              'bound_paper': paper if math.isfinite(paper) else None,
               'exact': exact if math.isfinite(exact) else None, 'mode': options.mode}
     if duration is not None:
         chosen = duration
@@ -317,6 +324,11 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
             raise Infeasible(f'{label}: no duration up to {MAX_DURATION:.0f} s keeps every '
                              'cable within the limits', report)
         chosen = exact * (1.0 + options.margin)
+    if not (chosen * chosen > 0.0 and math.isfinite(1.0 / (chosen * chosen))):
+        # 5e-324 s: the samples collapse onto the two ends and nothing in between is seen.
+        exact_text = f'; the exact minimum is {exact:.4g} s' if math.isfinite(exact) else ''
+        raise Infeasible(f'{label}: duration {chosen:.4g} s is unsafe: too short for the '
+                         f'dense solve to sample (1/T^2 overflows){exact_text}', report)
     segment = build(chosen)
     m = margins(robot, segment)
     if not m.feasible(robot) and duration is None and options.mode == 'exact':
@@ -396,20 +408,20 @@ def plan_start(robot: Robot, state: State, p_dc: np.ndarray, p_ds: np.ndarray, o
     target = State(state.t, state.center, p_dc, p_ds, omega, state.psi, True)
     ev = target.ellipse_vectors()
     require_omega(robot, ev, omega, 'the target ellipse')
-    bound = ramp_bound(robot, ev, omega, 0.0, 1.0, options.law)
+    bound, paper = _bounds(ramp_bound, robot, ev, omega, 0.0, 1.0, options.law)
     return choose_duration(
         robot, lambda t: _segment('start', target, t, options, scale0=0.0), bound,
-        2 * math.pi / omega, options, duration, 'start')
+        2 * math.pi / omega, options, duration, 'start', paper)
 
 
 def plan_stop(robot: Robot, state: State, options: Options,
               duration: Optional[float] = None) -> Segment:
     """Ellipse -> rest at its centre (Sec. 6.1, U: 1 -> 0)."""
     ev = state.ellipse_vectors()
-    bound = ramp_bound(robot, ev, state.omega, 1.0, 0.0, options.law)
+    bound, paper = _bounds(ramp_bound, robot, ev, state.omega, 1.0, 0.0, options.law)
     return choose_duration(
         robot, lambda t: _segment('stop', state, t, options, scale1=0.0), bound,
-        2 * math.pi / state.omega, options, duration, 'stop')
+        2 * math.pi / state.omega, options, duration, 'stop', paper)
 
 
 def plan_rescale(robot: Robot, state: State, factor: float, options: Options,
@@ -419,10 +431,10 @@ def plan_rescale(robot: Robot, state: State, factor: float, options: Options,
     scaled = co.EllipseVectors(target.center, tuple(factor * x for x in state.p_dc),
                                tuple(factor * x for x in state.p_ds))
     require_omega(robot, scaled, state.omega, f'the ellipse scaled by {factor:.4g}')
-    bound = ramp_bound(robot, target, state.omega, 1.0, factor, options.law)
+    bound, paper = _bounds(ramp_bound, robot, target, state.omega, 1.0, factor, options.law)
     return choose_duration(
         robot, lambda t: _segment('rescale', state, t, options, scale1=factor), bound,
-        2 * math.pi / state.omega, options, duration, 'rescale')
+        2 * math.pi / state.omega, options, duration, 'rescale', paper)
 
 
 def plan_frequency(robot: Robot, state: State, omega_f: float, options: Options,
@@ -430,10 +442,12 @@ def plan_frequency(robot: Robot, state: State, omega_f: float, options: Options,
     """Change omega -> omega_f along the same ellipse (Sec. 5)."""
     ev = state.ellipse_vectors()
     lo, hi = require_omega(robot, ev, omega_f, 'the ellipse')
-    bound = frequency_bound(robot, ev, state.omega, omega_f, options.frequency_law)
+    bound, paper = _bounds(frequency_bound, robot, ev, state.omega, omega_f,
+                           options.frequency_law)
     segment = choose_duration(
         robot, lambda t: _segment('change_frequency', state, t, options, omega1=omega_f),
-        bound, 2 * math.pi / max(state.omega, omega_f), options, duration, 'change_frequency')
+        bound, 2 * math.pi / max(state.omega, omega_f), options, duration, 'change_frequency',
+        paper)
     segment.report['psi_ddot_max'] = psi_ddot_max(robot, ev, state.omega, omega_f)
     segment.report['range'] = [lo, hi]
     return segment
@@ -445,11 +459,20 @@ def plan_shift(robot: Robot, state: State, center_f: np.ndarray, options: Option
     ev = state.ellipse_vectors()
     require_omega(robot, co.EllipseVectors(tuple(center_f), ev.p_dc, ev.p_ds), state.omega,
                   'the shifted ellipse')
-    bound = shift_bound(robot, ev, np.asarray(center_f), state.omega, options.law)
+    bound, paper = _bounds(shift_bound, robot, ev, np.asarray(center_f), state.omega,
+                           options.law)
     return choose_duration(
         robot, lambda t: _segment('move_center', state, t, options,
                                   center1=np.asarray(center_f, dtype=float)),
-        bound, 2 * math.pi / state.omega, options, duration, 'move_center')
+        bound, 2 * math.pi / state.omega, options, duration, 'move_center', paper)
+
+
+def _bounds(bound_of: Callable[..., float], robot: Robot, *args) -> tuple:
+    """Return the bound certifying the robot's tension_min, and the paper's (tau > 0)."""
+    bound = bound_of(robot, *args)
+    if robot.limits.tension_min == 0.0:
+        return bound, bound
+    return bound, bound_of(robot.with_limits(Limits()), *args)
 
 
 def end_state(segment: Segment) -> State:
