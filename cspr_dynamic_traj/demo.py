@@ -258,7 +258,8 @@ def segment_table(run, events: List[dict]) -> List[dict]:
         t0 = seg['t_start']
         t1 = t0 + (seg['duration'] if seg.get('duration') else 1.0)
         row = {'kind': seg['kind'], 't_start': t0, 'duration': seg.get('duration'),
-               'bound': seg.get('bound'), 'exact': seg.get('exact'),
+               'bound': seg.get('bound'), 'paper': seg.get('bound_paper'),
+               'exact': seg.get('exact'),
                'planned_min': seg.get('min_tension'), 'simulated_min': None,
                'slack': sum(1 for e in events if t0 <= e.get('t_start', -1) < t1),
                'tracking': None}
@@ -285,12 +286,13 @@ def _tracking(reference, actual, t0: float, t1: float) -> Optional[float]:
 def _table(rows: List[dict]) -> str:
     def f(x, digits=3):
         return '-' if x is None else f'{x:.{digits}f}'
-    head = (f'{"segment":<17}{"t_start":>8}{"used [s]":>10}{"bound":>9}{"exact":>9}'
+    head = (f'{"segment":<17}{"t_start":>8}{"used [s]":>10}{"bound":>8}{"paper":>8}{"exact":>8}'
             f'{"plan min N":>12}{"sim min N":>11}{"slack":>7}{"track mm":>10}')
     lines = [head, '-' * len(head)]
     for r in rows:
         lines.append(f'{r["kind"]:<17}{r["t_start"]:>8.2f}{f(r["duration"]):>10}'
-                     f'{f(r["bound"]):>9}{f(r["exact"]):>9}{f(r["planned_min"], 2):>12}'
+                     f'{f(r["bound"]):>8}{f(r["paper"]):>8}{f(r["exact"]):>8}'
+                     f'{f(r["planned_min"], 2):>12}'
                      f'{f(r["simulated_min"], 2):>11}{r["slack"]:>7}'
                      f'{f(None if r["tracking"] is None else 1e3 * r["tracking"], 2):>10}')
     return '\n'.join(lines)
