@@ -13,7 +13,7 @@ from typing import Any, Tuple
 import numpy as np
 
 from .errors import InvalidInput
-from .validate import array_of, finite_float, positive_float
+from .validate import array_of, finite_float, MAX_LENGTH, positive_float
 
 Vec = Tuple[float, float, float]
 
@@ -24,6 +24,9 @@ CYCLIC = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
 # plane must be tilted less than acos(1e-6) from horizontal, else there is no workspace.
 _COLLINEAR_TOL = 1e-9
 _VERTICAL_TOL = 1e-6
+# Beyond these m g overflows, or its products with lengths do (1e308 kg was 'feasible').
+MAX_MASS = 1e9  # kg
+MAX_GRAVITY = 1e6  # m/s^2
 
 
 @dataclass(frozen=True)
@@ -63,12 +66,20 @@ def _limit(field: str, value: Any) -> float:
         raise InvalidInput(field, f'got {value!r}', 'a number > 0, or inf / 0 for no limit')
     try:
         number = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInput(field, f'got {value!r}', 'a number > 0, or inf / 0 for no limit') \
-            from None
+    except (TypeError, ValueError, OverflowError):
+        raise InvalidInput(field, f'got {value!r:.80}',
+                           'a number > 0, or inf / 0 for no limit') from None
     if math.isnan(number) or number < 0.0 or number == -math.inf:
         raise InvalidInput(field, f'got {number}', 'a number > 0, or inf / 0 for no limit')
     return math.inf if number == 0.0 else number
+
+
+def _bounded(field: str, value: Any, limit: float, unit: str) -> float:
+    """Parse a number in (0, limit]."""
+    number = positive_float(field, value)
+    if number > limit:
+        raise InvalidInput(field, f'got {number:g}', f'a number in (0, {limit:g}] [{unit}]')
+    return number
 
 
 class Robot:
@@ -80,9 +91,10 @@ class Robot:
     def __init__(self, anchors: Any, mass: Any = 1.0, gravity: Any = 9.81,
                  limits: Limits = Limits()) -> None:
         accepted = 'three anchor points [[x, y, z], [x, y, z], [x, y, z]] in metres'
-        a = array_of('anchors', anchors, (3, 3), accepted)
-        self.mass = positive_float('mass', mass)
-        self.gravity = positive_float('gravity', gravity)
+        a = array_of('anchors', anchors, (3, 3), f'{accepted}, within +-{MAX_LENGTH:g}',
+                     MAX_LENGTH)
+        self.mass = _bounded('mass', mass, MAX_MASS, 'kg')
+        self.gravity = _bounded('gravity', gravity, MAX_GRAVITY, 'm/s^2')
         if not isinstance(limits, Limits):
             raise InvalidInput('limits', f'got {type(limits).__name__}', 'a Limits object')
         self.limits = limits

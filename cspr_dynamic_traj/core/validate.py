@@ -7,15 +7,22 @@ import numpy as np
 
 from .errors import InvalidInput
 
+# Positions and sizes [m] beyond this are refused: no cable robot is 1000 km across, and
+# the core's products of lengths (cross products, squared norms, 3x3 solves) stay far from
+# overflow and from the singular matrices of a point seen from 1e20 m away.
+MAX_LENGTH = 1e6
+
 
 def finite_float(field: str, value: Any, accepted: str = 'a finite number') -> float:
     """Return value as a finite float or raise InvalidInput naming the field."""
-    if isinstance(value, bool) or value is None:
+    if isinstance(value, (bool, np.bool_)) or value is None:
         raise InvalidInput(field, f'got {value!r}', accepted)
     try:
         number = float(value)
     except (TypeError, ValueError):
         raise InvalidInput(field, f'got {value!r}', accepted) from None
+    except OverflowError:  # an integer beyond any float (YAML has no size limit)
+        raise InvalidInput(field, f'got {_short(value)}', accepted) from None
     if not math.isfinite(number):
         raise InvalidInput(field, f'got {number!r}', accepted)
     return number
@@ -29,23 +36,48 @@ def positive_float(field: str, value: Any) -> float:
     return number
 
 
-def vector(field: str, value: Any, size: int = 3) -> np.ndarray:
-    """Return value as a finite float array of shape (size,)."""
+def vector(field: str, value: Any, size: int = 3, limit: float = math.inf) -> np.ndarray:
+    """Return value as a finite float array of shape (size,), each |x| <= limit."""
     accepted = f'a list of {size} finite numbers'
-    array = array_of(field, value, (size,), accepted)
+    if math.isfinite(limit):
+        accepted += f' within +-{limit:g}'
+    array = array_of(field, value, (size,), accepted, limit)
     return array
 
 
-def array_of(field: str, value: Any, shape: tuple, accepted: str) -> np.ndarray:
-    """Return value as a finite float array of the given shape."""
+def array_of(field: str, value: Any, shape: tuple, accepted: str,
+             limit: float = math.inf) -> np.ndarray:
+    """Return value as a finite float array of the given shape, each |x| <= limit."""
     if isinstance(value, (str, bytes, dict)) or value is None:
         raise InvalidInput(field, f'got {value!r}', accepted)
+    if _has_bool(value):  # numpy would take True as 1.0: a typo, not a number
+        raise InvalidInput(field, f'got {_short(value)}', accepted)
     try:
         array = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidInput(field, f'got {value!r}', accepted) from None
+    except (TypeError, ValueError, OverflowError, RecursionError):
+        raise InvalidInput(field, f'got {_short(value)}', accepted) from None
     if array.shape != shape:
         raise InvalidInput(field, f'got shape {array.shape}', accepted)
     if not np.all(np.isfinite(array)):
         raise InvalidInput(field, f'got non-finite values {array.tolist()}', accepted)
+    if np.any(np.abs(array) > limit):
+        raise InvalidInput(field, f'got {array.tolist()}, beyond +-{limit:g}', accepted)
     return array
+
+
+def _has_bool(value: Any, depth: int = 0) -> bool:
+    """Whether a (nested) list holds a bool; deeper than an array of ours is not looked at."""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    if isinstance(value, (list, tuple)) and depth < 3:
+        return any(_has_bool(x, depth + 1) for x in value)
+    return isinstance(value, np.ndarray) and value.dtype == bool
+
+
+def _short(value: Any) -> str:
+    """Return repr(value), cut to a readable length (a 400-digit integer, a deep list)."""
+    try:
+        text = repr(value)
+    except RecursionError:
+        text = f'a {type(value).__name__} nested too deeply'
+    return text if len(text) <= 80 else text[:77] + '...'
