@@ -15,7 +15,7 @@ from typing import Any, Optional
 import numpy as np
 
 from .errors import InvalidInput
-from .validate import array_of, finite_float, vector
+from .validate import array_of, finite_float, MAX_LENGTH, vector
 
 _ROTATION_TOL = 1e-6
 
@@ -202,25 +202,34 @@ def _check_rotation(rotation: Any) -> np.ndarray:
 
 
 def _rotation_from_axes(normal: Any, major_axis: Any, circle: bool) -> np.ndarray:
-    n = vector('normal', normal)
-    norm = float(np.linalg.norm(n))
-    if norm == 0.0:
+    n = _direction(vector('normal', normal))
+    if n is None:
         raise InvalidInput('normal', 'zero vector', 'a non-zero normal [nx, ny, nz]')
-    n = n / norm
     if major_axis is None:
         if not circle:
             raise InvalidInput('major_axis', 'missing', 'a direction in the ellipse plane '
                                '(may be omitted only for a circle, A == B)')
         x_axis = _any_perpendicular(n)
     else:
-        x = vector('major_axis', major_axis)
+        x = _direction(vector('major_axis', major_axis))
+        if x is None:
+            raise InvalidInput('major_axis', 'zero vector', 'a direction in the ellipse plane')
         x = x - (x @ n) * n
         length = float(np.linalg.norm(x))
-        if length <= 1e-9 * max(float(np.linalg.norm(major_axis)), 1e-300):
+        if length <= 1e-9:
             raise InvalidInput('major_axis', 'parallel to the normal',
                                'a direction in the ellipse plane, not along the normal')
         x_axis = x / length
     return np.column_stack([x_axis, np.cross(n, x_axis), n])
+
+
+def _direction(v: np.ndarray) -> Optional[np.ndarray]:
+    """Return v as a unit vector, or None if it is zero; any finite scale (1e-300, 1e308)."""
+    big = float(np.max(np.abs(v)))
+    if big == 0.0:
+        return None
+    v = v / big  # the largest component is now +-1: the norm neither overflows nor underflows
+    return v / float(np.linalg.norm(v))
 
 
 def _any_perpendicular(n: np.ndarray) -> np.ndarray:
@@ -241,22 +250,29 @@ def ellipse_from_mapping(data: Any, field: str = 'ellipse',
     geometric = {'center', 'semi_axes', 'normal', 'major_axis', 'rotation'}
     if 'amplitude' in keys or 'phase' in keys:
         _require(field, data, sinusoid, sinusoid)
-        return _field_errors(
-            field, lambda: Ellipse(data['center'], data['amplitude'], data['phase']))
+        return _field_errors(field, lambda: _within_reach(data, ('center', 'amplitude')) or
+                             Ellipse(data['center'], data['amplitude'], data['phase']))
     if 'semi_axes' in keys:
         _require(field, data, {'center', 'semi_axes'}, geometric)
-        return _field_errors(field, lambda: Ellipse.from_geometric(
-            data['center'], data['semi_axes'], data.get('normal'), data.get('major_axis'),
-            data.get('rotation')))
-    raise InvalidInput(field, f'has keys {sorted(keys)}', 'center, amplitude, phase (eq. 1) '
-                       'or center, semi_axes, normal, major_axis | rotation (App. A)')
+        return _field_errors(field, lambda: _within_reach(data, ('center', 'semi_axes')) or
+                             Ellipse.from_geometric(data['center'], data['semi_axes'],
+                                                    data.get('normal'), data.get('major_axis'),
+                                                    data.get('rotation')))
+    raise InvalidInput(field, f'has keys {sorted(keys, key=str)}', 'center, amplitude, phase '
+                       '(eq. 1) or center, semi_axes, normal, major_axis | rotation (App. A)')
+
+
+def _within_reach(data: dict, keys: tuple) -> None:
+    """Refuse a requested centre or size beyond MAX_LENGTH (see core/validate.py)."""
+    for key in keys:
+        vector(key, data[key], 2 if key == 'semi_axes' else 3, limit=MAX_LENGTH)
 
 
 def _require(field: str, data: dict, needed: set, allowed: set) -> None:
     missing = sorted(needed - set(data))
     if missing:
         raise InvalidInput(f'{field}.{missing[0]}', 'missing', 'see msg_docs/requests.md')
-    extra = sorted(set(data) - allowed)
+    extra = sorted(set(data) - allowed, key=str)  # YAML keys may be numbers or null
     if extra:
         raise InvalidInput(f'{field}.{extra[0]}', 'unknown key', ', '.join(sorted(allowed)))
 
