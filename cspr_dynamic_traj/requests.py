@@ -39,6 +39,8 @@ def load_yaml(path: str) -> Any:
         where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
         problem = getattr(err, 'problem', None) or 'invalid YAML'
         raise InvalidInput(path, f'malformed YAML{where}: {problem}', 'valid YAML') from None
+    except RecursionError:  # PyYAML recurses once per level: '[[[[...' a thousand deep
+        raise InvalidInput(path, 'YAML nested too deeply', 'valid YAML of a request') from None
 
 
 def load_request(path: str, allowed: set = CHECK_KEYS) -> dict:
@@ -53,9 +55,9 @@ def load_request(path: str, allowed: set = CHECK_KEYS) -> dict:
 
 def parse_request(data: dict, base_dir: str = '.', allowed: set = CHECK_KEYS) -> dict:
     """Validate a request mapping: robot, ellipse, omega (and others named in allowed)."""
-    unknown = sorted(set(data) - allowed)
+    unknown = sorted(set(data) - allowed, key=str)  # YAML keys may be numbers or null
     if unknown:
-        raise InvalidInput(unknown[0], 'unknown key', ', '.join(sorted(allowed)))
+        raise InvalidInput(str(unknown[0]), 'unknown key', ', '.join(sorted(allowed)))
     for key in ('robot', 'ellipse'):
         if key not in data:
             raise InvalidInput(key, 'missing', 'see msg_docs/requests.md')
@@ -116,6 +118,9 @@ def robot_from_file(path: str) -> Robot:
             raise InvalidInput(path, f'top level is {type(data).__name__}',
                                'a robot mapping or a ROS 2 parameter file')
         params = data.get('robot', data)
+        if not isinstance(params, dict):
+            raise InvalidInput(f'{path}: robot', f'got {type(params).__name__}',
+                               'a robot mapping or a ROS 2 parameter file')
     try:
         return robot_from_mapping({k: v for k, v in params.items() if k in ROBOT_KEYS})
     except InvalidInput as err:
@@ -137,7 +142,7 @@ def ros_parameters(data: Any) -> Optional[dict]:
 
 def robot_from_mapping(data: dict) -> Robot:
     """Build a Robot from anchors (3x3 or 9 numbers), mass, gravity and optional limits."""
-    unknown = sorted(set(data) - ROBOT_KEYS)
+    unknown = sorted(set(data) - ROBOT_KEYS, key=str)
     if unknown:
         raise InvalidInput(f'robot.{unknown[0]}', 'unknown key', ', '.join(sorted(ROBOT_KEYS)))
     if 'anchors' not in data:
