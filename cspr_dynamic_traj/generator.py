@@ -23,8 +23,9 @@ from .core.feasibility import full_check
 from .core.plan import Plan, plan_step, Sample
 from .core.robot import Robot
 from .core.segments import Segment
-from .core.transitions import choose_duration, end_state, Infeasible, Options, plan_start
-from .core.validate import finite_float, vector
+from .core.transitions import choose_duration, end_state, Infeasible, MAX_DURATION, Options
+from .core.transitions import plan_start
+from .core.validate import finite_float, MAX_LENGTH, vector
 from .report import fmt
 
 KINDS = ('start', 'change_frequency', 'rescale', 'move_center', 'stop')
@@ -69,7 +70,7 @@ def request_from_values(values: dict) -> Request:
         return value
 
     center = given('center')
-    center = None if center is None else vector('request.center', center)
+    center = None if center is None else vector('request.center', center, limit=MAX_LENGTH)
     ellipse = None
     if center is not None and (given('amplitude') is not None or given('semi_axes') is not None):
         form = {k: list(v) for k in ('amplitude', 'phase', 'semi_axes', 'normal', 'major_axis')
@@ -77,9 +78,14 @@ def request_from_values(values: dict) -> Request:
         if 'amplitude' in form and 'phase' not in form:
             form['phase'] = [0.0, 0.0, 0.0]
         ellipse = ellipse_from_mapping({'center': center.tolist(), **form}, 'request')
+    duration = _positive('request.duration', given('duration'))
+    if duration is not None and duration > MAX_DURATION:
+        # Transitions are verified up to MAX_DURATION; far beyond, the time scaling
+        # overflows (a 1e200 s stop raised OverflowError in the service callback).
+        raise InvalidInput('request.duration', f'got {duration:g} s',
+                           f'a transition duration in (0, {MAX_DURATION:g}] s (0 = not set)')
     return Request(ellipse, center, _positive('request.omega', given('omega')),
-                   _positive('request.factor', given('factor')),
-                   _positive('request.duration', given('duration')))
+                   _positive('request.factor', given('factor')), duration)
 
 
 def _positive(field_name: str, value: Any) -> Optional[float]:

@@ -173,6 +173,9 @@ def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
     if kind == 'hold':
         periods = params.get('periods')
         seconds = duration if periods is None else periods * 2 * math.pi / state.omega
+        if not math.isfinite(seconds):  # 1e308 periods: finite, but not in seconds
+            raise InvalidInput('hold.periods', f'{periods:g} periods last {seconds} s',
+                               'a number of periods whose hold is finite')
         return [hold(plan, seconds)]
     if kind == 'change_frequency':
         return [tr.plan_frequency(robot, state, params['omega'], options, duration)]
@@ -238,7 +241,7 @@ def parse_step(number: int, step: Any) -> tuple:
     params = {} if params is None else params
     if not isinstance(params, dict):
         raise InvalidInput(f'{where}.{kind}', f'got {params!r}', 'a mapping of parameters')
-    unknown = sorted(set(params) - STEP_KEYS[kind])
+    unknown = sorted(set(params) - STEP_KEYS[kind], key=str)  # keys may be numbers or null
     if unknown:
         raise InvalidInput(f'{where}.{kind}.{unknown[0]}', 'unknown key',
                            ', '.join(sorted(STEP_KEYS[kind])) or 'no keys')
@@ -246,15 +249,20 @@ def parse_step(number: int, step: Any) -> tuple:
 
 
 def _step_values(where: str, kind: str, params: dict) -> dict:
-    from .validate import finite_float, vector
+    from .validate import finite_float, MAX_LENGTH, vector
     out = {}
     for key, value in params.items():
         if key == 'center':
-            out[key] = vector(f'{where}.center', value)
+            out[key] = vector(f'{where}.center', value, limit=MAX_LENGTH)
             continue
         number = finite_float(f'{where}.{key}', value, 'a finite number > 0')
         if number <= 0.0:
             raise InvalidInput(f'{where}.{key}', f'got {number}', 'a finite number > 0')
+        if key == 'duration' and kind != 'hold' and number > tr.MAX_DURATION:
+            # The planner verifies transitions up to MAX_DURATION; far beyond, the
+            # polynomial time scaling overflows (1e200 s raised OverflowError).
+            raise InvalidInput(f'{where}.duration', f'got {number:g} s',
+                               f'a transition duration in (0, {tr.MAX_DURATION:g}] s')
         out[key] = number
     required = {'change_frequency': 'omega', 'rescale': 'factor', 'move_center': 'center'}
     if kind in required and required[kind] not in out:
