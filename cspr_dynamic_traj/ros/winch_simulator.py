@@ -117,12 +117,14 @@ def to_stamp(nanoseconds: int) -> Time:
     return Time(sec=sec, nanosec=nsec)
 
 
-def parse_setpoint(msg: JointState) -> 'Setpoint | BadSetpoint':
+def parse_setpoint(msg: JointState, max_tension: float = math.inf) -> 'Setpoint | BadSetpoint':
     """
     Validate a JointState setpoint and return it in anchor order, or why it is bad.
 
     Names must be cable_1..3 (any order); position must hold 3 lengths > 0; velocity and
-    effort hold 3 values each, or none (rate 0, tension 0: no stretch compensation).
+    effort hold 3 values each, or none (rate 0, tension 0: no stretch compensation); every
+    tension is below ``max_tension`` in magnitude (the node passes the cable's EA: a tension
+    of EA is a strain of 100 %, and 1e308 N overflowed the interpolated feed-forward).
     """
     names = list(msg.name)
     if len(names) != 3:
@@ -149,6 +151,9 @@ def parse_setpoint(msg: JointState) -> 'Setpoint | BadSetpoint':
         fields.append(row)
     if min(fields[0]) <= 0.0:
         return BadSetpoint('lengths', f'lengths must be > 0 m, got {list(fields[0])}')
+    if max(abs(x) for x in fields[2]) >= max_tension:
+        return BadSetpoint('tensions', f'tensions must be within +-{max_tension:g} N (the '
+                                       f'cable EA), got {list(fields[2])}')
     return Setpoint(to_ns(msg.header.stamp), *fields)
 
 
@@ -492,7 +497,7 @@ class WinchSimulatorNode(Node):
     # -------------------------------------------------------------- callbacks
     def _on_setpoint(self, msg: JointState) -> None:
         self.setpoints_received += 1
-        setpoint = parse_setpoint(msg)
+        setpoint = parse_setpoint(msg, self.cable.ea)
         if isinstance(setpoint, BadSetpoint):
             self._reject(setpoint)
             return
