@@ -113,7 +113,9 @@ def _check_header(path: Path, stream: io.BufferedReader) -> None:
     if opcode[0] != _OP_HEADER:
         raise _error(path, 'not an MCAP file (no header record after the magic)')
     size = int.from_bytes(length, 'little')
-    if len(stream.read(size)) < size:
+    # Compare with what is left first: a damaged length (up to 2^64) must not reach read().
+    if size > os.fstat(stream.fileno()).st_size - stream.tell() or \
+            len(stream.read(size)) < size:
         raise _error(path, 'truncated header (file ends inside the header record)')
     stream.seek(0)
 
@@ -152,6 +154,11 @@ class Bag:
                     channel.id, 0), meta.get('offered_qos_profiles', ''),
                 meta.get('topic_type_hash', ''))
         return out
+
+    @property
+    def encodings(self) -> dict[str, str]:
+        """Return the message encoding of every topic ('cdr' in a rosbag2 bag)."""
+        return {c.topic: c.message_encoding for c in self._scan.channels.values()}
 
     @property
     def message_count(self) -> int:

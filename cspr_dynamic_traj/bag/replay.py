@@ -215,12 +215,30 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
                         '(precise timing; 0 sleeps only, saving CPU)')
 
 
+def check_replayable(bag: Bag, topics: Optional[Iterable[str]]) -> None:
+    """Raise BagError naming the bag unless every topic to replay is CDR of a known type."""
+    wanted = None if topics is None else set(topics)
+    encodings = bag.encodings
+    for name, info in sorted(bag.topics.items()):
+        if wanted is not None and name not in wanted:
+            continue
+        encoding = encodings.get(name) or 'no'
+        if encoding != 'cdr':  # JSON or protobuf bytes published as CDR would be garbage
+            raise BagError(f'{bag.path}: topic {name} has {encoding} message encoding; only '
+                           'cdr (rosbag2) can be replayed')
+        try:
+            get_message_class(info.type)
+        except BagError as err:
+            raise BagError(f'{bag.path}: topic {name}: {err}') from None
+
+
 def _open_for_replay(args: argparse.Namespace) -> Bag:
     if not args.rate > 0:
         raise BagError(f'--rate must be positive, got {args.rate}')
     bag = open_bag(args.bag)
     try:
         check_topics(bag, args.topics)
+        check_replayable(bag, args.topics)
         if bag.message_count == 0:
             reason = f' ({bag.problem})' if bag.problem else ''
             raise BagError(f'{bag.path}: no complete message to replay{reason}')
