@@ -234,11 +234,20 @@ class TrajectoryGenerator(Node):
         self.state, self.state_detail = state, detail
         if state == 'known':
             self.get_logger().info(f'robot state known: {detail}')
+            # From here on joint_states would only take the GIL from the stream (1 kHz).
+            self._drop_timer = self.create_timer(0.0, self._drop_state_watch)
         elif changed:
             self.get_logger().error(f'robot state {state}: {detail}')
         else:
             # The detail carries live numbers that change with every joint_states message.
             self.get_logger().error(f'robot state {state}: {detail}', throttle_duration_sec=1.0)
+
+    def _drop_state_watch(self) -> None:
+        """Unsubscribe joint_states once the state is known (outside its own callback)."""
+        self.destroy_timer(self._drop_timer)
+        if self._state_sub is not None:
+            self.destroy_subscription(self._state_sub)
+            self._state_sub = None
 
     def _declare_stream_mode(self) -> str:
         mode = self.declare_parameter('stream_mode', 'thread', ParameterDescriptor(
