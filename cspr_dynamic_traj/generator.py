@@ -258,7 +258,8 @@ def _accepted_summary(kind: str, segments: List[Segment]) -> str:
         if 'duration' not in r:
             continue
         parts.append(f'{s.kind} {fmt(r["duration"], "s", 3)} (bound {fmt(r.get("bound"), "", 3)}'
-                     f', exact {fmt(r.get("exact"), "", 3)}), min tension '
+                     f', paper {fmt(r.get("bound_paper"), "", 3)}, exact '
+                     f'{fmt(r.get("exact"), "", 3)}), min tension '
                      f'{fmt(r.get("min_tension"), "N", 3)}')
     return f'accepted {kind}: ' + '; '.join(parts)
 

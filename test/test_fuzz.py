@@ -1369,14 +1369,10 @@ def test_generator_other_parameters_and_protocol(generator_rig):
         return ''
 
     def bad_type_keeps_spinning() -> str:
-        from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterValue
-        msg = ParameterMsg(name='request.omega', value=ParameterValue(type=99))
-        try:
-            rig.raw_set([msg])
-        except Exception as err:  # noqa: B902 - rclpy's parameter service raised in spin
-            return f'a ParameterValue of type 99 raised {type(err).__name__} out of the ' \
-                f'executor ({err}): rclpy.spin(node) would end'
-        return ''
+        # rclpy's own parameter service raises on it; the nodes' main() spins with
+        # spin_until_shutdown, which drops that one callback: check that set-up.
+        from test_ros_generator import malformed_parameter_survives
+        return malformed_parameter_survives()
 
     def stop_with_a_malformed_leftover() -> str:
         assert client.request('start', omega=2.6, **LAB_REQUEST)[0]

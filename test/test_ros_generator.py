@@ -191,3 +191,41 @@ def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted)
         gen.destroy_node()
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def malformed_parameter_survives() -> str:
+    """Return '' if a SetParameters with an unknown value type leaves the node answering."""
+    import threading
+
+    from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from cspr_dynamic_traj.ros.spin import spin_until_shutdown
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    gen = TrajectoryGenerator(context=context, parameter_overrides=LAB)
+    spinner = threading.Thread(target=spin_until_shutdown, args=(gen,), daemon=True)
+    spinner.start()
+    node = rclpy.create_node('bad_parameter_client', context=context)
+    try:
+        client = GeneratorClient(node)
+        assert client.wait(10.0)
+        raw = node.create_client(SetParameters, '/cspr/trajectory_generator/set_parameters')
+        assert raw.wait_for_service(timeout_sec=10.0)
+        bad = ParameterMsg(name='request.omega', value=ParameterValue(type=99))
+        raw.call_async(SetParameters.Request(parameters=[bad]))
+        client.executor.spin_once(timeout_sec=0.5)
+        ok, message = client.request('check', omega=2.6, **ELLIPSE)
+        if not ok or not spinner.is_alive():
+            return f'after a ParameterValue of type 99 the node no longer answers: {message}'
+        return ''
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        spinner.join(timeout=5.0)
+        gen.destroy_node()
+
+
+def test_malformed_parameter_message_does_not_end_the_node():
+    """rclpy's parameter service raises on an unknown value type: main()'s spin survives."""
+    assert malformed_parameter_survives() == ''

@@ -21,6 +21,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -30,6 +31,7 @@ import yaml
 
 from . import messages
 from .params import declare_robot_parameters
+from .spin import spin_until_shutdown
 from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
 from ..core.transitions import Options
@@ -108,9 +110,11 @@ class TrajectoryGenerator(Node):
     def _declare_options(self) -> Options:
         mode = self.declare_parameter('duration_mode', 'exact', ParameterDescriptor(
             description='how transition durations are chosen: exact (exact minimum x (1 + '
-                        "safety_margin)) or bound (the paper's sufficient bound)")).value
+                        "safety_margin)) or bound (the paper's sufficient bound)",
+            read_only=True)).value
         margin = self.declare_parameter('safety_margin', 0.10, ParameterDescriptor(
-            description='fraction added to the exact minimum duration, in [0, 10]')).value
+            description='fraction added to the exact minimum duration, in [0, 10]',
+            read_only=True)).value
         law = self.declare_parameter('motion_law', 'quintic', ParameterDescriptor(
             description='law of ramps, rescales and centre shifts: quintic (C2) or septic '
                         '(C3, smoother jerk)', read_only=True)).value
@@ -407,6 +411,9 @@ class TrajectoryGenerator(Node):
                            f'({self.state}: {self.state_detail}); refusing to move',
                            {'request': kind, 'state': self.state})
         values = {k: p.value for k, p in self.get_parameters_by_prefix('request').items()}
+        if kind == 'stop':
+            # Stop is always allowed: a malformed leftover ellipse must not block it.
+            values = {'duration': values.get('duration')}
         try:
             request = request_from_values(values)
         except InvalidInput as err:
@@ -428,6 +435,9 @@ class TrajectoryGenerator(Node):
         for param in params:
             if not param.name.startswith('request.'):
                 continue
+            if param.type_ == Parameter.Type.NOT_SET:
+                return SetParametersResult(successful=False, reason=(
+                    f'{param.name}: cannot be undeclared; accepted: [] or 0.0 to clear it'))
             reason = _bad_request_value(param.name[len('request.'):], param.value)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
@@ -586,7 +596,7 @@ def main(args=None) -> None:
     node = None
     try:
         node = TrajectoryGenerator()
-        rclpy.spin(node)
+        spin_until_shutdown(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except InvalidInput as err:

@@ -39,6 +39,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 import yaml
 
 from .params import declare, declare_robot_parameters
+from .spin import spin_until_shutdown
 from ..core.dynamics import trilaterate
 from ..core.errors import InvalidInput
 from ..core.robot import Robot
@@ -888,14 +889,9 @@ def main(args: Optional[List[str]] = None) -> int:
         rclpy.try_shutdown()
         return 1
     try:
-        rclpy.spin(node)
+        spin_until_shutdown(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception:
-        # A signal can shut the context down while a callback publishes; only an error
-        # raised while the context is still up is a real one.
-        if rclpy.ok():
-            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
