@@ -227,5 +227,5 @@ def malformed_parameter_survives() -> str:
 
 
 def test_malformed_parameter_message_does_not_end_the_node():
-    """rclpy's parameter service raises on an unknown value type: main()'s spin survives."""
+    """A node spun by main() survives rclpy's parameter service raising on a bad type."""
     assert malformed_parameter_survives() == ''
