@@ -425,7 +425,12 @@ class WinchSimulatorNode(Node):
         # the reference for a stamp is in hand when the setpoint for it is handled.
         self.create_subscription(PointStamped, 'reference/position', self._on_reference,
                                  STREAM_QOS)
-        self.create_subscription(JointState, 'cable_setpoints', self._on_setpoint, STREAM_QOS)
+        # A reader queue of 0.1 s of stream: a callback held up by the GIL or a busy core
+        # must not lose setpoints (a depth of 10 is 10 ms at 1 kHz).
+        depth = max(10, int(math.ceil(0.1 * self.control_rate)))
+        setpoint_qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.VOLATILE)
+        self.create_subscription(JointState, 'cable_setpoints', self._on_setpoint, setpoint_qos)
         self._joint_pub = self.create_publisher(JointState, 'joint_states', STREAM_QOS)
         self._point_pub = self.create_publisher(PointStamped, '~/end_effector', STREAM_QOS)
         self._error_pub = self.create_publisher(Float64MultiArray, '~/tracking_error',
