@@ -347,6 +347,8 @@ def _outside_fraction(robot, ellipse) -> float:
 def _localhost_only() -> None:
     """DDS stays on this machine, on a domain of the demo's own unless one is set."""
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    # LOCALHOST still contacts ROS_STATIC_PEERS (other machines): not for the demo.
+    os.environ.pop('ROS_STATIC_PEERS', None)
     os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 101)))
 
 
