@@ -292,3 +292,27 @@ def test_replay_unknown_topic_lists_bag_topics(ros, tmp_path):
     _write_timing_bag(tmp_path / 'topics', 2, (1.0, 2.0))
     with pytest.raises(BagError, match=f'topic /nope is not in the bag \\(topics: {JOINTS}\\)'):
         Replayer(ros.node('replayer'), tmp_path / 'topics', topics=['/nope'])
+
+
+def test_a_bag_recorded_from_a_replay_holds_the_same_messages(ros, tmp_path):
+    """Replay a bag while run_recorder records it: same topics, bytes, order and QoS."""
+    from cspr_dynamic_traj.bag.reader import open_bag
+    from cspr_dynamic_traj.bag.replay import Replayer
+    from cspr_dynamic_traj.bag.run_recorder import RunRecorder
+    sent = _write_timing_bag(tmp_path / 'original', 60, (1.0, 3.0), latched=True)
+    recorder = ros.add(RunRecorder(tmp_path / 'again', [
+        f'{JOINTS}:sensor_msgs/msg/JointState', f'{CONFIG}:std_msgs/msg/String'],
+        context=ros.context))
+    replayer = Replayer(ros.node('re_player'), tmp_path / 'original')
+    ros.spin_until(lambda: replayer.wait_for_subscribers(0.0)
+                   and len(recorder.recorded_topics()) == 2)
+    assert replayer.play() == len(sent) + 1
+    counts = recorder.recorder.writer.topic_counts
+    ros.spin_until(lambda: counts().get(JOINTS, 0) == len(sent) and counts().get(CONFIG, 0))
+    recorder.finish()
+    with open_bag(tmp_path / 'original') as original, open_bag(tmp_path / 'again') as again:
+        first = [(m.topic, m.data) for m in original.messages()]
+        second = [(m.topic, m.data) for m in again.messages()]
+        assert sorted(first) == sorted(second)
+        assert [d for t, d in first if t == JOINTS] == [d for t, d in second if t == JOINTS]
+        assert 'transient_local' in again.topics[CONFIG].qos_yaml
