@@ -19,7 +19,9 @@ def spin_until_shutdown(node: Node) -> None:
         while rclpy.ok(context=node.context):
             try:
                 executor.spin_once(timeout_sec=0.1)
-            except (KeyboardInterrupt, ExternalShutdownException):
+            except ExternalShutdownException:
+                break
+            except KeyboardInterrupt:
                 raise
             except Exception as err:  # one bad request must not end the node
                 if not rclpy.ok(context=node.context):
