@@ -111,7 +111,7 @@ class Session:
                                             '-p', 'lockstep:=true'])
         self._launch('generator', python + [
             'cspr_dynamic_traj.ros.trajectory_generator', *common,
-            '-p', f'rest_position:=[{center}]'])
+            '-p', f'rest_position:=[{center}]', '-p', 'catch_up:=1.0'])
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node('cspr_demo_client', context=self.context)

@@ -41,7 +41,6 @@ STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CATCH_UP_PERIODS = 10
 STATE_SPEED_TOL = 5e-3   # m/s: below this the robot counts as at rest
 STATE_POSITION_TOL = 0.01   # m: how far the measured rest may be from the commanded one
 STATE_REST_DWELL = 0.5   # s: a robot is adopted only after it stayed at rest this long
@@ -281,7 +280,17 @@ class TrajectoryGenerator(Node):
         return rest
 
     def _make_interfaces(self) -> None:
-        self.setpoint_pub = self.create_publisher(JointState, 'cable_setpoints', STREAM_QOS)
+        catch_up = float(self.declare_parameter('catch_up', 0.02, ParameterDescriptor(
+            description='a stream this late [s] still sends every missed grid point (a burst); '
+                        'later points are skipped as stale. Raise it for consumers that go '
+                        'by the stamps (a lockstep simulator): late is harmless, lost is not',
+            read_only=True)).value)
+        self.catch_up_periods = max(1, int(round(catch_up * self.rate)))
+        # The writer keeps a burst's worth of samples, so a burst is not overwritten.
+        burst_qos = QoSProfile(depth=max(10, self.catch_up_periods + 10),
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
+        self.setpoint_pub = self.create_publisher(JointState, 'cable_setpoints', burst_qos)
         self.position_pub = self.create_publisher(PointStamped, 'reference/position',
                                                   STREAM_QOS)
         self.velocity_pub = self.create_publisher(TwistStamped, 'reference/velocity',
@@ -329,9 +338,9 @@ class TrajectoryGenerator(Node):
         while self._streaming:
             index = self.last_index + 1
             now = self.get_clock().now().nanoseconds
-            # Behind by a few periods: send the missed points at once (a consumer that
+            # Behind by up to catch_up: send the missed points at once (a consumer that
             # goes by the stamps loses nothing); further behind, they are stale: skip them.
-            if now - self.origin_ns > (index + CATCH_UP_PERIODS) * period_ns:
+            if now - self.origin_ns > (index + self.catch_up_periods) * period_ns:
                 index = int((now - self.origin_ns) / period_ns)
                 self.late += 1
             target = self.origin_ns + index * period_ns

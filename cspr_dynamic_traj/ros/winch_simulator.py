@@ -427,7 +427,8 @@ class WinchSimulatorNode(Node):
                                  STREAM_QOS)
         # A reader queue of 0.1 s of stream: a callback held up by the GIL or a busy core
         # must not lose setpoints (a depth of 10 is 10 ms at 1 kHz).
-        depth = max(10, int(math.ceil(0.1 * self.control_rate)))
+        # In lockstep every setpoint is physics: keep 2 s of stream for a bursting writer.
+        depth = max(10, int(math.ceil((2.0 if self.lockstep else 0.1) * self.control_rate)))
         setpoint_qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.VOLATILE)
         self.create_subscription(JointState, 'cable_setpoints', self._on_setpoint, setpoint_qos)
