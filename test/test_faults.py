@@ -29,6 +29,7 @@ from cspr_dynamic_traj.bag.reader import deserialize, open_bag
 from cspr_dynamic_traj.bag.repair import repair_bag
 from cspr_dynamic_traj.bag.yamlio import load as yaml_load
 from cspr_dynamic_traj.client import GeneratorClient
+from cspr_dynamic_traj.demo import TOPICS as DEMO_TOPICS
 from cspr_dynamic_traj.generator import request_from_values
 from cspr_dynamic_traj.requests import robot_from_file
 from diagnostic_msgs.msg import DiagnosticArray
@@ -190,19 +191,7 @@ with recorder.handle_signals():
 print(i, flush=True)
 """
 
-TOPICS = [
-    '/cspr/cable_setpoints:sensor_msgs/msg/JointState',
-    '/cspr/reference/position:geometry_msgs/msg/PointStamped',
-    '/cspr/reference/velocity:geometry_msgs/msg/TwistStamped',
-    '/cspr/reference/acceleration:geometry_msgs/msg/AccelStamped',
-    '/cspr/trajectory_generator/status:std_msgs/msg/String',
-    '/cspr/trajectory_generator/markers:visualization_msgs/msg/MarkerArray',
-    '/cspr/joint_states:sensor_msgs/msg/JointState',
-    '/cspr/winch_simulator/end_effector:geometry_msgs/msg/PointStamped',
-    '/cspr/winch_simulator/tracking_error:std_msgs/msg/Float64MultiArray',
-    '/cspr/winch_simulator/slack_events:std_msgs/msg/String',
-    '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
-]
+TOPICS = DEMO_TOPICS  # the demo's recording: the load test records what a run records
 
 
 def _die_with_parent() -> None:

@@ -62,6 +62,12 @@ class Loop:
                 self.executor.spin_once(timeout_sec=0.01)
             assert self.sim.setpoints_accepted > before, 'the simulator took no setpoint'
 
+    def tension_errors(self) -> list:
+        """Return, per measured state, the worst relative error of its tensions to the plan."""
+        planned = dict(self.planned)
+        return [np.max(np.abs(effort - planned[stamp]) / planned[stamp])
+                for stamp, effort in self.measured if stamp in planned]
+
     def settle(self) -> None:
         """Deliver what is in flight to the probe."""
         for _ in range(50):
@@ -100,9 +106,7 @@ def test_sequence_keeps_cables_taut_and_tracks(loop):
     loop.settle()
     stats = loop.sim.stats()
     assert stats['slack_event_count'] == 0, stats['slack_events']
-    planned = dict(loop.planned)
-    errors = [np.max(np.abs(effort - planned[stamp]) / planned[stamp])
-              for stamp, effort in loop.measured if stamp in planned]
+    errors = loop.tension_errors()
     assert len(errors) > 0.9 * len(loop.planned)
     worst = float(np.max(errors))
     assert worst < 0.10, f'worst relative tension error {worst:.3f}'
@@ -137,7 +141,5 @@ def test_stream_gaps_do_not_upset_the_lockstep_simulator(loop):
     loop.settle()
     stats = loop.sim.stats()
     assert stats['slack_event_count'] == 0, stats['slack_events']
-    planned = dict(loop.planned)
-    errors = [np.max(np.abs(effort - planned[stamp]) / planned[stamp])
-              for stamp, effort in loop.measured if stamp in planned]
+    errors = loop.tension_errors()
     assert max(errors) < 0.10, max(errors)
