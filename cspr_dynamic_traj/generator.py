@@ -42,7 +42,7 @@ class Verdict:
     @property
     def message(self) -> str:
         """Return the one-line verdict followed by the report in YAML."""
-        body = yaml.safe_dump(_plain(self.report), sort_keys=False, default_flow_style=None)
+        body = yaml.safe_dump(plain_data(self.report), sort_keys=False, default_flow_style=None)
         return f'{self.summary}\n{body}'
 
 
@@ -264,14 +264,14 @@ def _accepted_summary(kind: str, segments: List[Segment]) -> str:
     return f'accepted {kind}: ' + '; '.join(parts)
 
 
-def _plain(value: Any) -> Any:
+def plain_data(value: Any) -> Any:
     """Plain Python data for YAML (numpy scalars and arrays converted, inf as .inf)."""
     if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): plain_data(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [plain_data(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
+        return plain_data(value.tolist())
     if isinstance(value, np.generic):
         return value.item()
     return value

@@ -35,7 +35,7 @@ from .spin import spin_until_shutdown
 from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
 from ..core.transitions import Options
-from ..generator import Generator, KINDS, request_from_values, Verdict
+from ..generator import Generator, KINDS, plain_data, request_from_values, Verdict
 
 STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
@@ -459,7 +459,7 @@ class TrajectoryGenerator(Node):
         status = self.core.status(max(self.last_index, 0) / self.rate)
         # Plan time 0 on the stamp clock: lets a reader align plan times and stamps exactly.
         status['origin_stamp_ns'] = self.origin_ns
-        text = yaml.safe_dump(_plain(status), sort_keys=False, default_flow_style=None)
+        text = yaml.safe_dump(plain_data(status), sort_keys=False, default_flow_style=None)
         self.status_pub.publish(String(data=text))
 
     def publish_markers(self) -> None:
@@ -590,11 +590,6 @@ def _default_rest(anchors: np.ndarray) -> np.ndarray:
     point = anchors.mean(axis=0)
     point[2] = anchors[:, 2].min() - 1.0
     return point
-
-
-def _plain(value):
-    from ..generator import _plain as plain
-    return plain(value)
 
 
 def main(args=None) -> None:
