@@ -1,12 +1,16 @@
 """
 ``cspr-traj demo``: the paper's experiment (Sec. 7) end to end on the simulated lab robot.
 
-One process runs the trajectory generator, the winch simulator and the run recorder, each
-its own node on one executor thread, and a client node in the main thread calls the
-generator's services as a user would. One process keeps start-up, shutdown and Ctrl-C
-simple and leaves no stray process behind; the simulator runs in lockstep, driven by the
-setpoint stamps, so the physics is the same however loaded the machine is. Nodes still talk
-over DDS (localhost only, a domain id of the demo's own), exactly as separate processes do.
+The trajectory generator, the winch simulator and the run recorder run as three processes
+(``python -m ...``, the same entry points a user starts), and this process is the client
+that calls the generator's services. Separate processes, because in one Python process the
+three nodes share one GIL: at 500 Hz the recorder's callbacks and the simulator's physics
+starved the setpoint stream (a first single-process version lost setpoints and went slack).
+Each node gets the robot file and the control rate; the recorder starts first so it sees the
+latched status; every process is stopped with SIGINT (then SIGTERM, SIGKILL) even on failure.
+The simulator runs in lockstep, driven by the setpoint stamps, and the generator sends late
+points instead of skipping them (``catch_up`` 1 s), so the physics is the same however loaded
+the machine is. DDS stays on localhost, on a domain id of the demo's own.
 
 Sequence: rest, ramp-up to an ellipse that leaves the static workspace, periodic motion,
 frequency up, frequency down, back to the middle, a centre shift, ramp-down to rest. Then a
