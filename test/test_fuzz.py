@@ -705,9 +705,15 @@ def _run_cli(argv: List[str]) -> Outcome:
             except KeyboardInterrupt:
                 raise
             except BaseException:  # noqa: B902 - SystemExit included: nothing may escape
-                return Outcome(None, out.getvalue(), err.getvalue(), len(caught),
+                return Outcome(None, out.getvalue(), err.getvalue(), _shown(caught),
                                traceback.format_exc())
-    return Outcome(rc, out.getvalue(), err.getvalue(), len(caught))
+    return Outcome(rc, out.getvalue(), err.getvalue(), _shown(caught))
+
+
+def _shown(caught: list) -> int:
+    """Count the warnings a user would see: not the deprecations of third-party imports."""
+    hidden = (DeprecationWarning, PendingDeprecationWarning)
+    return sum(1 for w in caught if not issubclass(w.category, hidden))
 
 
 def _error_line_problem(command: str, err: str, needles: tuple, path: str) -> str:
