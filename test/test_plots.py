@@ -66,8 +66,8 @@ def _point(ns, p):
 
 def _status(gen, t):
     from std_msgs.msg import String
-    from cspr_dynamic_traj.generator import _plain
-    return String(data=yaml.safe_dump(_plain(gen.status(t)), sort_keys=False))
+    from cspr_dynamic_traj.generator import plain_data
+    return String(data=yaml.safe_dump(plain_data(gen.status(t)), sort_keys=False))
 
 
 def write_run(path, roles=tuple(TOPICS), end=15.0, seed=5):
