@@ -25,7 +25,7 @@ from .core.robot import Robot
 from .core.segments import Segment
 from .core.transitions import choose_duration, end_state, Infeasible, MAX_DURATION, Options
 from .core.transitions import plan_start
-from .core.validate import finite_float, MAX_LENGTH, vector
+from .core.validate import MAX_LENGTH, optional_positive, vector
 from .report import fmt
 
 KINDS = ('start', 'change_frequency', 'rescale', 'move_center', 'stop')
@@ -89,12 +89,7 @@ def request_from_values(values: dict) -> Request:
 
 
 def _positive(field_name: str, value: Any) -> Optional[float]:
-    if value is None:
-        return None
-    number = finite_float(field_name, value, 'a finite number > 0 (0 = not set)')
-    if number <= 0.0:
-        raise InvalidInput(field_name, f'got {number}', 'a finite number > 0 (0 = not set)')
-    return number
+    return optional_positive(field_name, value, 'a finite number > 0 (0 = not set)')
 
 
 class Generator:

@@ -15,7 +15,7 @@ import yaml
 from .core.ellipse import ellipse_from_mapping
 from .core.errors import InvalidInput
 from .core.robot import Limits, Robot
-from .core.validate import finite_float
+from .core.validate import optional_positive
 
 ROBOT_KEYS = {'anchors', 'mass', 'gravity', 'tension_min', 'tension_max', 'cable_speed_max',
               'frame_id'}
@@ -70,12 +70,7 @@ def parse_request(data: dict, base_dir: str = '.', allowed: set = CHECK_KEYS) ->
 
 def optional_omega(value: Any, field: str = 'omega') -> Optional[float]:
     """None, or a finite omega > 0 [rad/s]."""
-    if value is None:
-        return None
-    omega = finite_float(field, value, 'a finite number > 0 [rad/s]')
-    if omega <= 0.0:
-        raise InvalidInput(field, f'got {omega}', 'a finite number > 0 [rad/s]')
-    return omega
+    return optional_positive(field, value, 'a finite number > 0 [rad/s]')
 
 
 def robot_from_any(value: Any, base_dir: str = '.') -> Robot:

@@ -1,7 +1,7 @@
 """Small validators shared by the core's constructors."""
 
 import math
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 
@@ -28,12 +28,17 @@ def finite_float(field: str, value: Any, accepted: str = 'a finite number') -> f
     return number
 
 
-def positive_float(field: str, value: Any) -> float:
+def positive_float(field: str, value: Any, accepted: str = 'a finite number > 0') -> float:
     """Return value as a finite float > 0."""
-    number = finite_float(field, value, 'a finite number > 0')
+    number = finite_float(field, value, accepted)
     if number <= 0.0:
-        raise InvalidInput(field, f'got {number!r}', 'a finite number > 0')
+        raise InvalidInput(field, f'got {number!r}', accepted)
     return number
+
+
+def optional_positive(field: str, value: Any, accepted: str) -> Optional[float]:
+    """Return None for None, else value as a finite float > 0."""
+    return None if value is None else positive_float(field, value, accepted)
 
 
 def vector(field: str, value: Any, size: int = 3, limit: float = math.inf) -> np.ndarray:
