@@ -229,3 +229,59 @@ def malformed_parameter_survives() -> str:
 def test_malformed_parameter_message_does_not_end_the_node():
     """A node spun by main() survives rclpy's parameter service raising on a bad type."""
     assert malformed_parameter_survives() == ''
+
+
+def test_updaters_refill_like_the_builders():
+    """The in-place updaters give the messages the builders would build."""
+    from cspr_dynamic_traj.ros import messages
+    from rclpy.serialization import serialize_message
+    ns, rho, rate, tau = 1_700_000_123_456_789, [2.1, 2.2, 2.3], [0.1, -0.2, 0.3], [5.0, 6, 7]
+    p, v, a = [0.1, 0.2, 1.5], [-1.0, 0.5, 0.0], [3.0, -2.0, 0.25]
+    msg = messages.cable_state(0, [0.0] * 3, [0.0] * 3, [0.0] * 3, 'world')
+    messages.update_cable_state(msg, ns, rho, rate, tau)
+    assert serialize_message(msg) == serialize_message(
+        messages.cable_state(ns, rho, rate, tau, 'world'))
+    refs = messages.reference(0, 'world', [0.0] * 3, [0.0] * 3, [0.0] * 3)
+    messages.update_reference(refs, ns, p, v, a)
+    for got, want in zip(refs, messages.reference(ns, 'world', p, v, a)):
+        assert serialize_message(got) == serialize_message(want)
+    array = messages.float_array([0.0] * 3)
+    messages.update_float_array(array, tau)
+    assert serialize_message(array) == serialize_message(messages.float_array(tau))
+
+
+def test_a_non_finite_row_is_never_published():
+    """A block with a NaN row: that row is refused with an error, its neighbours go out."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    gen = TrajectoryGenerator(context=context, parameter_overrides=LAB + [
+        Parameter('stream_mode', value='manual')])
+    node = rclpy.create_node('listener', context=context)
+    got = []
+    node.create_subscription(JointState, '/cspr/cable_setpoints', got.append, 100)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(gen)
+    executor.add_node(node)
+    sample = gen.core.sample
+
+    def poisoned(t):
+        s = sample(t)
+        s.tau[3, 1] = float('nan')  # the block's fourth row
+        return s
+    try:
+        assert _spin_until(executor, lambda: gen.setpoint_pub.get_subscription_count() > 0)
+        gen._buffer = type(gen._buffer)(poisoned, gen.rate)
+        start = gen.last_index + 1
+        for index in range(start, start + 6):
+            gen.publish_at(index)
+        assert gen.published == 5
+        assert _spin_until(executor, lambda: len(got) >= 5)
+        stamps = [(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec - gen.origin_ns)
+                  * gen.rate / 1e9 for m in got]
+        assert [round(k) for k in stamps] == [start, start + 1, start + 2, start + 4, start + 5]
+        assert all(np.all(np.isfinite(m.effort)) for m in got)
+    finally:
+        executor.shutdown()
+        gen.destroy_node()
+        node.destroy_node()
+        rclpy.shutdown(context=context)

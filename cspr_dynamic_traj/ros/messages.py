@@ -4,6 +4,7 @@ ROS message builders: the only place where core numbers become messages.
 Topic names and types are documented in ``msg_docs/interfaces.md``.
 """
 
+from array import array
 from typing import Iterable, Sequence
 
 from builtin_interfaces.msg import Time
@@ -60,6 +61,41 @@ def reference(nanoseconds: int, frame_id: str, p: Sequence[float], v: Sequence[f
 def float_array(values: Iterable[float]) -> Float64MultiArray:
     """Return a Float64MultiArray (the forward_command_controller input)."""
     return Float64MultiArray(data=[float(x) for x in values])
+
+
+# In-place updaters: a stream fills the same messages every period instead of building new
+# ones (rclpy's publish serialises synchronously, so a message may be reused at once).
+
+def set_stamp(msg, nanoseconds: int) -> None:
+    """Set msg.header.stamp in place to an integer time in nanoseconds."""
+    stamp_ = msg.header.stamp
+    stamp_.sec, stamp_.nanosec = divmod(int(nanoseconds), 1_000_000_000)
+
+
+def update_cable_state(msg: JointState, nanoseconds: int, rho: Sequence[float],
+                       rho_dot: Sequence[float], tau: Sequence[float]) -> None:
+    """Refill a cable_state() message in place: stamp, length, rate and tension."""
+    set_stamp(msg, nanoseconds)
+    msg.position[:] = array('d', rho)
+    msg.velocity[:] = array('d', rho_dot)
+    msg.effort[:] = array('d', tau)
+
+
+def update_reference(messages: tuple, nanoseconds: int, p: Sequence[float],
+                     v: Sequence[float], a: Sequence[float]) -> None:
+    """Refill the three reference() messages in place."""
+    position, velocity, accel = messages
+    for msg in messages:
+        set_stamp(msg, nanoseconds)
+    point, linear_v, linear_a = position.point, velocity.twist.linear, accel.accel.linear
+    point.x, point.y, point.z = p
+    linear_v.x, linear_v.y, linear_v.z = v
+    linear_a.x, linear_a.y, linear_a.z = a
+
+
+def update_float_array(msg: Float64MultiArray, values: Sequence[float]) -> None:
+    """Refill a float_array() message of the same length in place."""
+    msg.data[:] = array('d', values)
 
 
 def diagnostic(name: str, hardware_id: str, level: bytes, message: str,

@@ -78,6 +78,7 @@ class TrajectoryGenerator(Node):
         self._cond = threading.Condition()
         self._barrier = math.inf
         self._buffer = SetpointBuffer(self.core.sample, self.rate)
+        self._out = StreamMessages(self.frame_id)
         self._declare_state_watch()
         self._make_interfaces()
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -370,19 +371,25 @@ class TrajectoryGenerator(Node):
         """Publish the setpoint for grid time index / control_rate (also used by tests)."""
         self.last_index = index
         t = index / self.rate
-        p, v, a, rho, rho_dot, tau = self._buffer.get(index)
-        if not all(np.all(np.isfinite(x)) for x in (p, v, a, rho, rho_dot, tau)):
+        row = self._buffer.get(index)
+        if row is None:
             self.get_logger().error(f'non-finite setpoint at t = {t:.6f} s: not published')
             return
+        p, v, a, rho, rho_dot, tau = row
         ns = self.origin_ns + int(round(t * 1e9))
-        self.setpoint_pub.publish(messages.cable_state(ns, rho, rho_dot, tau, self.frame_id))
-        for pub, msg in zip((self.position_pub, self.velocity_pub, self.accel_pub),
-                            messages.reference(ns, self.frame_id, p, v, a)):
-            pub.publish(msg)
+        out = self._out
+        messages.update_cable_state(out.setpoint, ns, rho, rho_dot, tau)
+        self.setpoint_pub.publish(out.setpoint)
+        messages.update_reference(out.reference, ns, p, v, a)
+        self.position_pub.publish(out.reference[0])
+        self.velocity_pub.publish(out.reference[1])
+        self.accel_pub.publish(out.reference[2])
         if self.length_pub:
-            self.length_pub.publish(messages.float_array(rho))
+            messages.update_float_array(out.lengths, rho)
+            self.length_pub.publish(out.lengths)
         if self.tension_pub:
-            self.tension_pub.publish(messages.float_array(tau))
+            messages.update_float_array(out.tensions, tau)
+            self.tension_pub.publish(out.tensions)
         self.published += 1
         self.streamed = True
         phase = self.core.phase(t)
@@ -514,8 +521,31 @@ class LatenessStats:
                 'worst_lateness_ms': self.worst * 1e-6}
 
 
+class StreamMessages:
+    """The stream's messages, built once and refilled in place every period."""
+
+    def __init__(self, frame_id: str) -> None:
+        zeros = [0.0, 0.0, 0.0]
+        self.setpoint = messages.cable_state(0, zeros, zeros, zeros, frame_id)
+        self.reference = tuple(_own_header(m) for m in
+                               messages.reference(0, frame_id, zeros, zeros, zeros))
+        self.lengths = messages.float_array(zeros)
+        self.tensions = messages.float_array(zeros)
+
+
+def _own_header(msg):
+    """Give a message a header of its own (reference() shares one among three)."""
+    msg.header = messages.header(0, msg.header.frame_id)
+    return msg
+
+
 class SetpointBuffer:
-    """Setpoints of the control grid evaluated a block at a time (numpy pays per call)."""
+    """
+    Setpoints of the control grid evaluated a block at a time (numpy pays per call).
+
+    Each block becomes plain Python lists once, and its finiteness is checked once: get()
+    then costs a list index per period. A row with a non-finite number is None.
+    """
 
     BLOCK = 50
 
@@ -529,15 +559,24 @@ class SetpointBuffer:
         """Forget the block: the plan changed."""
         self._rows = None
 
-    def get(self, index: int) -> tuple:
-        """Return p, v, a, rho, rho_dot, tau at grid index."""
-        if self._rows is None or not self._start <= index < self._start + self.BLOCK:
-            t = (index + np.arange(self.BLOCK)) / self._rate
-            s = self._sample(t)
-            self._rows = (s.p, s.v, s.a, s.rho, s.rho_dot, s.tau)
-            self._start = index
+    def get(self, index: int) -> Optional[tuple]:
+        """Return p, v, a, rho, rho_dot, tau (lists) at grid index, or None if non-finite."""
         k = index - self._start
-        return tuple(x[k] for x in self._rows)
+        if self._rows is None or not 0 <= k < self.BLOCK:
+            self._fill(index)
+            k = 0
+        return self._rows[k]
+
+    def _fill(self, index: int) -> None:
+        t = (index + np.arange(self.BLOCK)) / self._rate
+        s = self._sample(t)
+        arrays = (s.p, s.v, s.a, s.rho, s.rho_dot, s.tau)
+        rows = list(zip(*(x.tolist() for x in arrays)))
+        if not all(np.isfinite(x).all() for x in arrays):
+            finite = np.logical_and.reduce([np.isfinite(x).all(axis=1) for x in arrays])
+            rows = [row if ok else None for row, ok in zip(rows, finite.tolist())]
+        self._rows = rows
+        self._start = index
 
 
 def _measured(msg: JointState) -> Optional[tuple]:
