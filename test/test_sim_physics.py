@@ -170,24 +170,58 @@ def test_servo_saturates_at_speed_max():
 
 
 # ---------------------------------------------------------- energy and stability
-def test_energy_conserved_without_damping():
+def _assert_energy(integrator, rise, drop, kinetic):
+    """RK4 below its stability limit only dissipates; Verlet's error is bounded, both ways."""
+    if integrator == 'rk4':
+        assert rise < 1e-6 * kinetic
+        assert drop < 0.03 * kinetic
+    else:
+        # (lambda h)**2 / 8 of the vibration's energy at the automatic bound lambda h <= 0.1.
+        assert max(rise, drop) < 2e-3 * kinetic
+
+
+@pytest.mark.parametrize('integrator', ['verlet', 'rk4'])
+def test_energy_conserved_without_damping(integrator):
     mass = 5.0
-    sim = WinchSimulator(ANCHORS, mass, G, cable=CableParams(ea=2.0e5, damping=0.0))
+    sim = WinchSimulator(ANCHORS, mass, G, cable=CableParams(ea=2.0e5, damping=0.0),
+                         integrator=integrator)
     sim.reset_at_rest(CENTRE)
     v0 = np.array([0.02, 0.01, 0.0])  # elastic vibration of ~0.1 mm: cables stay taut
     e0, rise, drop = _kick_run(sim, v0, 3.0)
     kinetic = 0.5 * mass * v0 @ v0
     assert sim.stats.slack_event_count == 0
-    assert max(rise, drop) < 1e-6 * kinetic
+    bound = 1e-6 if integrator == 'rk4' else 1e-3
+    assert max(rise, drop) < bound * kinetic
     assert np.linalg.norm(sim.position - CENTRE) < 1e-3
 
 
+def test_verlet_energy_error_does_not_drift():
+    mass = 5.0
+    sim = WinchSimulator(ANCHORS, mass, G, cable=CableParams(ea=2.0e5, damping=0.0))
+    sim.reset_at_rest(CENTRE)
+    lengths = sim.unstretched_lengths
+    v0 = np.array([0.02, 0.01, 0.0])
+    sim.reset_state(CENTRE * 1.0, v0, lengths)
+    e0 = sim.energy
+    errors = []
+    for _ in range(int(round(20.0 / DT))):
+        sim.step(DT, lengths, ZERO, ZERO)
+        errors.append(abs(sim.energy - e0))
+    third = len(errors) // 3
+    first, last = max(errors[:third]), max(errors[-third:])
+    # Symplectic: the error oscillates; a drift would grow it over 20 s (100 000 substeps).
+    assert last < 1.5 * first
+    assert last < 1e-3 * 0.5 * mass * v0 @ v0
+
+
+@pytest.mark.parametrize('integrator', ['verlet', 'rk4'])
 @pytest.mark.parametrize('ea', [1.0e3, 1.0e6])
 @pytest.mark.parametrize('mass', [0.5, 20.0])
 @pytest.mark.parametrize('scale', [0.18, 1.2])  # cable lengths 0.5-0.74 m or 3.4-4.9 m
-def test_integrator_stable_over_stiffness_mass_and_length_range(ea, mass, scale):
+def test_integrator_stable_over_stiffness_mass_and_length_range(ea, mass, scale, integrator):
     anchors, centre = ANCHORS * scale, CENTRE * scale
-    sim = WinchSimulator(anchors, mass, G, cable=CableParams(ea=ea, damping=0.0))
+    sim = WinchSimulator(anchors, mass, G, cable=CableParams(ea=ea, damping=0.0),
+                         integrator=integrator)
     sim.reset_at_rest(centre)
     lengths = sim.unstretched_lengths
     assert 0.5 <= sim.lengths.min() and sim.lengths.max() <= 5.0
@@ -202,23 +236,24 @@ def test_integrator_stable_over_stiffness_mass_and_length_range(ea, mass, scale)
         rise, drop = max(rise, sim.energy - e0), max(drop, e0 - sim.energy)
     assert sim.stats.slack_event_count == 0
     assert sim.last_substep <= DT / 10
-    # RK4 below its stability limit only dissipates, and very little at |lambda| h <= 0.3.
-    assert rise < 1e-6 * kinetic
-    assert drop < 0.03 * kinetic
+    _assert_energy(integrator, rise, drop, kinetic)
     assert np.linalg.norm(sim.position - centre) < 10 * np.linalg.norm(v0) / omega
 
 
-def test_no_blow_up_stiff_light_with_slack_bounces():
+@pytest.mark.parametrize('integrator', ['verlet', 'rk4'])
+def test_no_blow_up_stiff_light_with_slack_bounces(integrator):
     mass = 0.5
     v0 = np.array([0.5, 0.3, 0.2])  # far beyond the 10 um static stretch: cables go slack
-    sim = WinchSimulator(ANCHORS, mass, G, cable=CableParams(ea=1.0e6, damping=0.0))
+    sim = WinchSimulator(ANCHORS, mass, G, cable=CableParams(ea=1.0e6, damping=0.0),
+                         integrator=integrator)
     sim.reset_at_rest(CENTRE)
     e0, rise, drop = _kick_run(sim, v0, 2.0)
     assert sim.stats.slack_event_count > 0
     assert max(rise, drop) < 0.01 * 0.5 * mass * v0 @ v0  # kinks at slack cost accuracy
     assert np.linalg.norm(sim.position - CENTRE) < 0.1
     # With damping the same rattle only loses energy.
-    damped = WinchSimulator(ANCHORS, mass, G, cable=CableParams(ea=1.0e6, damping=50.0))
+    damped = WinchSimulator(ANCHORS, mass, G, cable=CableParams(ea=1.0e6, damping=50.0),
+                            integrator=integrator)
     damped.reset_at_rest(CENTRE)
     e0, rise, drop = _kick_run(damped, v0, 2.0)
     assert rise < 1e-12 * abs(e0)
@@ -294,6 +329,83 @@ def test_tracks_a_dynamic_circle_outside_the_static_workspace():
     assert worst < 0.10
 
 
+def _circle_run(integrator, hermite, mass=10.0):
+    """Follow the circle of test_tracks_a_dynamic_circle...; return (sim, tensions[k])."""
+    radius, ramp = 1.5, 4.0
+    omega = np.sqrt(G / 2.0)
+    t, p, rho, rho_dot, tau = _circle_plan(radius, omega, ramp, ramp + 4.0, mass)
+    sim = WinchSimulator(ANCHORS, mass, G, integrator=integrator)
+    sim.reset_at_rest(CENTRE, tau_ref=tau[0])
+    out = np.zeros_like(tau)
+    for k in range(len(t) - 1):
+        out[k] = sim.tensions
+        if hermite:
+            sim.step_hermite(DT, (rho[k], rho_dot[k], tau[k]),
+                             (rho[k + 1], rho_dot[k + 1], tau[k + 1]), p_ref=p[k])
+        else:
+            sim.step(DT, rho[k], rho_dot[k], tau[k], p_ref=p[k])
+    out[-1] = sim.tensions
+    return sim, out, tau
+
+
+@pytest.mark.parametrize('hermite', [False, True])
+def test_verlet_agrees_with_rk4(hermite):
+    fast, tau_fast, _ = _circle_run('verlet', hermite)
+    ref, tau_ref, planned = _circle_run('rk4', hermite)
+    # The two integrators of the same model: tensions within 0.5 % of the planned ones,
+    # positions within 10 um over 8 s (about 4 periods of the circle).
+    assert np.max(np.abs(tau_fast - tau_ref) / planned) < 5e-3
+    assert np.linalg.norm(fast.position - ref.position) < 1e-5
+
+
+def test_hermite_command_beats_the_zero_order_hold():
+    _, held, planned = _circle_run('verlet', hermite=False)
+    _, smooth, _ = _circle_run('verlet', hermite=True)
+    worst_held = np.max(np.abs(held[1:] - planned[1:]) / planned[1:])
+    worst_smooth = np.max(np.abs(smooth[1:] - planned[1:]) / planned[1:])
+    # Knowing both ends of the period, the winch command carries no 0.5 rho_ddot dt^2
+    # lag into the stiff cable.
+    assert worst_smooth < 0.05
+    assert worst_smooth < 0.5 * worst_held
+
+
+@pytest.mark.parametrize('start, end, message', [
+    ([3.6, 4.1, 2.8], None, 'start rho must have shape'),
+    (([3.6, 4.1, 2.8], ZERO), None, r'start must be \(rho, rho_dot, tau\)'),
+    (([3.6, 4.1, 2.8], ZERO, ZERO), ([3.6, 0.0, 2.8], ZERO, ZERO), 'end rho must be > 0'),
+    (([3.6, 4.1, 2.8], [np.inf, 0.0, 0.0], ZERO), None, 'start rho_dot must be finite'),
+])
+def test_step_hermite_rejects_bad_setpoints(start, end, message):
+    sim = WinchSimulator(ANCHORS, 5.0, G)
+    sim.reset_at_rest(CENTRE)
+    before = sim.position
+    good = ([3.6, 4.1, 2.8], ZERO, ZERO)
+    with pytest.raises(ValueError, match=message):
+        sim.step_hermite(DT, start, good if end is None else end)
+    assert sim.time == 0.0 and np.all(sim.position == before)
+
+
+def test_slack_history_is_bounded_and_totals_cover_every_event():
+    detector = SlackDetector(threshold=0.05, dwell=0.0, history=5)
+    t = 0.0
+    for _ in range(20):  # 20 slack phases of 1 ms on cable 2
+        detector.update(t, 10.0, 0.0, 10.0)
+        detector.update(t + 1e-3, 10.0, 10.0, 10.0)
+        detector.update(t + 2e-3, 10.0, 10.0, 10.0)
+        t += 1e-2
+    assert detector.count == 20
+    events = detector.events(t)
+    assert len(events) == 5 and [e.cable for e in events] == [2] * 5
+    assert detector.slack_time(t) == pytest.approx((0.0, 20 * 1e-3, 0.0))
+    changes = detector.take_changes(t)
+    assert len(changes) == 5 and not any(e.ongoing for e in changes)
+    assert detector.take_changes(t) == [] and not detector.changed
+    detector.update(t, 0.0, 10.0, 10.0)
+    assert detector.changed
+    assert detector.take_changes(t + 0.5)[0].duration == pytest.approx(0.5)
+    assert detector.slack_time(t + 0.5)[0] == pytest.approx(0.5)
+
+
 def test_infeasible_stream_goes_slack():
     mass, radius, ramp = 10.0, 1.5, 4.0
     omega = 2.0 * np.sqrt(G / 2.0)  # twice the natural frequency
@@ -326,6 +438,7 @@ def test_infeasible_stream_goes_slack():
     ({'gravity': -9.81}, 'gravity must be a finite number > 0'),
     ({'gravity': [0.0, -9.81]}, r'gravity must have shape \(3,\)'),
     ({'substep': 0.0}, 'substep must be a finite number > 0'),
+    ({'integrator': 'euler'}, 'integrator must be one of verlet, rk4'),
     ({'slack_dwell': -1.0}, 'slack dwell must be a finite number >= 0'),
     ({'cable': 2.0e5}, 'cable must be a CableParams'),
 ])

@@ -75,22 +75,6 @@ SLACK_DWELL_S = 2.0e-3
 ZERO3 = (0.0, 0.0, 0.0)
 
 
-def _hermite(a: 'Setpoint', b: 'Setpoint', s: float, h: float) -> Tuple[Vec3, Vec3, Vec3]:
-    """Lengths, rates and tensions at fraction s of the way from setpoint a to b (h s apart)."""
-    s2, s3 = s * s, s * s * s
-    h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
-    d00, d10, d01, d11 = 6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, -6 * s2 + 6 * s, 3 * s2 - 2 * s
-    rho = tuple(h00 * p + h10 * h * m + h01 * q + h11 * h * n
-                for p, m, q, n in zip(a.rho, a.rate, b.rho, b.rate))
-    rate = tuple((d00 * p + d01 * q) / h + d10 * m + d11 * n
-                 for p, m, q, n in zip(a.rho, a.rate, b.rho, b.rate))
-    tau = tuple(x + s * (y - x) for x, y in zip(a.tau, b.tau))
-    return rho, rate, tau
-
-
-INTERPOLATION_PIECES = 8
-
-
 class Setpoint(NamedTuple):
     """One validated cable setpoint, in anchor order."""
 
@@ -412,8 +396,6 @@ class WinchSimulatorNode(Node):
         self._bad_since_report = 0
         self._last_bad_report = -math.inf
         self.clock_jumps = 0
-        self._known_events = 0
-        self._open_events: List[int] = []
         self._physics_seconds = 0.0  # wall time spent inside WinchSimulator.step
         self.latency = LatencyHistogram()  # receipt less stamp of accepted setpoints
         self._wall_start: Optional[float] = None
@@ -652,27 +634,15 @@ class WinchSimulatorNode(Node):
 
         In lockstep the driver knows both ends of the period, as a drive with one sample of
         look-ahead does: the winch command follows the cubic Hermite curve through both
-        lengths and rates (tensions linearly), in ``INTERPOLATION_PIECES`` linear ramps, so
-        a stiff cable does not see the zero-order-hold error 0.5 rho_ddot dt^2 as tension;
-        the rate feed-forward includes the tension's rate, known from the two ends.
+        ends (``WinchSimulator.step_hermite``), so a stiff cable does not see the
+        zero-order-hold error 0.5 rho_ddot dt^2 as tension.
         """
         held = self._command
         if step_ns > 0:
             p_ref = self._references.nearest(held.stamp_ns, self._ref_tolerance_ns)
-            h = step_ns * 1e-9
-            ea = self.cable.ea
-            tau_rate = [(q - p) / h for p, q in zip(held.tau, setpoint.tau)]
-            # Each linear ramp spans at most 1/INTERPOLATION_PIECES of a period, however
-            # long the gap: a ramp's miss of the curve, 0.5 rho_ddot dt^2, is tension too.
-            pieces = max(INTERPOLATION_PIECES,
-                         math.ceil(INTERPOLATION_PIECES * h / self.period - 1e-9))
-            for j in range(pieces):
-                rho, rate, tau = _hermite(held, setpoint, j / pieces, h)
-                # The unstretched command rho EA / (EA + tau) also moves with the tension.
-                rate = tuple(v - r * dt / (ea + t) for v, r, dt, t in zip(rate, rho, tau_rate,
-                                                                          tau))
-                # The reference is for the period's start: compare there only.
-                self._step(h / pieces, rho, rate, tau, p_ref if j == 0 else None)
+            start = time.monotonic()
+            self.sim.step_hermite(step_ns * 1e-9, held[1:], setpoint[1:], p_ref)
+            self._account(start)
         self._command = setpoint
         self._publish_state(setpoint.rho, force=False)
 
@@ -723,24 +693,18 @@ class WinchSimulatorNode(Node):
     def _step(self, dt: float, rho: Vec3, rate: Vec3, tau: Vec3, p_ref: Optional[Vec3]) -> None:
         start = time.monotonic()
         self.sim.step(dt, rho, rate, tau, p_ref)
+        self._account(start)
+
+    def _account(self, start: float) -> None:
+        """Count the physics time since ``start``; publish slack events that changed."""
         self._wall_last_step = time.monotonic()
         self._physics_seconds += self._wall_last_step - start
-        self._check_slack(dt)
+        if self.sim.slack_changed:
+            self._publish_slack(self.sim.take_slack_changes())
 
-    def _check_slack(self, dt: float) -> None:
+    def _publish_slack(self, events: List[SlackEvent]) -> None:
         """Publish slack events that started or ended during the last step."""
-        # Listing the events costs O(events); only do it when one can have changed: an
-        # open event, a slack cable now, or a step long enough to open and close one.
-        if not (self._open_events or dt > SLACK_DWELL_S or any(self.sim.is_slack)):
-            return
-        events = self.sim.slack_events
-        changed = [i for i in self._open_events if not events[i].ongoing]
-        changed += list(range(self._known_events, len(events)))
-        if not changed:
-            return
-        self._known_events = len(events)
-        self._open_events = [i for i in range(len(events)) if events[i].ongoing]
-        data = [event_dict(events[i], self._origin_ns) for i in sorted(set(changed))]
+        data = [event_dict(event, self._origin_ns) for event in events]
         self._slack_pub.publish(String(data=yaml.safe_dump(data, sort_keys=False)))
         for item in data:
             what = 'slack' if item['ongoing'] else f'was slack for {item["duration"]:.4f} s'

@@ -39,21 +39,28 @@ core runs on plain floats: a numpy call costs microseconds, which is the whole b
 substep for three cables (numpy RK4: ~75 us a substep, plain floats: ~6 us).
 """
 
+from collections import deque
 from dataclasses import dataclass
 import math
-from typing import Callable, List, Optional, Tuple
+from typing import Callable, Deque, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 Vec3 = Tuple[float, float, float]
+isfinite = math.isfinite
 
-# |lambda|_max * h bound for the automatic substep (RK4 is stable up to ~2.8).
-_RK4_STEP_BOUND = 0.3
+# |lambda|_max * h bound for the automatic substep.  RK4 is stable up to ~2.8 and damps
+# the stiffest mode by (lambda h)**6 / 144 a step; Verlet is stable up to 2 and its energy
+# error, bounded and without drift, is about (lambda h)**2 / 8 of the vibration's energy.
+_STEP_BOUND = {'rk4': 0.3, 'verlet': 0.1}
 # The brief's floor: at least ten substeps per control period.
 _MIN_SUBSTEPS = 10
 # Static tensions below this fraction of m|g| count as zero (boundary of the workspace).
 _STATIC_TENSION_TOL = 1e-9
 _SINGULAR_COND = 1e10
+INTEGRATORS = ('verlet', 'rk4')
+# Slack events kept for read-out; the count and slack times cover every event.
+EVENT_HISTORY = 1000
 
 
 def _gravity_vector(gravity) -> np.ndarray:
@@ -82,6 +89,11 @@ def _as_array(name: str, value, shape: Tuple[int, ...], accepted: str) -> np.nda
 
 def _vec3(name: str, value, accepted: str) -> Vec3:
     """Return a finite 3-vector as floats; ValueError saying what is accepted."""
+    if type(value) is tuple and len(value) == 3:  # the hot path: a setpoint's own tuple
+        x, y, z = value
+        if type(x) is float and type(y) is float and type(z) is float and \
+                isfinite(x) and isfinite(y) and isfinite(z):
+            return value
     if isinstance(value, np.ndarray) and value.shape == (3,):
         items = value.tolist()
     elif isinstance(value, (list, tuple)) and len(value) == 3:
@@ -94,6 +106,14 @@ def _vec3(name: str, value, accepted: str) -> Vec3:
         out = tuple(_as_array(name, value, (3,), accepted).tolist())
     if not all(math.isfinite(x) for x in out):
         raise ValueError(f'{name} must be finite ({accepted}); got {list(out)}')
+    return out
+
+
+def _lengths(name: str, value) -> Vec3:
+    """Return three finite cable lengths > 0 m as floats; ValueError otherwise."""
+    out = _vec3(name, value, 'metres, > 0')
+    if min(out) <= 0.0:
+        raise ValueError(f'{name} must be > 0 m, got {list(out)}')
     return out
 
 
@@ -189,31 +209,45 @@ def static_tensions(anchors: np.ndarray, position: np.ndarray, mass: float,
 class SlackDetector:
     """Debounced slack events of three cables: open at zero tension, close when re-taut."""
 
-    def __init__(self, threshold: float, dwell: float) -> None:
+    def __init__(self, threshold: float, dwell: float, history: int = EVENT_HISTORY) -> None:
         """
         Open an event when a tension is 0; close it once the tension stays > threshold.
 
         The event closes after the tension has stayed above ``threshold`` (N) for ``dwell``
         seconds; its end time is when it first rose above the threshold.  The band and the
         dwell keep numerical chatter around zero tension from making thousands of events.
+        The last ``history`` events are kept; the count and slack time cover them all, so a
+        long run that keeps going slack does not grow without bound.
         """
         _require_nonnegative('slack threshold', threshold, 'N')
         _require_nonnegative('slack dwell', dwell, 's')
+        if not isinstance(history, int) or isinstance(history, bool) or history < 1:
+            raise ValueError(f'slack history must be an integer >= 1 (events kept); '
+                             f'got {history!r}')
         self.threshold = float(threshold)
         self.dwell = float(dwell)
-        self._events: List[List[float]] = []  # [cable, t_start, t_end or nan]
+        self.count = 0  # events ever opened
+        self._events: Deque[List[float]] = deque(maxlen=history)  # [cable, start, end|nan]
+        self._changes: Deque[List[float]] = deque(maxlen=2 * history)  # opened, closed
+        self._closed_time = [0.0, 0.0, 0.0]
         self._open: List[Optional[List[float]]] = [None, None, None]
         self._taut_since: List[Optional[float]] = [None, None, None]
 
     @property
     def any_open(self) -> bool:
         """Return True while at least one cable has an open event."""
-        return any(event is not None for event in self._open)
+        return self._open[0] is not None or self._open[1] is not None \
+            or self._open[2] is not None
 
     @property
     def is_open(self) -> Tuple[bool, bool, bool]:
         """Per cable: True while its slack event is open."""
         return tuple(event is not None for event in self._open)
+
+    @property
+    def changed(self) -> bool:
+        """Return True if an event opened or closed since the last ``take_changes``."""
+        return bool(self._changes)
 
     def update(self, t: float, *tensions: float) -> bool:
         """Feed the three tensions at time ``t``; return True if any event is open."""
@@ -224,7 +258,9 @@ class SlackDetector:
                 if event is None:
                     event = [i + 1, t, math.nan]
                     self._events.append(event)
+                    self._changes.append(event)
                     self._open[i] = event
+                    self.count += 1
             elif event is not None:
                 if tau <= self.threshold:
                     self._taut_since[i] = None  # inside the band: not re-tensioned yet
@@ -232,18 +268,40 @@ class SlackDetector:
                     self._taut_since[i] = t
                 elif t - self._taut_since[i] >= self.dwell:
                     event[2] = self._taut_since[i]
+                    self._closed_time[i] += event[2] - event[1]
+                    self._changes.append(event)
                     self._open[i] = None
                     self._taut_since[i] = None
         return self.any_open
 
     def events(self, now: float) -> List[SlackEvent]:
-        """Events in start order; an open one reports its duration up to ``now``."""
-        out = []
-        for cable, start, end in self._events:
-            ongoing = math.isnan(end)
-            stop = now if ongoing else end
-            out.append(SlackEvent(int(cable), start, stop - start, ongoing))
-        return out
+        """Kept events in start order; an open one reports its duration up to ``now``."""
+        return [_slack_event(event, now) for event in self._events]
+
+    def take_changes(self, now: float) -> List[SlackEvent]:
+        """Return the events opened or closed since the last call, in start order, once each."""
+        seen, out = set(), []
+        for event in self._changes:
+            if id(event) not in seen:
+                seen.add(id(event))
+                out.append(event)
+        self._changes.clear()
+        return [_slack_event(event, now) for event in sorted(out, key=lambda e: e[1])]
+
+    def slack_time(self, now: float) -> Vec3:
+        """Total time each cable has been slack (s), open events up to ``now`` included."""
+        total = list(self._closed_time)
+        for i, event in enumerate(self._open):
+            if event is not None:
+                total[i] += now - event[1]
+        return tuple(total)
+
+
+def _slack_event(event: List[float], now: float) -> SlackEvent:
+    """Return the SlackEvent of a stored [cable, start, end or nan] record."""
+    cable, start, end = event
+    ongoing = math.isnan(end)
+    return SlackEvent(int(cable), start, (now if ongoing else end) - start, ongoing)
 
 
 class WinchSimulator:
@@ -252,7 +310,7 @@ class WinchSimulator:
     def __init__(self, anchors: np.ndarray, mass: float, gravity,
                  cable: CableParams = CableParams(), servo: ServoParams = ServoParams(),
                  substep: Optional[float] = None, slack_hysteresis: Optional[float] = None,
-                 slack_dwell: float = 2.0e-3) -> None:
+                 slack_dwell: float = 2.0e-3, integrator: str = 'verlet') -> None:
         """
         Build the simulator; the state is undefined until a ``reset_*`` call.
 
@@ -260,7 +318,8 @@ class WinchSimulator:
         ``substep`` fixes the integration step (s); None picks it per control period from
         the axial natural frequency (at least ten substeps per period).  Slack events use
         a ``SlackDetector`` with threshold ``slack_hysteresis`` (N, default 1e-3 m|g|) and
-        ``slack_dwell`` (s).
+        ``slack_dwell`` (s).  ``integrator`` is ``verlet`` (one force evaluation a substep)
+        or ``rk4`` (four; the reference the fast one is tested against).
         """
         self._anchors = _as_array('anchors', anchors, (3, 3), 'one anchor per row, metres')
         self._anchor_rows = [tuple(row) for row in self._anchors.tolist()]
@@ -281,6 +340,13 @@ class WinchSimulator:
             slack_hysteresis = 1e-3 * weight if weight > 0.0 else 1e-6
         # Built once here to validate the two settings; rebuilt on every reset.
         self._slack = SlackDetector(slack_hysteresis, slack_dwell)
+        if integrator not in INTEGRATORS:
+            raise ValueError(f'integrator must be one of {", ".join(INTEGRATORS)}; '
+                             f'got {integrator!r}')
+        self.integrator = integrator
+        self._rhs = self._make_rhs()
+        self._powers_key: Optional[Tuple[int, float]] = None
+        self._powers = np.zeros((0, 4))
         self._ready = False
 
     # ----------------------------------------------------------------- reset
@@ -319,8 +385,8 @@ class WinchSimulator:
         self._state = [float(x) for x in (*p, *v, *lengths)]
         self._time = 0.0
         self._t0 = 0.0
-        self._cmd = [float(x) for x in lengths]  # hold: L_cmd = L, no feed-forward
-        self._ff = [0.0, 0.0, 0.0]
+        # Hold: L_cmd = L, no feed-forward.
+        self._coeffs = [(float(x), 0.0, 0.0, 0.0) for x in lengths]
         self._last_substep = math.nan
         self._reset_records()
         self._ready = True
@@ -351,23 +417,69 @@ class WinchSimulator:
         self._require_ready()
         _require_positive('dt', dt, 's (one control period)')
         # Plain-float validation: numpy here would cost as much as several substeps.
-        rho_r = _vec3('rho_ref', rho_ref, 'metres, > 0')
-        if min(rho_r) <= 0.0:
-            raise ValueError(f'rho_ref must be > 0 m, got {list(rho_r)}')
+        rho_r = _lengths('rho_ref', rho_ref)
         rate_r = _vec3('rho_dot_ref', rho_dot_ref, 'm/s')
         tau_r = _vec3('tau_ref', tau_ref, 'N')
         self._record_errors(rho_r, None if p_ref is None else _vec3('p_ref', p_ref, 'metres'))
         ea = self._cable.ea
         scale = [ea / (ea + max(tau, 0.0)) for tau in tau_r]
-        self._t0 = self._time
-        self._cmd = [r * k for r, k in zip(rho_r, scale)]
         # d/dt of rho EA/(EA + tau) less the tau_dot term, which the setpoint does not
         # carry and which is ~1e-3 of the rho_dot term for a stiff cable.
-        self._ff = [r * k for r, k in zip(rate_r, scale)]
-        n = self._substeps_for(float(dt))
-        self._integrate(n, float(dt) / n)
-        self._time = self._t0 + float(dt)
-        if not all(math.isfinite(x) for x in self._state):
+        self._advance(float(dt), [(r * k, v * k, 0.0, 0.0)
+                                  for r, v, k in zip(rho_r, rate_r, scale)])
+
+    def step_hermite(self, dt: float, start: Sequence, end: Sequence,
+                     p_ref: Optional[np.ndarray] = None) -> None:
+        """
+        Advance ``dt`` from setpoint ``start`` to setpoint ``end``, both known in advance.
+
+        Each is ``(rho, rho_dot, tau)``.  The winch command is the cubic Hermite curve of the
+        unstretched length ``L_cmd = rho EA / (EA + tau)`` through its values and rates at
+        both ends (the tension taken linear in between), as a drive with one sample of
+        look-ahead follows it: no zero-order-hold error ``0.5 rho_ddot dt^2`` reaches the
+        stiff cable as tension.  Tracking errors are sampled at ``start``.
+        """
+        self._require_ready()
+        _require_positive('dt', dt, 's (the time from start to end)')
+        ends = []
+        for label, setpoint in (('start', start), ('end', end)):
+            if not isinstance(setpoint, (list, tuple)) or len(setpoint) != 3:
+                raise ValueError(f'{label} must be (rho, rho_dot, tau), three 3-vectors; '
+                                 f'got {setpoint!r}')
+            ends.append((_lengths(f'{label} rho', setpoint[0]),
+                         _vec3(f'{label} rho_dot', setpoint[1], 'm/s'),
+                         _vec3(f'{label} tau', setpoint[2], 'N')))
+        (rho_a, rate_a, tau_a), (rho_b, rate_b, tau_b) = ends
+        self._record_errors(rho_a, None if p_ref is None else _vec3('p_ref', p_ref, 'metres'))
+        dt, ea = float(dt), self._cable.ea
+        coeffs = []
+        for i in range(3):
+            ta, tb = max(tau_a[i], 0.0), max(tau_b[i], 0.0)
+            tau_dot = (tb - ta) / dt
+            ka, kb = ea / (ea + ta), ea / (ea + tb)
+            # L = rho k(tau): dL/dt = rho_dot k - rho k^2 tau_dot / EA.
+            la, lb = rho_a[i] * ka, rho_b[i] * kb
+            ma = rate_a[i] * ka - rho_a[i] * ka * ka * tau_dot / ea
+            mb = rate_b[i] * kb - rho_b[i] * kb * kb * tau_dot / ea
+            slope = (lb - la) / dt
+            coeffs.append((la, ma, (3.0 * slope - 2.0 * ma - mb) / dt,
+                           (ma + mb - 2.0 * slope) / (dt * dt)))
+        self._advance(dt, coeffs)
+
+    def _advance(self, dt: float, coeffs: List[Tuple[float, float, float, float]]) -> None:
+        """Integrate ``dt`` under the cubic winch commands ``coeffs`` (one per cable, in s)."""
+        self._t0 = self._time
+        self._coeffs = coeffs
+        n = self._substeps_for(dt)
+        if self.integrator == 'rk4':
+            self._integrate(n, dt / n)
+        else:
+            self._integrate_verlet(n, dt / n)
+        self._time = self._t0 + dt
+        px, py, pz, vx, vy, vz, l1, l2, l3 = self._state
+        if not (isfinite(px) and isfinite(py) and isfinite(pz) and isfinite(vx)
+                and isfinite(vy) and isfinite(vz) and isfinite(l1) and isfinite(l2)
+                and isfinite(l3)):
             raise RuntimeError(f'simulation diverged at t = {self._time:.6f} s; '
                                'pass a smaller substep')
 
@@ -380,7 +492,8 @@ class WinchSimulator:
     def _substeps_for(self, dt: float) -> int:
         if self._substep is not None:
             return max(1, math.ceil(dt / self._substep - 1e-9))
-        return max(_MIN_SUBSTEPS, math.ceil(dt * self._max_rate() / _RK4_STEP_BOUND))
+        return max(_MIN_SUBSTEPS,
+                   math.ceil(dt * self._max_rate() / _STEP_BOUND[self.integrator]))
 
     def _max_rate(self) -> float:
         """Bound the largest |eigenvalue| of the linearised dynamics (1/s)."""
@@ -391,9 +504,28 @@ class WinchSimulator:
         # Damped pair: |lambda| <= zeta*omega + omega = c_total/(2m) + omega.
         return max(omega + 3.0 * c / (2.0 * m), self._servo.bandwidth)
 
+    def _command_table(self, n: int, h: float) -> List[List[float]]:
+        """
+        Rows ``[L_cmd_1..3, L_dot_cmd_1..3]`` at the 2n + 1 half-substep times of a period.
+
+        One matrix product for the whole period: RK4 needs the command at every stage, and
+        evaluating three cubics there in Python would cost as much as the stages.
+        """
+        if self._powers_key != (n, h):
+            s = np.arange(2 * n + 1) * (0.5 * h)
+            self._powers = np.stack([np.ones_like(s), s, s * s, s * s * s], axis=1)
+            self._powers_key = (n, h)
+        (a0, a1, a2, a3), (b0, b1, b2, b3), (c0, c1, c2, c3) = self._coeffs
+        k = np.array([[a0, b0, c0, a1, b1, c1],
+                      [a1, b1, c1, 2.0 * a2, 2.0 * b2, 2.0 * c2],
+                      [a2, b2, c2, 3.0 * a3, 3.0 * b3, 3.0 * c3],
+                      [a3, b3, c3, 0.0, 0.0, 0.0]])
+        return (self._powers @ k).tolist()
+
     def _integrate(self, n: int, h: float) -> None:
         """Classical RK4 over ``n`` substeps of ``h``; plain floats, see the module doc."""
-        rhs = self._make_rhs()
+        rhs = self._rhs
+        table = self._command_table(n, h)
         px, py, pz, vx, vy, vz, l1, l2, l3 = self._state
         lo1, lo2, lo3 = self._tmin
         hi1, hi2, hi3 = self._tmax
@@ -403,8 +535,8 @@ class WinchSimulator:
         t0 = self._time
         h2, h6 = 0.5 * h, h / 6.0
         for k in range(n):
-            s = k * h
-            a1x, a1y, a1z, d1, d2, d3, t1, t2, t3 = rhs(s, px, py, pz, vx, vy, vz, l1, l2, l3)
+            cmd, mid = table[2 * k], table[2 * k + 1]
+            a1x, a1y, a1z, d1, d2, d3, t1, t2, t3 = rhs(px, py, pz, vx, vy, vz, l1, l2, l3, cmd)
             # Extremes and slack are sampled at every substep start (the k1 stage);
             # if-statements because min()/max() calls cost ~1 us a substep here.
             if t1 < lo1:
@@ -420,19 +552,19 @@ class WinchSimulator:
             if t3 > hi3:
                 hi3 = t3
             if watch or t1 <= thr or t2 <= thr or t3 <= thr:
-                watch = note(t0 + s, t1, t2, t3)
+                watch = note(t0 + k * h, t1, t2, t3)
             w2x, w2y, w2z = vx + h2 * a1x, vy + h2 * a1y, vz + h2 * a1z
             a2x, a2y, a2z, e1, e2, e3, _, _, _ = rhs(
-                s + h2, px + h2 * vx, py + h2 * vy, pz + h2 * vz, w2x, w2y, w2z,
-                l1 + h2 * d1, l2 + h2 * d2, l3 + h2 * d3)
+                px + h2 * vx, py + h2 * vy, pz + h2 * vz, w2x, w2y, w2z,
+                l1 + h2 * d1, l2 + h2 * d2, l3 + h2 * d3, mid)
             w3x, w3y, w3z = vx + h2 * a2x, vy + h2 * a2y, vz + h2 * a2z
             a3x, a3y, a3z, f1, f2, f3, _, _, _ = rhs(
-                s + h2, px + h2 * w2x, py + h2 * w2y, pz + h2 * w2z, w3x, w3y, w3z,
-                l1 + h2 * e1, l2 + h2 * e2, l3 + h2 * e3)
+                px + h2 * w2x, py + h2 * w2y, pz + h2 * w2z, w3x, w3y, w3z,
+                l1 + h2 * e1, l2 + h2 * e2, l3 + h2 * e3, mid)
             w4x, w4y, w4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
             a4x, a4y, a4z, g1, g2, g3, _, _, _ = rhs(
-                s + h, px + h * w3x, py + h * w3y, pz + h * w3z, w4x, w4y, w4z,
-                l1 + h * f1, l2 + h * f2, l3 + h * f3)
+                px + h * w3x, py + h * w3y, pz + h * w3z, w4x, w4y, w4z,
+                l1 + h * f1, l2 + h * f2, l3 + h * f3, table[2 * k + 2])
             px += h6 * (vx + 2.0 * (w2x + w3x) + w4x)
             py += h6 * (vy + 2.0 * (w2y + w3y) + w4y)
             pz += h6 * (vz + 2.0 * (w2z + w3z) + w4z)
@@ -447,11 +579,65 @@ class WinchSimulator:
         self._tmax = [hi1, hi2, hi3]
         self._last_substep = h
 
+    def _integrate_verlet(self, n: int, h: float) -> None:
+        """
+        Velocity Verlet over ``n`` substeps of ``h``, one force evaluation a substep.
+
+        Positions advance with the acceleration at the substep start; the force at the end
+        uses the new position, a predicted velocity ``v + h a`` (cable damping is the only
+        velocity-dependent force) and a predicted winch length ``L + h L_dot``; velocity
+        and winch length then take the trapezoidal mean of both ends.  Second order; for
+        an undamped cable symplectic, so the elastic energy neither drifts nor decays.
+        """
+        rhs = self._rhs
+        table = self._command_table(n, h)
+        px, py, pz, vx, vy, vz, l1, l2, l3 = self._state
+        lo1, lo2, lo3 = self._tmin
+        hi1, hi2, hi3 = self._tmax
+        thr = self._slack.threshold
+        note = self._slack.update
+        watch = self._slack.any_open
+        t0 = self._time
+        h2, hh2 = 0.5 * h, 0.5 * h * h
+        ax, ay, az, d1, d2, d3, t1, t2, t3 = rhs(px, py, pz, vx, vy, vz, l1, l2, l3, table[0])
+        for k in range(n):
+            if t1 < lo1:
+                lo1 = t1
+            if t2 < lo2:
+                lo2 = t2
+            if t3 < lo3:
+                lo3 = t3
+            if t1 > hi1:
+                hi1 = t1
+            if t2 > hi2:
+                hi2 = t2
+            if t3 > hi3:
+                hi3 = t3
+            if watch or t1 <= thr or t2 <= thr or t3 <= thr:
+                watch = note(t0 + k * h, t1, t2, t3)
+            px += h * vx + hh2 * ax
+            py += h * vy + hh2 * ay
+            pz += h * vz + hh2 * az
+            bx, by, bz, e1, e2, e3, t1, t2, t3 = rhs(
+                px, py, pz, vx + h * ax, vy + h * ay, vz + h * az,
+                l1 + h * d1, l2 + h * d2, l3 + h * d3, table[2 * k + 2])
+            vx += h2 * (ax + bx)
+            vy += h2 * (ay + by)
+            vz += h2 * (az + bz)
+            l1 += h2 * (d1 + e1)
+            l2 += h2 * (d2 + e2)
+            l3 += h2 * (d3 + e3)
+            ax, ay, az, d1, d2, d3 = bx, by, bz, e1, e2, e3
+        self._state = [px, py, pz, vx, vy, vz, l1, l2, l3]
+        self._tmin = [lo1, lo2, lo3]
+        self._tmax = [hi1, hi2, hi3]
+        self._last_substep = h
+
     def _make_rhs(self) -> Callable[..., tuple]:
         """
-        Return the right-hand side for the current command, closed over plain floats.
+        Return the right-hand side, closed over the model's constants as plain floats.
 
-        rhs(s, p, v, L) -> (p_ddot, L_dot, tau), s being the time since the period start.
+        rhs(p, v, L, cmd) -> (p_ddot, L_dot, tau), ``cmd`` being a command-table row.
         The three cables are unrolled by hand: a helper call or a loop per cable costs a
         quarter of the substep.
         """
@@ -460,48 +646,50 @@ class WinchSimulator:
         inv_m = 1.0 / self._mass
         gx, gy, gz = self._gravity.tolist()
         bw, vmax = self._servo.bandwidth, self._servo.speed_max
-        c1, c2, c3 = self._cmd
-        f1, f2, f3 = self._ff
         sqrt = math.sqrt
 
-        def rhs(s, px, py, pz, vx, vy, vz, l1, l2, l3):
+        def rhs(px, py, pz, vx, vy, vz, l1, l2, l3, cmd):
+            c1, c2, c3, f1, f2, f3 = cmd
             fx = fy = fz = 0.0
             # Cable 1: servo rate, then tension (rho_dot = -(d . v) / rho, d = a - p).
-            d1 = f1 + bw * (c1 + f1 * s - l1)
+            d1 = f1 + bw * (c1 - l1)
             d1 = vmax if d1 > vmax else (-vmax if d1 < -vmax else d1)
             dx, dy, dz = a1x - px, a1y - py, a1z - pz
             r = sqrt(dx * dx + dy * dy + dz * dz)
             t1 = 0.0
             if r > l1:
-                t1 = ea * (r - l1) / l1 - c * ((dx * vx + dy * vy + dz * vz) / r + d1)
+                q = 1.0 / r
+                t1 = ea * (r - l1) / l1 - c * ((dx * vx + dy * vy + dz * vz) * q + d1)
                 if t1 > 0.0:
-                    k = t1 / r
+                    k = t1 * q
                     fx, fy, fz = fx + k * dx, fy + k * dy, fz + k * dz
                 else:
                     t1 = 0.0  # damping must not make a taut cable push
             # Cable 2.
-            d2 = f2 + bw * (c2 + f2 * s - l2)
+            d2 = f2 + bw * (c2 - l2)
             d2 = vmax if d2 > vmax else (-vmax if d2 < -vmax else d2)
             dx, dy, dz = a2x - px, a2y - py, a2z - pz
             r = sqrt(dx * dx + dy * dy + dz * dz)
             t2 = 0.0
             if r > l2:
-                t2 = ea * (r - l2) / l2 - c * ((dx * vx + dy * vy + dz * vz) / r + d2)
+                q = 1.0 / r
+                t2 = ea * (r - l2) / l2 - c * ((dx * vx + dy * vy + dz * vz) * q + d2)
                 if t2 > 0.0:
-                    k = t2 / r
+                    k = t2 * q
                     fx, fy, fz = fx + k * dx, fy + k * dy, fz + k * dz
                 else:
                     t2 = 0.0
             # Cable 3.
-            d3 = f3 + bw * (c3 + f3 * s - l3)
+            d3 = f3 + bw * (c3 - l3)
             d3 = vmax if d3 > vmax else (-vmax if d3 < -vmax else d3)
             dx, dy, dz = a3x - px, a3y - py, a3z - pz
             r = sqrt(dx * dx + dy * dy + dz * dz)
             t3 = 0.0
             if r > l3:
-                t3 = ea * (r - l3) / l3 - c * ((dx * vx + dy * vy + dz * vz) / r + d3)
+                q = 1.0 / r
+                t3 = ea * (r - l3) / l3 - c * ((dx * vx + dy * vy + dz * vz) * q + d3)
                 if t3 > 0.0:
-                    k = t3 / r
+                    k = t3 * q
                     fx, fy, fz = fx + k * dx, fy + k * dy, fz + k * dz
                 else:
                     t3 = 0.0
@@ -509,6 +697,13 @@ class WinchSimulator:
                     d1, d2, d3, t1, t2, t3)
 
         return rhs
+
+    def _command_now(self) -> List[float]:
+        """Return the command-table row at the current time (the last command, extrapolated)."""
+        s = self._time - self._t0
+        values = [a0 + s * (a1 + s * (a2 + s * a3)) for a0, a1, a2, a3 in self._coeffs]
+        rates = [a1 + s * (2.0 * a2 + 3.0 * a3 * s) for _, a1, a2, a3 in self._coeffs]
+        return values + rates
 
     def _record_errors(self, rho_ref: Vec3, p_ref: Optional[Vec3]) -> None:
         px, py, pz = self._state[0:3]
@@ -578,10 +773,31 @@ class WinchSimulator:
         return np.array(self._slack.is_open)
 
     @property
+    def any_slack(self) -> bool:
+        """Return True while any cable has an open slack event (cheap: no array)."""
+        self._require_ready()
+        return self._slack.any_open
+
+    @property
     def slack_events(self) -> List[SlackEvent]:
-        """Slack events in start order; an open event reports its duration so far."""
+        """
+        Slack events in start order; an open event reports its duration so far.
+
+        The last ``EVENT_HISTORY`` events; ``stats`` counts and times them all.
+        """
         self._require_ready()
         return self._slack.events(self._time)
+
+    @property
+    def slack_changed(self) -> bool:
+        """Return True if a slack event opened or closed since ``take_slack_changes``."""
+        self._require_ready()
+        return self._slack.changed
+
+    def take_slack_changes(self) -> List[SlackEvent]:
+        """Return the slack events opened or closed since the last call, once each."""
+        self._require_ready()
+        return self._slack.take_changes(self._time)
 
     @property
     def energy(self) -> float:
@@ -597,16 +813,13 @@ class WinchSimulator:
     def stats(self) -> SimStats:
         """Tension extremes, slack summary and tracking errors since the last reset."""
         self._require_ready()
-        events = self.slack_events
-        slack_time = tuple(sum(e.duration for e in events if e.cable == i + 1)
-                           for i in range(3))
         n, npos = max(self._samples, 1), self._pos_samples
         return SimStats(
             time=self._time,
             min_tension=tuple(self._tmin),
             max_tension=tuple(self._tmax),
-            slack_event_count=len(events),
-            slack_time=slack_time,
+            slack_event_count=self._slack.count,
+            slack_time=self._slack.slack_time(self._time),
             max_position_error=self._pos_err_max if npos else math.nan,
             rms_position_error=math.sqrt(self._pos_err_sq / npos) if npos else math.nan,
             max_length_error=tuple(self._len_err_max),
@@ -621,7 +834,7 @@ class WinchSimulator:
 
     def _evaluate(self) -> tuple:
         self._require_ready()
-        return self._make_rhs()(self._time - self._t0, *self._state)
+        return self._rhs(*self._state, self._command_now())
 
     def _require_ready(self) -> None:
         if not self._ready:
