@@ -750,31 +750,31 @@ def _bench_lockstep(ctx: Context, bs: Any, params: str) -> dict:
     """Lockstep simulator fed in this process at the 1000 Hz stamp spacing: RTF."""
     seconds, repeat = (1.0, 1) if ctx.quick else (5.0, 3)
     setpoints = bs.lockstep_setpoints(seconds)
-    single = [bs.lockstep_rtf(params, setpoints, 'single', bs.new_domain_id())
-              for _ in range(repeat)]
-    try:
-        events = bs.lockstep_rtf(params, setpoints, 'events', bs.new_domain_id())
-    except ImportError:
-        events = None
-    rtf = float(np.median([r['rtf'] for r in single]))
-    per_cpu = float(np.median([r['rtf_per_cpu_s'] for r in single]))
-    physics = float(np.median([r['physics_rtf'] for r in single]))
-    each = ', '.join(f'{r["rtf"]:.2f}' for r in single)
+    # The target is for the executor the winch_simulator process spins (ros/spin.py).
+    kind = bs.node_executor_kind()
+    runs = [bs.lockstep_rtf(params, setpoints, kind, bs.new_domain_id()) for _ in range(repeat)]
+    other = 'single' if kind == 'events' else None
+    single = bs.lockstep_rtf(params, setpoints, other, bs.new_domain_id()) if other else None
+    rtf = float(np.median([r['rtf'] for r in runs]))
+    per_cpu = float(np.median([r['rtf_per_cpu_s'] for r in runs]))
+    physics = float(np.median([r['physics_rtf'] for r in runs]))
+    each = ', '.join(f'{r["rtf"]:.2f}' for r in runs)
     verdict = ctx.target('lockstep_rtf', rtf, '>=', LOCKSTEP_RTF_TARGET, 'x')
+    name = {'events': 'EventsExecutor', 'single': 'SingleThreadedExecutor'}
     ctx.say(f'stream: lockstep winch_simulator (control_rate {bs.RATE:g}), {len(setpoints)} '
             f'setpoints of the lab ellipse from rest fed in-process as fast as it takes them '
             f'({repeat} x {seconds:g} s simulated)')
-    ctx.say(f'  real-time factor, SingleThreadedExecutor (rclpy.spin)  median {rtf:5.2f} x   '
+    ctx.say(f'  real-time factor, {name[kind]} (as the node spins)  median {rtf:5.2f} x   '
             f'(runs {each}; per CPU second of this process {per_cpu:.2f}; inside '
-            f'WinchSimulator.step alone {physics:.2f})   target >= {LOCKSTEP_RTF_TARGET:g} x  '
+            f'WinchSimulator alone {physics:.2f})   target >= {LOCKSTEP_RTF_TARGET:g} x  '
             f'{verdict}')
-    if events is not None:
-        ctx.say(f'  real-time factor, EventsExecutor (information)         '
-                f'{events["rtf"]:5.2f} x   (per CPU second {events["rtf_per_cpu_s"]:.2f}; '
-                f'step alone {events["physics_rtf"]:.2f})')
-    return {'seconds': seconds, 'setpoints': len(setpoints), 'single': single,
+    if single is not None:
+        ctx.say(f'  real-time factor, SingleThreadedExecutor (information)  '
+                f'{single["rtf"]:5.2f} x   (per CPU second {single["rtf_per_cpu_s"]:.2f}; '
+                f'physics alone {single["physics_rtf"]:.2f})')
+    return {'seconds': seconds, 'setpoints': len(setpoints), 'executor': kind, 'runs': runs,
             'rtf_median': rtf, 'rtf_per_cpu_s_median': per_cpu, 'physics_rtf_median': physics,
-            'events': events}
+            'single': single}
 
 
 # ------------------------------------------------------------------------------ runner

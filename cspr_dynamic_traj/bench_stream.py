@@ -440,6 +440,15 @@ def lockstep_setpoints(seconds: float) -> list:
     return out
 
 
+def node_executor_kind() -> str:
+    """Return the executor the node processes spin: 'events' if rclpy has it, else 'single'."""
+    try:
+        from rclpy.experimental import EventsExecutor  # noqa: F401
+    except ImportError:
+        return 'single'
+    return 'events'
+
+
 def lockstep_rtf(params_file: str, setpoints: list, executor_kind: str, domain_id: int,
                  window: int = 5) -> dict:
     """

@@ -1,19 +1,39 @@
 """Spin a node until shutdown, surviving an exception raised by one bad request."""
 
+from typing import Optional
+
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 
-def spin_until_shutdown(node: Node) -> None:
+def events_executor(node: Node) -> Executor:
+    """
+    Return rclpy's EventsExecutor for the node's context, or a SingleThreadedExecutor.
+
+    The EventsExecutor (C++, ``rclpy.experimental`` in Jazzy) dispatches a message for a
+    fraction of the SingleThreadedExecutor's cost, which rebuilds its wait set in Python
+    on every spin: at a 1 kHz stream that is the difference between keeping up and not.
+    It is experimental, so an rclpy without it falls back to the stable executor.
+    """
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:  # an rclpy older than Jazzy
+        return SingleThreadedExecutor(context=node.context)
+    return EventsExecutor(context=node.context)
+
+
+def spin_until_shutdown(node: Node, executor: Optional[Executor] = None) -> None:
     """
     Spin like rclpy.spin, but log and go on when one callback raises.
 
     rclpy's own parameter service raises out of the executor on a malformed request (an
     unknown ParameterValue type): with rclpy.spin that one message would end the node,
     and with it the cable stream. Ctrl-C and an external shutdown still end the loop.
+    ``executor`` defaults to a SingleThreadedExecutor on the node's context.
     """
-    executor = SingleThreadedExecutor(context=node.context)
+    if executor is None:
+        executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     try:
         while rclpy.ok(context=node.context):

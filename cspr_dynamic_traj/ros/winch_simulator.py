@@ -39,13 +39,14 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 import yaml
 
 from .params import declare, declare_robot_parameters
-from .spin import spin_until_shutdown
+from .spin import events_executor, spin_until_shutdown
 from ..core.dynamics import trilaterate
 from ..core.errors import InvalidInput
 from ..core.robot import Robot
-from ..sim.physics import CableParams, ServoParams, SlackEvent, WinchSimulator
+from ..sim.physics import CableParams, INTEGRATORS, ServoParams, SlackEvent, WinchSimulator
 
 Vec3 = Tuple[float, float, float]
+isfinite = math.isfinite
 
 CABLE_NAMES = ('cable_1', 'cable_2', 'cable_3')
 STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -130,10 +131,11 @@ def parse_setpoint(msg: JointState, max_tension: float = math.inf) -> 'Setpoint 
         if len(values) != 3:
             need = '3 values or none' if optional else '3 values'
             return BadSetpoint('sizes', f'{label} needs {need}, got {len(values)}')
-        row = tuple(float(values[i]) for i in order)
-        if not all(math.isfinite(x) for x in row):
-            return BadSetpoint('non-finite', f'{label} is not finite: {list(row)}')
-        fields.append(row)
+        # rclpy gives the arrays as array('d'): their items are floats already.
+        a, b, c = float(values[order[0]]), float(values[order[1]]), float(values[order[2]])
+        if not (isfinite(a) and isfinite(b) and isfinite(c)):
+            return BadSetpoint('non-finite', f'{label} is not finite: {[a, b, c]}')
+        fields.append((a, b, c))
     if min(fields[0]) <= 0.0:
         return BadSetpoint('lengths', f'lengths must be > 0 m, got {list(fields[0])}')
     if max(abs(x) for x in fields[2]) >= max_tension:
@@ -341,7 +343,14 @@ class WinchSimulatorNode(Node):
         self.cable, self.servo = self._declare_physics()
         self.substeps = int(declare(
             self, 'substeps', 10, 'physics steps per control period, at least (more if the '
-            'cable stiffness needs them for RK4 stability)', '', 10, 100000, read_only=True))
+            'cable stiffness needs them for the stability of the integrator)', '', 10,
+            100000, read_only=True))
+        self.integrator = str(declare(
+            self, 'integrator', 'verlet', 'physics integrator: verlet (one force evaluation '
+            'a substep) or rk4 (four; the accuracy reference)', read_only=True))
+        if self.integrator not in INTEGRATORS:
+            raise InvalidInput('parameter integrator', f'got {self.integrator!r}; accepted: '
+                               f'{", ".join(INTEGRATORS)}')
         self.watchdog_periods = float(declare(
             self, 'watchdog_periods', 5.0, 'a setpoint stream silent this many control '
             'periods is flagged', 'control periods', 1.0, 1e6, read_only=True))
@@ -619,12 +628,13 @@ class WinchSimulatorNode(Node):
         """Return a simulator at rest at p0 with the substep of the ``substeps`` parameter."""
         args = (self.robot.anchors, self.robot.mass, self.robot.gravity, self.cable,
                 self.servo)
-        probe = WinchSimulator(*args, slack_dwell=SLACK_DWELL_S)
+        probe = WinchSimulator(*args, slack_dwell=SLACK_DWELL_S, integrator=self.integrator)
         probe.reset_at_rest(p0)  # ValueError outside the static workspace
-        # The physics' automatic step is the RK4 stability bound (>= 10 per period): a
+        # The physics' automatic step is the integrator's stability bound (>= 10 a period): a
         # larger `substeps` may refine it, never coarsen it.
         self._substep = min(self.period / self.substeps, probe.substep_for(self.period))
-        sim = WinchSimulator(*args, substep=self._substep, slack_dwell=SLACK_DWELL_S)
+        sim = WinchSimulator(*args, substep=self._substep, slack_dwell=SLACK_DWELL_S,
+                             integrator=self.integrator)
         sim.reset_at_rest(p0)
         return sim
 
@@ -728,12 +738,12 @@ class WinchSimulatorNode(Node):
             self._last_slot = slot
         # Plain floats and reused messages: this runs at the stream rate, and numpy calls
         # and message constructors cost as much as the physics step itself.
-        p = self.sim.position.tolist()
-        rho, rate = _cable_kinematics(self._anchor_rows, p, self.sim.velocity.tolist())
+        p, v, tensions = self.sim.measured()
+        rho, rate = _cable_kinematics(self._anchor_rows, p, v)
         _set_stamp(self._joint_msg.header.stamp, t_ns)
         self._joint_msg.position = rho
         self._joint_msg.velocity = rate
-        self._joint_msg.effort = self.sim.tensions.tolist()
+        self._joint_msg.effort = tensions
         self._joint_pub.publish(self._joint_msg)
         _set_stamp(self._point_msg.header.stamp, t_ns)
         point = self._point_msg.point
@@ -859,7 +869,7 @@ def main(args: Optional[List[str]] = None) -> int:
         rclpy.try_shutdown()
         return 1
     try:
-        spin_until_shutdown(node)
+        spin_until_shutdown(node, events_executor(node))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

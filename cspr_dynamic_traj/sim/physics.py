@@ -18,7 +18,9 @@ Model (SI units, REP 103, z up):
 * winch ``i`` is a first-order position loop with velocity feed-forward and a speed
   limit: ``L_dot_i = sat(L_dot_cmd_i + bandwidth (L_cmd_i(t) - L_i), speed_max)``, with
   ``L_cmd = rho_ref EA / (EA + tau_ref)`` (the setpoint length less the stretch the
-  setpoint tension implies) held as ``L_cmd(t0) + L_dot_cmd (t - t0)`` within a period.
+  setpoint tension implies) held as ``L_cmd(t0) + L_dot_cmd (t - t0)`` within a period
+  (``step``), or following the cubic Hermite curve between two known setpoints
+  (``step_hermite``, what a drive with one sample of look-ahead does).
 
 Why a first-order servo: it is what a velocity-controlled winch drive under a proportional
 position loop looks like when its inner speed loop is much faster than the position loop
@@ -27,16 +29,17 @@ ramp is zero, so the lag is only the correction of the piecewise-linear command,
 ``L_ddot dt / (2 bandwidth)``; a second-order loop with only velocity feed-forward would
 lag by ``L_ddot / bandwidth**2``, five times more at 500 Hz and 200 rad/s.
 
-Why RK4: the dynamics mix a stiff axial mode (up to a few thousand rad/s), viscous damping
-on the stretch rate and the servo state; classical RK4 treats all of them alike, is
-fourth-order accurate for the smooth slow motion and is stable for ``|lambda| h`` up to
-about 2.8 (imaginary axis) or 2.78 (real axis).  The automatic substep keeps
-``|lambda|_max h <= 0.3`` (and at least ten substeps per control period): a 9x stability
-margin, and a numerical damping of the stiffest mode of ``(lambda h)**6 / 144 < 6e-6`` per
-substep, far below any physical cable damping.  RK4 never adds energy to an oscillation
-below the stability limit, so an error shows as slight dissipation, never as growth.  The
-core runs on plain floats: a numpy call costs microseconds, which is the whole budget of a
-substep for three cables (numpy RK4: ~75 us a substep, plain floats: ~6 us).
+Why velocity Verlet: the dynamics mix a stiff axial mode (up to a few thousand rad/s),
+viscous damping on the stretch rate and the servo state.  Stability, not accuracy, sets
+the substep, and the budget is tight (a 1 kHz stream, at least ten substeps a period, in
+Python).  Verlet needs one force evaluation a substep where RK4 needs four; it is second
+order, stable for ``|lambda| h < 2`` and, for an undamped cable, symplectic: the elastic
+energy's error stays bounded, about ``(lambda h)**2 / 8`` of the vibration's energy, and
+never drifts, where RK4 slowly damps the stiffest mode.  The automatic substep keeps
+``|lambda|_max h <= 0.1`` (and at least ten substeps per control period).  RK4 stays
+available (``integrator='rk4'``, ``|lambda| h <= 0.3``) as the reference the tests compare
+Verlet with.  The core runs on plain floats: a numpy call costs microseconds, which is the
+whole budget of a substep for three cables.
 """
 
 from collections import deque
@@ -771,6 +774,12 @@ class WinchSimulator:
         """Per cable: True while a slack event is open (tension 0, not yet re-tensioned)."""
         self._require_ready()
         return np.array(self._slack.is_open)
+
+    def measured(self) -> Tuple[List[float], List[float], List[float]]:
+        """Return position, velocity and tensions as plain floats (a per-period read-out)."""
+        self._require_ready()
+        tensions = self._rhs(*self._state, self._command_now())[6:9]
+        return self._state[0:3], self._state[3:6], list(tensions)
 
     @property
     def any_slack(self) -> bool:
