@@ -345,3 +345,17 @@ def test_non_monotone_polynomial_law():
     coefficients = np.polynomial.polynomial.polyadd([0, 0, 0, 10, -15, 6], 400 * bump)
     with pytest.raises(ValueError, match='monotone'):
         laws.PolynomialLaw('wiggly', [int(c) for c in coefficients])
+
+
+@pytest.mark.parametrize('law', ALL_LAWS, ids=LAW_IDS)
+def test_table_matches_the_law(law):
+    """The fast table gives u, v, w and the integral of the checked functions, at joints too."""
+    xi = np.union1d(np.linspace(0.0, 1.0, 2001), _joints(law))
+    xi = np.union1d(xi, [np.nextafter(j, side) for j in _joints(law) for side in (0.0, 1.0)])
+    expected = np.stack([law.u(xi), law.v(xi), law.w(xi), law.integral(xi)], axis=1)
+    # the polynomial table sums powers: it rounds near xi = 1 a little more than Horner
+    np.testing.assert_allclose(law.table(xi), expected, rtol=0.0, atol=1e-12 * law.w_e)
+    # the ends exactly: segments join there
+    ends = law.table(np.array([0.0, 1.0]))
+    np.testing.assert_array_equal(ends[:, 0], [0.0, 1.0])
+    np.testing.assert_array_equal(ends[:, 1], [0.0, 0.0])

@@ -279,6 +279,7 @@ class LinearParabolicBlendLaw:
         self.w_min = -self.w_e
         self.uv_e = self._uv_peak()
         self.integral_total = 0.5
+        self._piece_table = self._pieces_in_powers()
 
     def _uv_peak(self) -> float:
         # u*v only decreases where v does: on the last blend, with r = 1 - s, it is
@@ -329,20 +330,24 @@ class LinearParabolicBlendLaw:
     def table(self, xi: np.ndarray) -> np.ndarray:
         """Return u, v, w and the integral at xi in [0, 1], shape (n, 4), in one pass (fast)."""
         s = np.clip(np.ravel(xi), 0.0, 1.0)
-        b, v_e = self.blend, self.v_e
-        r = 1.0 - s
-        head, tail = s < b, s > 1.0 - b
-        k = v_e / (2.0 * b)
-        out = np.empty((s.size, 4))
-        out[:, 0] = np.where(head, k * s * s, np.where(tail, 1.0 - k * r * r,
-                                                       v_e * (s - 0.5 * b)))
-        slope = v_e / b
-        out[:, 1] = np.where(head, slope * s, np.where(tail, slope * r, v_e))
-        out[:, 2] = np.where(head, self.w_e, np.where(tail, -self.w_e, 0.0))
-        mid = v_e * (0.5 * (s - 0.5 * b) ** 2 + b * b / 24.0)
-        out[:, 3] = np.where(head, v_e * s ** 3 / (6.0 * b),
-                             np.where(tail, s - 0.5 + v_e * r ** 3 / (6.0 * b), mid))
-        return out
+        piece = (s >= self.blend).astype(np.intp) + (s > 1.0 - self.blend)
+        # The last blend is a cubic in r = 1 - s: u(1) = 1 and v(1) = 0 stay exact there.
+        x = np.where(piece == 2, 1.0 - s, s)
+        values = np.vander(x, 4, increasing=True) @ self._piece_table
+        return values.reshape(s.size, 3, 4)[np.arange(s.size), piece]
+
+    def _pieces_in_powers(self) -> np.ndarray:
+        """(4, 12): per piece (head, line, tail), u, v, w and the integral as cubics."""
+        b, v_e, w_e = self.blend, self.v_e, self.w_e
+        k, c = v_e / (2.0 * b), v_e / (6.0 * b)
+        head = [[0.0, 0.0, k, 0.0], [0.0, w_e, 0.0, 0.0], [w_e, 0.0, 0.0, 0.0],
+                [0.0, 0.0, 0.0, c]]
+        line = [[-0.5 * b * v_e, v_e, 0.0, 0.0], [v_e, 0.0, 0.0, 0.0], [0.0] * 4,
+                [v_e * b * b / 6.0, -0.5 * b * v_e, 0.5 * v_e, 0.0]]
+        # in r = 1 - s: u = 1 - k r^2, v = (v_e / b) r, integral = s - 1/2 + c r^3
+        tail = [[1.0, 0.0, -k, 0.0], [0.0, w_e, 0.0, 0.0], [-w_e, 0.0, 0.0, 0.0],
+                [0.5, -1.0, 0.0, c]]
+        return np.array(head + line + tail).T
 
     def integral(self, xi: npt.ArrayLike) -> FloatOrArray:
         """Return the integral of u from 0 to s, continued with slope 1 after s = 1."""
@@ -356,11 +361,15 @@ class LinearParabolicBlendLaw:
 
 
 FREQUENCY_LAW_NAMES = (LSPB_NAME,) + tuple(sorted(LAWS))
+_DEFAULT_LSPB = LinearParabolicBlendLaw(DEFAULT_BLEND)
 
 
 def get_frequency_law(name: str, blend: float = DEFAULT_BLEND) -> MotionLaw:
     """Return the psi_dot law registered under name; blend is used by 'lspb' only."""
     if name == LSPB_NAME:
+        if blend == DEFAULT_BLEND:
+            # Planners ask for the default law for every segment they evaluate.
+            return _DEFAULT_LSPB
         return LinearParabolicBlendLaw(blend)
     if isinstance(name, str) and name in LAWS:
         return LAWS[name]
