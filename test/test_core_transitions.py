@@ -5,7 +5,7 @@ import re
 
 from cspr_dynamic_traj.core import check_periodic, Ellipse, Limits, Robot
 from cspr_dynamic_traj.core import transitions as tr
-from cspr_dynamic_traj.core.segments import Segment
+from cspr_dynamic_traj.core.segments import margins, Segment, Sweep
 import numpy as np
 import pytest
 from reference import omega_interval, random_center, random_robot, solve_tensions
@@ -418,3 +418,26 @@ def test_segment_defaults_follow_options():
     for bad in ({'mode': 'fast'}, {'margin': -0.1}, {'margin': math.nan}):
         with pytest.raises(ValueError):
             tr.Options(**bad)
+
+
+@pytest.mark.parametrize('kind', KINDS)
+def test_sweep_is_the_batched_early_exit_solve(kind):
+    """Sweep gives at once, per duration, the slack of margins(early_exit=True) to the limits."""
+    rng = np.random.default_rng(31 + KINDS.index(kind))
+    case = None
+    while case is None:
+        case = _random_case(rng, kind, PRELOAD)
+    robot, planner = case
+    segment = planner()
+    durations = segment.duration * np.geomspace(0.05, 4.0, 23)
+    mg = robot.mass * robot.gravity
+    for limits in (robot.limits, Limits(0.02 * mg, 3.0 * mg, 4.0)):
+        limited = robot.with_limits(limits)
+        expected = []
+        for big_t in durations:
+            m = margins(limited, segment.with_duration(big_t), early_exit=True)
+            expected.append(min(m.tension_min - limits.tension_min,
+                                limits.tension_max - m.tension_max,
+                                limits.cable_speed_max - m.speed_max))
+        got = Sweep(limited, segment)(durations)
+        np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-9 * mg)

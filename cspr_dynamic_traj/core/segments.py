@@ -89,27 +89,11 @@ class Segment:
         tau = np.ravel(tau)
         big_t = self.duration
         if math.isfinite(big_t) and big_t > 0.0:
-            xi = np.clip(tau / big_t, 0.0, 1.0)
+            # np.clip costs more than the two ufuncs on short arrays
+            xi = np.minimum(np.maximum(tau / big_t, 0.0), 1.0)
         else:
             xi = np.zeros_like(tau)
-        delta_c = self.center1 - self.center0
-        delta_s = self.scale1 - self.scale0
-        if np.any(delta_c) or delta_s:
-            table = get_law(self.law).table(xi)
-            u, v, w = table[:, 0:1], table[:, 1:2] / big_t, table[:, 2:3] / big_t ** 2
-            c, c_dot, c_ddot = self.center0 + u * delta_c, v * delta_c, w * delta_c
-            s, s_dot, s_ddot = self.scale0 + delta_s * u, delta_s * v, delta_s * w
-        else:
-            c, c_dot, c_ddot = self.center0, 0.0, 0.0
-            s, s_dot, s_ddot = self.scale0, 0.0, 0.0
-        psi, psi_dot, psi_ddot = self._phase(tau, xi)
-        sin, cos = np.sin(psi)[:, None], np.cos(psi)[:, None]
-        d = self.p_dc * sin + self.p_ds * cos
-        d1 = self.p_dc * cos - self.p_ds * sin
-        w1, w2 = psi_dot[:, None], psi_ddot[:, None]
-        p = c + s * d
-        v = c_dot + s_dot * d + s * w1 * d1
-        a = c_ddot + s_ddot * d + 2.0 * s_dot * w1 * d1 + s * (w2 * d1 - w1 * w1 * d)
+        p, v, a, psi, psi_dot = kinematics(self, tau, xi, big_t)
         full = shape + (3,)
         return Kinematics(p.reshape(full), v.reshape(full), a.reshape(full),
                           psi.reshape(shape), psi_dot.reshape(shape))
@@ -118,16 +102,6 @@ class Segment:
         """Return psi at the end of the segment."""
         return float(self.local(np.array([self.duration])).psi[0])
 
-    def _phase(self, tau: np.ndarray, xi: np.ndarray) -> tuple:
-        delta = self.omega1 - self.omega0
-        if delta == 0.0:
-            return (self.psi0 + self.omega0 * tau, np.full(tau.shape, self.omega0),
-                    np.zeros(tau.shape))
-        table = get_frequency_law(self.frequency_law).table(xi)
-        big_t = self.duration
-        psi = self.psi0 + self.omega0 * tau + delta * big_t * table[:, 3]
-        return psi, self.omega0 + delta * table[:, 0], delta * table[:, 1] / big_t
-
     def to_dict(self) -> dict:
         """Plain-data form for reports."""
         return {'kind': self.kind, 't_start': self.t_start,
@@ -135,6 +109,53 @@ class Segment:
                 'omega': [self.omega0, self.omega1], 'scale': [self.scale0, self.scale1],
                 'center': [self.center0.tolist(), self.center1.tolist()],
                 'psi0': self.psi0, **self.report}
+
+
+def kinematics(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) -> Kinematics:
+    """
+    Kinematics at local times tau (1-D), xi = tau / T clipped, for durations big_t.
+
+    big_t is the segment's duration or one per sample (a batch of durations at once).
+    ``p = C + s p_d(psi)`` and its derivatives are linear in (C0, delta C, p_dc, p_ds): one
+    product of a per-sample coefficient table with those four vectors gives p, v and a.
+    """
+    delta_c = segment.center1 - segment.center0
+    delta_s = segment.scale1 - segment.scale0
+    psi, w1, w2 = _phase(segment, tau, xi, big_t)
+    sin, cos = np.sin(psi), np.cos(psi)
+    coef = np.zeros((3, tau.shape[0], 4))
+    coef[0, :, 0] = 1.0
+    if delta_s or np.any(delta_c):
+        table = get_law(segment.law).table(xi)
+        inv = 1.0 / np.asarray(big_t, dtype=float)
+        coef[0, :, 1] = table[:, 0]
+        coef[1, :, 1] = table[:, 1] * inv
+        coef[2, :, 1] = table[:, 2] * (inv * inv)
+        s = segment.scale0 + delta_s * coef[0, :, 1]
+        s1, s2 = delta_s * coef[1, :, 1], delta_s * coef[2, :, 1]
+    else:
+        s, s1, s2 = segment.scale0, 0.0, 0.0
+    sw = s * w1
+    # a = (s'' - s psi'^2) p_d + (2 s' psi' + s psi'') p_d', with p_d' = p_dc cos - p_ds sin
+    radial, tangent = s2 - sw * w1, 2.0 * s1 * w1 + s * w2
+    coef[0, :, 2], coef[0, :, 3] = s * sin, s * cos
+    coef[1, :, 2], coef[1, :, 3] = s1 * sin + sw * cos, s1 * cos - sw * sin
+    coef[2, :, 2] = radial * sin + tangent * cos
+    coef[2, :, 3] = radial * cos - tangent * sin
+    basis = np.stack((segment.center0, delta_c, segment.p_dc, segment.p_ds)).astype(float)
+    p, v, a = coef @ basis
+    psi_dot = w1 if isinstance(w1, np.ndarray) else np.full(tau.shape, w1)
+    return Kinematics(p, v, a, psi, psi_dot)
+
+
+def _phase(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) -> tuple:
+    """Return psi, psi_dot and psi_ddot at local times tau (xi = tau / T, clipped)."""
+    omega0, delta = segment.omega0, segment.omega1 - segment.omega0
+    if delta == 0.0:
+        return segment.psi0 + omega0 * tau, omega0, 0.0
+    table = get_frequency_law(segment.frequency_law).table(xi)
+    psi = segment.psi0 + omega0 * tau + delta * big_t * table[:, 3]
+    return psi, omega0 + delta * table[:, 0], delta * table[:, 1] / big_t
 
 
 def _replace(segment: Segment, **changes: Any) -> Segment:
@@ -203,6 +224,91 @@ def margins(robot: Robot, segment: Segment, samples: Optional[int] = None,
     return Margins(-low_v, segment.t_start + low_t, low_cable, high, speed)
 
 
+def sample_counts(segment: Segment, durations: np.ndarray) -> np.ndarray:
+    """Return sample_count of the segment at each duration, vectorised."""
+    revolutions = 0.5 * (abs(segment.omega0) + abs(segment.omega1)) * durations / (2 * math.pi)
+    n = np.minimum(MAX_SAMPLES, np.maximum(MIN_SAMPLES, SAMPLES_PER_REV * revolutions
+                                           + MIN_SAMPLES))
+    return n.astype(np.intp)
+
+
+class Sweep:
+    """
+    The slack of margins(early_exit=True) of one segment at many durations, batched.
+
+    The slack is the signed distance to the nearest limit (mixed units): >= 0 iff every
+    limit holds at the samples. All durations are solved in one pass over their concatenated
+    sample grids (the grids of margins), which costs little more than one duration: the
+    searches for the exact minimum call this, and verify their result with margins.
+    """
+
+    def __init__(self, robot: Robot, segment: Segment) -> None:
+        """Precompute the anchor terms of Cramer's rule for Newton's law (eqs. 6-7)."""
+        self.robot, self.segment = robot, segment
+        self.origin = robot.anchors.mean(axis=0)
+        a = robot.anchors - self.origin
+        j, k = [1, 2, 0], [2, 0, 1]
+        # With w_i = a_i - p and f = m (p_ddot - g), sum_i (tau_i / rho_i) w_i = f gives
+        # tau_i / rho_i = f . (w_j x w_k) / det W, and w_j x w_k = a_j x a_k + p x (a_j - a_k):
+        # f . (w_j x w_k) = (a_j x a_k) . f + (a_j - a_k) . (f x p), det W affine in p.
+        self.numerator = np.concatenate((np.cross(a[j], a[k]), a[j] - a[k]), axis=1).T
+        self.det0 = float(a[0] @ np.cross(a[1], a[2]))
+        self.det_p = np.cross(a[1] - a[2], a[0]) - np.cross(a[1], a[2])
+        self.anchors = a
+
+    def __call__(self, durations: Any) -> np.ndarray:
+        """Return the slack at each duration (a 1-D array)."""
+        durations = np.asarray(durations, dtype=float)
+        counts = sample_counts(self.segment, durations)
+        starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+        big_t = np.repeat(durations, counts)
+        index = np.arange(big_t.size) - np.repeat(starts, counts)
+        # as np.linspace: i * step, and the last sample exactly at the duration
+        tau = index * np.repeat(durations / (counts - 1), counts)
+        tau[starts + counts - 1] = durations
+        kin = kinematics(self.segment, tau, np.minimum(tau / big_t, 1.0), big_t)
+        lim = self.robot.limits
+        p = kin.p - self.origin
+        force, diff, rho = self._tensions(p, kin.a)
+        slack = -_sampled_max(-force, starts) - lim.tension_min
+        if math.isfinite(lim.tension_max):
+            slack = np.minimum(slack, lim.tension_max - _sampled_max(force, starts))
+        if math.isfinite(lim.cable_speed_max):
+            speed = np.abs(np.einsum('nij,nj->ni', diff, kin.v)) / rho
+            slack = np.minimum(slack, lim.cable_speed_max - _sampled_max(speed, starts))
+        return slack
+
+    def _tensions(self, p: np.ndarray, acc: np.ndarray) -> tuple:
+        """Tensions by Cramer's rule at points p (relative to the anchor centroid); p - a_i."""
+        robot = self.robot
+        f = robot.mass * acc
+        f[:, 2] += robot.mass * robot.gravity
+        fp = np.empty((p.shape[0], 6))
+        fp[:, :3] = f
+        fp[:, 3] = f[:, 1] * p[:, 2] - f[:, 2] * p[:, 1]
+        fp[:, 4] = f[:, 2] * p[:, 0] - f[:, 0] * p[:, 2]
+        fp[:, 5] = f[:, 0] * p[:, 1] - f[:, 1] * p[:, 0]
+        det = p @ self.det_p + self.det0
+        diff = p[:, None, :] - self.anchors
+        rho = np.sqrt(np.einsum('nij,nij->ni', diff, diff))
+        return (fp @ self.numerator) * rho / det[:, None], diff, rho
+
+
+def _sampled_max(values: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Per grid (rows from each start on): _parabolic_max over every column, then the max."""
+    left, mid, right = values[:-2], values[1:-1], values[2:]
+    curve = left - 2.0 * mid + right
+    with np.errstate(divide='ignore', invalid='ignore'):
+        vertex = mid - (right - left) ** 2 / (8.0 * curve)
+    interior = (mid >= left) & (mid >= right) & (curve < 0.0)
+    # a parabola through the last sample of one grid and the first of the next is no sample
+    interior[starts[1:] - 1] = False
+    interior[starts[1:] - 2] = False
+    best = values.copy()
+    best[1:-1] = np.where(interior, np.maximum(best[1:-1], vertex), best[1:-1])
+    return np.maximum.reduceat(best.max(axis=1), starts)
+
+
 def _summary(values: np.ndarray, tau: np.ndarray) -> tuple:
     """Return the sampled extremes, each sharpened by a parabola through its neighbours."""
     peak = _parabolic_max(values)
@@ -260,7 +366,8 @@ def _refine(robot: Robot, segment: Segment, tau: np.ndarray, values: np.ndarray,
     h = tau[1] - tau[0]
     offsets = np.linspace(-1.0, 1.0, ZOOM_POINTS)
     for _ in range(ZOOM_ROUNDS):
-        grid = np.clip(centers[:, None] + h * offsets[None, :], 0.0, segment.duration)
+        grid = np.minimum(np.maximum(centers[:, None] + h * offsets[None, :], 0.0),
+                          segment.duration)
         vals = _columns(robot, segment, grid.ravel())[:, group].reshape(
             len(chosen), ZOOM_POINTS, -1)
         flat = vals.reshape(len(chosen), -1)

@@ -20,12 +20,15 @@ from .feasibility import limited_range
 from .laws import get_frequency_law, get_law
 from .periodic import check_periodic
 from .robot import Limits, Robot
-from .segments import margins, Segment
+from .segments import margins, Segment, Sweep
 
 MODES = ('exact', 'bound')
 SCAN_RATIO = 1.3
 SCAN_SPAN = 32.0
 BISECT_REL = 5e-3
+# Each narrowing step solves SECTIONS - 1 durations at once and keeps 1 / SECTIONS.
+SECTIONS = 8
+FEASIBLE_BATCH = 4
 GOLDEN_STEPS = 24
 MAX_DURATION = 600.0
 
@@ -202,68 +205,84 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
     """
     Return the smallest duration whose dense direct solve keeps every limit.
 
-    inf if none is found up to the bound (when it verifies) or MAX_DURATION.
+    inf if none is found up to the bound (when it verifies) or MAX_DURATION. build must
+    change only the duration of the segment it returns.
 
     Feasibility need not be monotone in the duration, so the search scans upward from far
     below both the certified (or first found) feasible duration and the hint (a period: the
     bound may be orders of magnitude loose), searches every local peak of the scanned slack
-    for a feasible window narrower than a scan step, and bisects the first crossing.
+    for a feasible window narrower than a scan step, and narrows the first crossing. Each
+    stage solves all its durations in one batch (Sweep); the answer is verified by margins.
     """
-    def slack(big_t: float) -> float:
-        return _slack(robot, margins(robot, build(big_t), early_exit=True))
-
-    def ok(big_t: float) -> bool:
-        return slack(big_t) >= 0.0
-
-    if 0.0 < bound < math.inf and ok(bound):
-        upper = bound
-    else:
+    sweep = Sweep(robot, build(hint))
+    scan = None
+    if 0.0 < bound < math.inf:
+        times = _scan_grid(min(bound, hint) / SCAN_SPAN, bound)
+        values = sweep(times)
+        if values[-1] >= 0.0:
+            scan = times, values
+    if scan is None:
         # No certificate, or one that does not hold (tension_max or speed limits bind, or
         # rounding left an astronomic bound at a range end): look up to MAX_DURATION.
-        upper = _first_feasible(ok, hint)
+        upper = _first_feasible(sweep, hint)
         if not math.isfinite(upper):
             return math.inf
-    low = min(upper, hint) / SCAN_SPAN
-    while ok(low) and low > 1e-3:
-        low *= 0.5
-    lo, hi = _first_window(slack, low, upper)
+        times = _scan_grid(min(upper, hint) / SCAN_SPAN, upper)
+        scan = times, sweep(times)
+    times, values = scan
+    if values[0] >= 0.0:
+        # Feasible far below: halve down to an infeasible start or the floor, and rescan.
+        low = times[0]
+        while low > 1e-3:
+            low *= 0.5
+            if sweep([low])[0] < 0.0:
+                break
+        times = _scan_grid(low, times[-1])
+        values = sweep(times)
+    lo, hi = _first_window(lambda t: float(sweep([t])[0]), times, values)
     while hi - lo > BISECT_REL * hi:
-        mid = 0.5 * (lo + hi)
-        if ok(mid):
-            hi = mid
-        else:
-            lo = mid
+        lo, hi = _narrow(sweep, lo, hi)
     # The search samples coarsely; the answer is verified with the refined solve.
     while not margins(robot, build(hi)).feasible(robot) and hi < MAX_DURATION:
         hi *= 1.0 + BISECT_REL
     return hi
 
 
-def _slack(robot: Robot, m) -> float:
-    """Signed distance to the nearest limit: >= 0 iff every limit holds (mixed units)."""
-    lim = robot.limits
-    return min(m.tension_min - lim.tension_min, lim.tension_max - m.tension_max,
-               lim.cable_speed_max - m.speed_max)
-
-
-def _first_window(slack: Callable[[float], float], low: float, upper: float) -> tuple:
-    """(infeasible, feasible) durations around the first feasible window above low."""
-    times, values = [low], [slack(low)]
-    if values[0] >= 0.0:
-        return low, low
-    t = low
+def _scan_grid(low: float, upper: float) -> list:
+    """Return low, low r, low r^2, ... (r = SCAN_RATIO), the last one clipped to upper."""
+    times, t = [low], low
     while t < upper:
         t = min(t * SCAN_RATIO, upper)
-        value = slack(t)
-        if value >= 0.0:
-            return times[-1], t
         times.append(t)
-        values.append(value)
-        if len(values) >= 3 and values[-2] > max(values[-3], values[-1]):
-            inside = _golden_peak(slack, times[-3], times[-1])
+    return times
+
+
+def _narrow(sweep: Sweep, lo: float, hi: float) -> tuple:
+    """Split (infeasible lo, feasible hi) in SECTIONS; keep the first crossing of the grid."""
+    points = lo + (hi - lo) * np.arange(1, SECTIONS) / SECTIONS
+    feasible = np.flatnonzero(sweep(points) >= 0.0)
+    if feasible.size == 0:
+        return float(points[-1]), hi
+    k = int(feasible[0])
+    return (float(points[k - 1]) if k else lo), float(points[k])
+
+
+def _first_window(slack: Callable[[float], float], times: list, values: np.ndarray) -> tuple:
+    """
+    Return (infeasible, feasible) durations around the first feasible window of a scan.
+
+    times is the scan grid, ending at a feasible duration, and values its slack.
+    """
+    if values[0] >= 0.0:
+        return times[0], times[0]
+    for j in range(1, len(times)):
+        if values[j] >= 0.0:
+            return times[j - 1], times[j]
+        if j >= 2 and values[j - 1] > max(values[j - 2], values[j]):
+            inside = _golden_peak(slack, times[j - 2], times[j])
             if inside is not None:
-                return times[-3], inside
-    return times[-1], upper
+                return times[j - 2], inside
+    return times[-1], times[-1]
 
 
 def _golden_peak(slack: Callable[[float], float], a: float, b: float) -> Optional[float]:
@@ -285,15 +304,17 @@ def _golden_peak(slack: Callable[[float], float], a: float, b: float) -> Optiona
     return None
 
 
-def _first_feasible(ok: Callable[[float], bool], start: float) -> float:
+def _first_feasible(sweep: Sweep, start: float) -> float:
+    """Return the first feasible of start, 1.5 start, ... up to MAX_DURATION (or inf)."""
     t = max(start, 1e-2)
     while True:
-        t = min(t, MAX_DURATION)
-        if ok(t):
-            return t
-        if t >= MAX_DURATION:
+        times = [min(t * 1.5 ** k, MAX_DURATION) for k in range(FEASIBLE_BATCH)]
+        feasible = np.flatnonzero(sweep(times) >= 0.0)
+        if feasible.size:
+            return times[int(feasible[0])]
+        if times[-1] >= MAX_DURATION:
             return math.inf
-        t *= 1.5
+        t = times[-1] * 1.5
 
 
 def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: float,
