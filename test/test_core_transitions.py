@@ -5,7 +5,7 @@ import re
 
 from cspr_dynamic_traj.core import check_periodic, Ellipse, Limits, Robot
 from cspr_dynamic_traj.core import transitions as tr
-from cspr_dynamic_traj.core.segments import margins, Segment, Sweep
+from cspr_dynamic_traj.core.segments import margins, margins_at, Segment, Sweep
 import numpy as np
 import pytest
 from reference import omega_interval, random_center, random_robot, solve_tensions
@@ -441,3 +441,20 @@ def test_sweep_is_the_batched_early_exit_solve(kind):
                                 limits.cable_speed_max - m.speed_max))
         got = Sweep(limited, segment)(durations)
         np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-9 * mg)
+
+
+def test_margins_at_solves_several_durations_as_margins_does():
+    """margins_at gives, per duration, exactly margins of the segment with that duration."""
+    rng = np.random.default_rng(47)
+    case = None
+    while case is None:
+        case = _random_case(rng, 'frequency_up', PRELOAD)
+    robot, planner = case
+    segment = planner()
+    mg = robot.mass * robot.gravity
+    durations = segment.duration * np.array([1.0, 0.6, 2.5])
+    for limits in (robot.limits, Limits(0.02 * mg, 3.0 * mg, 4.0)):
+        limited = robot.with_limits(limits)
+        together = margins_at(limited, segment, durations)
+        for big_t, m in zip(durations, together):
+            assert m == margins(limited, segment.with_duration(big_t))

@@ -11,7 +11,7 @@ acceleration are continuous where segments meet.
 
 from dataclasses import dataclass, field
 import math
-from typing import Any, NamedTuple, Optional
+from typing import Any, List, NamedTuple, Optional
 
 import numpy as np
 
@@ -24,12 +24,14 @@ PHASES = {'rest': 'REST', 'start': 'RAMP_UP', 'hold': 'PERIODIC',
           'change_frequency': 'FREQUENCY_CHANGE', 'rescale': 'RESCALE',
           'move_center': 'CENTER_SHIFT', 'stop': 'RAMP_DOWN'}
 
-# Dense checks: samples per revolution of psi and per segment, and the refinement zoom.
+# Dense checks: samples per revolution of psi and per segment, and the refinement zoom:
+# each round spans +-1 step of the previous grid with ZOOM_POINTS points, so two rounds of
+# 33 end on a grid 256 times finer than the samples (as four rounds of 9, in half the solves).
 SAMPLES_PER_REV = 48
 MIN_SAMPLES = 96
 MAX_SAMPLES = 4000
-ZOOM_POINTS = 9
-ZOOM_ROUNDS = 4
+ZOOM_POINTS = 33
+ZOOM_ROUNDS = 2
 MAX_CANDIDATES = 64
 
 
@@ -186,10 +188,11 @@ def sample_count(segment: Segment, duration: Optional[float] = None) -> int:
     return int(min(MAX_SAMPLES, max(MIN_SAMPLES, SAMPLES_PER_REV * revolutions + MIN_SAMPLES)))
 
 
-def _columns(robot: Robot, segment: Segment, tau: np.ndarray, speeds: bool = True) \
-        -> np.ndarray:
+def _columns(robot: Robot, segment: Segment, tau: np.ndarray, big_t: Any = None,
+             speeds: bool = True) -> np.ndarray:
     """Per sample: -tau_1..3, tau_1..3 and |rho_dot_1..3| (everything is maximised)."""
-    kin = segment.local(tau)
+    big_t = segment.duration if big_t is None else big_t
+    kin = kinematics(segment, tau, np.minimum(np.maximum(tau / big_t, 0.0), 1.0), big_t)
     out = np.empty((tau.shape[0], 9))
     out[:, 3:6] = tensions(robot, kin.p, kin.a)
     out[:, 0:3] = -out[:, 3:6]
@@ -205,23 +208,45 @@ def margins(robot: Robot, segment: Segment, samples: Optional[int] = None,
     With early_exit the samples are not refined by zooming, only by parabolic interpolation
     through each sampled extreme: cheap enough for a search, whose result is verified after.
     """
+    if not early_exit:
+        return margins_at(robot, segment, [segment.duration], samples)[0]
     n = samples or sample_count(segment)
     tau = np.linspace(0.0, segment.duration, n)
+    values = _columns(robot, segment, tau, speeds=math.isfinite(robot.limits.cable_speed_max))
+    return Margins(*_summary(values, tau))
+
+
+def margins_at(robot: Robot, segment: Segment, durations: Any,
+               samples: Optional[int] = None) -> List[Margins]:
+    """
+    Return margins(robot, segment with each duration), the durations solved together.
+
+    Every duration is sampled densely, then every sampled maximum that may hold the global
+    one (per limit: low tension, high tension, cable speed) is zoomed on; each stage is one
+    direct solve over all the durations and limits at once.
+    """
+    durations = [float(big_t) for big_t in durations]
     lim = robot.limits
-    values = _columns(robot, segment, tau, not early_exit or math.isfinite(lim.cable_speed_max))
-    coarse = _summary(values, tau)
-    if early_exit:
-        return Margins(*coarse)
-    groups = [slice(0, 3)]
-    if math.isfinite(lim.tension_max):
-        groups.append(slice(3, 6))
-    if math.isfinite(lim.cable_speed_max):
-        groups.append(slice(6, 9))
-    best = {g.start: _refine(robot, segment, tau, values, g) for g in groups}
-    low_v, low_t, low_cable = best[0]
-    high = best[3][0] if 3 in best else coarse[3]
-    speed = best[6][0] if 6 in best else coarse[4]
-    return Margins(-low_v, segment.t_start + low_t, low_cable, high, speed)
+    counts = [samples or sample_count(segment, big_t) for big_t in durations]
+    taus = [np.linspace(0.0, big_t, n) for big_t, n in zip(durations, counts)]
+    values = _columns(robot, segment, np.concatenate(taus), np.repeat(durations, counts))
+    groups = [0] + [3] * math.isfinite(lim.tension_max) + [6] * math.isfinite(lim.cable_speed_max)
+    bounds = np.cumsum([0] + counts)
+    coarse, zoom = [], _Zoom()
+    for k, tau in enumerate(taus):
+        own = values[bounds[k]:bounds[k + 1]]
+        coarse.append(_summary(own, tau))
+        for g in groups:
+            zoom.add(own, tau, durations[k], g)
+    best = zoom.run(robot, segment, 6 in groups)
+    out = []
+    for k, big_t in enumerate(durations):
+        found = dict(zip(groups, best[k * len(groups):(k + 1) * len(groups)]))
+        low_v, low_t, low_cable = found[0]
+        high = found[3][0] if 3 in found else coarse[k][3]
+        speed = found[6][0] if 6 in found else coarse[k][4]
+        out.append(Margins(-low_v, segment.t_start + low_t, low_cable, high, speed))
+    return out
 
 
 def sample_counts(segment: Segment, durations: np.ndarray) -> np.ndarray:
@@ -247,13 +272,14 @@ class Sweep:
         self.robot, self.segment = robot, segment
         self.origin = robot.anchors.mean(axis=0)
         a = robot.anchors - self.origin
-        j, k = [1, 2, 0], [2, 0, 1]
+        a_j, a_k = a[[1, 2, 0]], a[[2, 0, 1]]
         # With w_i = a_i - p and f = m (p_ddot - g), sum_i (tau_i / rho_i) w_i = f gives
         # tau_i / rho_i = f . (w_j x w_k) / det W, and w_j x w_k = a_j x a_k + p x (a_j - a_k):
         # f . (w_j x w_k) = (a_j x a_k) . f + (a_j - a_k) . (f x p), det W affine in p.
-        self.numerator = np.concatenate((np.cross(a[j], a[k]), a[j] - a[k]), axis=1).T
-        self.det0 = float(a[0] @ np.cross(a[1], a[2]))
-        self.det_p = np.cross(a[1] - a[2], a[0]) - np.cross(a[1], a[2])
+        nu = _cross_rows(a_j, a_k)
+        self.numerator = np.concatenate((nu, a_j - a_k), axis=1).T
+        self.det0 = float(a[0] @ nu[0])
+        self.det_p = _cross_rows(a[1:2] - a[2:3], a[0:1])[0] - nu[0]
         self.anchors = a
 
     def __call__(self, durations: Any) -> np.ndarray:
@@ -292,6 +318,12 @@ class Sweep:
         diff = p[:, None, :] - self.anchors
         rho = np.sqrt(np.einsum('nij,nij->ni', diff, diff))
         return (fp @ self.numerator) * rho / det[:, None], diff, rho
+
+
+def _cross_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (n, 3) arrays (np.cross costs more on a few rows)."""
+    return np.stack((u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1], u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+                     u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), axis=1)
 
 
 def _sampled_max(values: np.ndarray, starts: np.ndarray) -> np.ndarray:
@@ -355,29 +387,52 @@ def _candidates(per_t: np.ndarray) -> list:
     return chosen
 
 
-def _refine(robot: Robot, segment: Segment, tau: np.ndarray, values: np.ndarray,
-            group: slice) -> tuple:
-    """Zoom on every sampled maximum of a column group that may hold the global one."""
-    per_t = values[:, group].max(axis=1)
-    chosen = _candidates(per_t)
-    centers = tau[chosen]
-    best_v = per_t[chosen].copy()
-    best_col = values[chosen, group].argmax(axis=1)
-    h = tau[1] - tau[0]
-    offsets = np.linspace(-1.0, 1.0, ZOOM_POINTS)
-    for _ in range(ZOOM_ROUNDS):
-        grid = np.minimum(np.maximum(centers[:, None] + h * offsets[None, :], 0.0),
-                          segment.duration)
-        vals = _columns(robot, segment, grid.ravel())[:, group].reshape(
-            len(chosen), ZOOM_POINTS, -1)
-        flat = vals.reshape(len(chosen), -1)
-        idx = flat.argmax(axis=1)
-        top = flat[np.arange(len(chosen)), idx]
-        better = top >= best_v
-        point, col = np.divmod(idx, vals.shape[2])
-        centers = np.where(better, grid[np.arange(len(chosen)), point], centers)
-        best_col = np.where(better, col, best_col)
-        best_v = np.where(better, top, best_v)
-        h = 2.0 * h / (ZOOM_POINTS - 1)
-    k = int(np.argmax(best_v))
-    return float(best_v[k]), float(centers[k]), int(best_col[k]) + 1
+class _Zoom:
+    """Zoom on the candidate maxima of several (duration, column group) pairs at once."""
+
+    def __init__(self) -> None:
+        """Start with no candidates."""
+        self.parts: list = []
+
+    def add(self, values: np.ndarray, tau: np.ndarray, big_t: float, group: int) -> None:
+        """Add every sampled maximum of columns group..group+2 that may hold the global one."""
+        cols = values[:, group:group + 3]
+        per_t = cols.max(axis=1)
+        chosen = _candidates(per_t)
+        self.parts.append((tau[chosen], per_t[chosen], cols[chosen].argmax(axis=1),
+                           tau[1] - tau[0], big_t, group))
+
+    def run(self, robot: Robot, segment: Segment, speeds: bool) -> list:
+        """Return, per added pair, (max value, its local time, its cable 1..3)."""
+        sizes = [len(part[0]) for part in self.parts]
+        centers = np.concatenate([part[0] for part in self.parts])
+        best_v = np.concatenate([part[1] for part in self.parts])
+        best_col = np.concatenate([part[2] for part in self.parts])
+        h = np.repeat([part[3] for part in self.parts], sizes)
+        big_t = np.repeat([part[4] for part in self.parts], sizes)
+        group = np.repeat([part[5] for part in self.parts], sizes)
+        # each candidate sees only its group's three columns
+        hidden = np.abs(np.arange(9)[None, :] - 1 - group[:, None]) > 1
+        offsets = np.linspace(-1.0, 1.0, ZOOM_POINTS)
+        rows = np.arange(centers.size)
+        for _ in range(ZOOM_ROUNDS):
+            grid = np.minimum(np.maximum(centers[:, None] + h[:, None] * offsets, 0.0),
+                              big_t[:, None])
+            vals = _columns(robot, segment, grid.ravel(), np.repeat(big_t, ZOOM_POINTS),
+                            speeds).reshape(centers.size, ZOOM_POINTS, 9)
+            vals[np.broadcast_to(hidden[:, None, :], vals.shape)] = -np.inf
+            flat = vals.reshape(centers.size, -1)
+            idx = flat.argmax(axis=1)
+            top = flat[rows, idx]
+            better = top >= best_v
+            point, col = np.divmod(idx, 9)
+            centers = np.where(better, grid[rows, point], centers)
+            best_col = np.where(better, col - group, best_col)
+            best_v = np.where(better, top, best_v)
+            h = 2.0 * h / (ZOOM_POINTS - 1)
+        out, start = [], 0
+        for size in sizes:
+            k = start + int(np.argmax(best_v[start:start + size]))
+            out.append((float(best_v[k]), float(centers[k]), int(best_col[k]) + 1))
+            start += size
+        return out

@@ -20,7 +20,7 @@ from .feasibility import limited_range
 from .laws import get_frequency_law, get_law
 from .periodic import check_periodic
 from .robot import Limits, Robot
-from .segments import margins, Segment, Sweep
+from .segments import margins, margins_at, Segment, Sweep
 
 MODES = ('exact', 'bound')
 SCAN_RATIO = 1.3
@@ -207,6 +207,34 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
 
     inf if none is found up to the bound (when it verifies) or MAX_DURATION. build must
     change only the duration of the segment it returns.
+    """
+    return _exact_and_margins(robot, build, bound, hint, lambda big_t: None)[0]
+
+
+def _exact_and_margins(robot: Robot, build: Callable[[float], Segment], bound: float,
+                       hint: float, then: Callable[[float], Optional[float]]) -> tuple:
+    """
+    Return exact_minimum and the refined margins at then(exact) (None if it says None).
+
+    The verification of the exact minimum and the check of the duration that follows from
+    it are one refined solve.
+    """
+    hi = _search(robot, build, bound, hint)
+    if not math.isfinite(hi):
+        return hi, None
+    while True:
+        after = then(hi)
+        checks = margins_at(robot, build(hi), [hi] + ([] if after is None else [after]))
+        if checks[0].feasible(robot) or hi >= MAX_DURATION:
+            return hi, (None if after is None else checks[1])
+        # The search samples coarsely: step up to a duration the refined solve accepts.
+        hi *= 1.0 + BISECT_REL
+
+
+def _search(robot: Robot, build: Callable[[float], Segment], bound: float,
+            hint: float) -> float:
+    """
+    Return the first duration the early-exit solve accepts (inf if none), not yet verified.
 
     Feasibility need not be monotone in the duration, so the search scans upward from far
     below both the certified (or first found) feasible duration and the hint (a period: the
@@ -242,9 +270,6 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
     lo, hi = _first_window(lambda t: float(sweep([t])[0]), times, values)
     while hi - lo > BISECT_REL * hi:
         lo, hi = _narrow(sweep, lo, hi)
-    # The search samples coarsely; the answer is verified with the refined solve.
-    while not margins(robot, build(hi)).feasible(robot) and hi < MAX_DURATION:
-        hi *= 1.0 + BISECT_REL
     return hi
 
 
@@ -326,7 +351,17 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
     ``bound`` certifies the robot's tension_min; ``paper_bound``, the paper's own bound,
     certifies only tau > 0 (the same number when tension_min is 0).
     """
-    exact = exact_minimum(robot, build, bound, hint)
+    def planned(exact: float) -> Optional[float]:
+        """Return the duration checked below, when it can be solved with the exact one."""
+        if duration is not None:
+            big_t = duration
+        elif options.mode == 'bound':
+            big_t = bound
+        else:
+            big_t = exact * (1.0 + options.margin)
+        return big_t if _samplable(big_t) and big_t <= MAX_DURATION else None
+
+    exact, checked = _exact_and_margins(robot, build, bound, hint, planned)
     paper = bound if paper_bound is None else paper_bound
     report = {'bound': bound if math.isfinite(bound) else None,
               'bound_paper': paper if math.isfinite(paper) else None,
@@ -345,13 +380,13 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
             raise Infeasible(f'{label}: no duration up to {MAX_DURATION:.0f} s keeps every '
                              'cable within the limits', report)
         chosen = exact * (1.0 + options.margin)
-    if not (chosen * chosen > 0.0 and math.isfinite(1.0 / (chosen * chosen))):
+    if not _samplable(chosen):
         # 5e-324 s: the samples collapse onto the two ends and nothing in between is seen.
         exact_text = f'; the exact minimum is {exact:.4g} s' if math.isfinite(exact) else ''
         raise Infeasible(f'{label}: duration {chosen:.4g} s is unsafe: too short for the '
                          f'dense solve to sample (1/T^2 overflows){exact_text}', report)
     segment = build(chosen)
-    m = margins(robot, segment)
+    m = checked if checked is not None and planned(exact) == chosen else margins(robot, segment)
     if not m.feasible(robot) and duration is None and options.mode == 'exact':
         # Non-monotone feasibility: step up until a verified duration is found.
         while not m.feasible(robot) and chosen < MAX_DURATION:
@@ -363,6 +398,11 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
         raise Infeasible(_violation(robot, m, chosen, label, report), report)
     segment.report.update(report)
     return segment
+
+
+def _samplable(big_t: float) -> bool:
+    """Whether the dense solve can sample a duration (1/T^2 finite, T > 0)."""
+    return big_t * big_t > 0.0 and math.isfinite(1.0 / (big_t * big_t))
 
 
 def _margin_report(m, chosen: float) -> dict:
