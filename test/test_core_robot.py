@@ -4,7 +4,7 @@ import itertools
 import math
 
 from cspr_dynamic_traj.core import InvalidInput, Limits, Robot
-from cspr_dynamic_traj.core.dynamics import cable_rates, tensions
+from cspr_dynamic_traj.core.dynamics import cable_rates, tensions, trilaterate, Trilaterator
 import numpy as np
 import pytest
 
@@ -42,6 +42,18 @@ def test_cable_rates_are_length_derivatives():
     rho = lambda q: np.linalg.norm(q - robot.anchors, axis=1)  # noqa: E731
     np.testing.assert_allclose(cable_rates(robot, p, v), (rho(p + h * v) - rho(p - h * v)) / 2e-6,
                                rtol=1e-7)
+
+
+def test_trilaterator_matches_trilaterate_on_random_robots():
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        anchors = rng.uniform(-3.0, 3.0, (3, 3))
+        down = rng.normal(size=3)
+        p = anchors.mean(axis=0) + rng.uniform(-2.0, 2.0, 3)
+        lengths = np.linalg.norm(anchors - p, axis=1)
+        fast = Trilaterator(anchors, down)(*lengths.tolist())
+        np.testing.assert_allclose(fast, trilaterate(anchors, lengths, down), atol=1e-9)
+    assert Trilaterator(np.eye(3), -np.ones(3))(0.1, 0.1, 0.1) is None  # the spheres miss
 
 
 @pytest.mark.parametrize('anchors, problem', [

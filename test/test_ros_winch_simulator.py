@@ -257,10 +257,8 @@ def test_lockstep_follows_a_feasible_ellipse_outside_the_static_workspace(make, 
     assert stats['slack_event_count'] == 0 and h.slack == []
     assert stats['max_position_error'] < 1e-3
     assert max(stats['max_length_error']) < 1e-3
-    # A reference may reach the node after its setpoint (two topics): then that sample's
-    # position error is unknown (nan), never wrong.
-    known = np.isfinite(position_errors)
-    assert known.mean() > 0.9 and position_errors[known].max() < 1e-3
+    # The reference position is where the setpoint's lengths meet: known at every sample.
+    assert np.all(np.isfinite(position_errors)) and position_errors.max() < 1e-3
     assert length_errors.max() < 1e-3
     assert min(stats['min_tension']) > 0.0
     h.sim.publish_diagnostics()

@@ -7,7 +7,7 @@ closed forms, so they also serve to verify them.
 """
 
 import math
-from typing import Any, NamedTuple, Sequence
+from typing import Any, List, NamedTuple, Optional, Sequence
 
 import numpy as np
 
@@ -86,6 +86,36 @@ def trilaterate(anchors: np.ndarray, lengths: Sequence[float], down: np.ndarray)
     if float(ez @ down) < 0.0:
         z = -z
     return a1 + x * ex + y * ey + z * ez
+
+
+class Trilaterator:
+    """``trilaterate`` for one robot, its anchor frame precomputed, in plain floats."""
+
+    def __init__(self, anchors: np.ndarray, down: np.ndarray) -> None:
+        """Precompute the frame of the anchors (a stream rate solve costs a few us)."""
+        a1, a2, a3 = (np.asarray(row, dtype=float) for row in anchors)
+        self.d = float(np.linalg.norm(a2 - a1))
+        ex = (a2 - a1) / self.d
+        self.i = float(ex @ (a3 - a1))
+        ey = a3 - a1 - self.i * ex
+        self.j = float(np.linalg.norm(ey))
+        ey = ey / self.j
+        ez = np.cross(ex, ey)
+        if float(ez @ np.asarray(down, dtype=float)) < 0.0:
+            ez = -ez  # the root with z >= 0 is then the one on the down side
+        self._rows = [a1.tolist(), ex.tolist(), ey.tolist(), ez.tolist()]
+
+    def __call__(self, r1: float, r2: float, r3: float) -> Optional[List[float]]:
+        """Return the point at these distances on the down side, or None if none exists."""
+        d, i, j = self.d, self.i, self.j
+        x = (r1 * r1 - r2 * r2 + d * d) / (2.0 * d)
+        y = (r1 * r1 - r3 * r3 + i * i + j * j) / (2.0 * j) - i * x / j
+        z2 = r1 * r1 - x * x - y * y
+        if not z2 >= 0.0:
+            return None
+        z = math.sqrt(z2)
+        a, ex, ey, ez = self._rows
+        return [a[k] + x * ex[k] + y * ey[k] + z * ez[k] for k in range(3)]
 
 
 def position_from_lengths(robot: Robot, lengths: Sequence[float]) -> np.ndarray:

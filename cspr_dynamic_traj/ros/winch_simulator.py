@@ -21,10 +21,9 @@ msg_docs/interfaces.md.
 """
 
 import bisect
-from collections import deque
 import math
 import time
-from typing import Deque, Dict, List, NamedTuple, Optional, Tuple
+from typing import Dict, List, NamedTuple, Optional, Tuple
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -40,7 +39,7 @@ import yaml
 
 from .params import declare, declare_robot_parameters
 from .spin import events_executor, spin_until_shutdown
-from ..core.dynamics import trilaterate
+from ..core.dynamics import trilaterate, Trilaterator
 from ..core.errors import InvalidInput
 from ..core.robot import Robot
 from ..sim.physics import CableParams, INTEGRATORS, ServoParams, SlackEvent, WinchSimulator
@@ -67,7 +66,6 @@ MAX_TICK_S = 1.0
 DIAGNOSTICS_PERIOD_S = 0.5
 # Bad setpoints may come at the stream rate: report them at most this often.
 BAD_REPORT_INTERVAL_S = 0.1
-REFERENCE_HISTORY = 64
 # Stamp-to-receipt latency histogram: 10 us bins up to 10 ms, then one overflow bin.
 LATENCY_BIN_NS = 10_000
 LATENCY_BINS = 1000
@@ -280,29 +278,6 @@ class LatencyHistogram:
                 'latency_p99_ms': self.percentile_ms(99.0)}
 
 
-class ReferenceBuffer:
-    """The latest reference positions, looked up by stamp."""
-
-    def __init__(self, size: int = REFERENCE_HISTORY) -> None:
-        """Keep the last ``size`` references."""
-        self._items: Deque[Tuple[int, Vec3]] = deque(maxlen=size)
-
-    def add(self, stamp_ns: int, point: Vec3) -> None:
-        """Store a reference position for time ``stamp_ns``."""
-        self._items.append((stamp_ns, point))
-
-    def nearest(self, stamp_ns: int, tolerance_ns: int) -> Optional[Vec3]:
-        """Return the reference stamped closest to ``stamp_ns`` within the tolerance."""
-        best, best_gap = None, tolerance_ns
-        for item_ns, point in reversed(self._items):
-            gap = abs(item_ns - stamp_ns)
-            if gap <= best_gap:
-                best, best_gap = point, gap
-            elif item_ns < stamp_ns - tolerance_ns:
-                break  # stamps normally increase: the rest are older still
-        return best
-
-
 def event_dict(event: SlackEvent, origin_ns: int) -> dict:
     """Return a slack event as plain data, t_start on the simulated-time stamp scale."""
     return {'cable': event.cable, 't_start': round(origin_ns * 1e-9 + event.t_start, 9),
@@ -388,10 +363,11 @@ class WinchSimulatorNode(Node):
         self._watchdog = Watchdog(int(round(self.watchdog_periods * self.period * NS)))
         self._last_check_ns: Optional[int] = None
         self._deferred = False
-        self._references = ReferenceBuffer()
+        # The reference position is where the setpoint's three lengths meet: no reference
+        # topic to match by stamp, and no second 1 kHz subscription to serve.
+        self._reference = Trilaterator(self.robot.anchors, self.robot.gravity_vector)
         self._period_ns = int(round(self.period * NS))
         self._delay_ns = int(round(self.stream_delay * NS))
-        self._ref_tolerance_ns = self._period_ns // 2
         self._last_slot = 0
         self._anchor_rows = [tuple(row) for row in self.robot.anchors.tolist()]
         self._start_problem = ''
@@ -412,10 +388,6 @@ class WinchSimulatorNode(Node):
         self._rtf_mark: Tuple[float, float] = (time.monotonic(), 0.0)
 
     def _make_interfaces(self) -> None:
-        # References first: an executor serves ready subscriptions in creation order, so
-        # the reference for a stamp is in hand when the setpoint for it is handled.
-        self.create_subscription(PointStamped, 'reference/position', self._on_reference,
-                                 STREAM_QOS)
         # A reader queue of 0.1 s of stream: a callback held up by the GIL or a busy core
         # must not lose setpoints (a depth of 10 is 10 ms at 1 kHz).
         # In lockstep every setpoint is physics: keep 2 s of stream for a bursting writer.
@@ -559,11 +531,6 @@ class WinchSimulatorNode(Node):
         self.restamped_setpoints += 1
         return setpoint._replace(stamp_ns=now_ns)
 
-    def _on_reference(self, msg: PointStamped) -> None:
-        point = (float(msg.point.x), float(msg.point.y), float(msg.point.z))
-        if all(math.isfinite(x) for x in point):
-            self._references.add(to_ns(msg.header.stamp), point)
-
     def _on_tick(self) -> None:
         """Wall clock: advance the physics to the node clock's now less ``stream_delay``."""
         now_ns = self.get_clock().now().nanoseconds
@@ -649,7 +616,7 @@ class WinchSimulatorNode(Node):
         """
         held = self._command
         if step_ns > 0:
-            p_ref = self._references.nearest(held.stamp_ns, self._ref_tolerance_ns)
+            p_ref = self._reference(*held.rho)
             start = time.monotonic()
             self.sim.step_hermite(step_ns * 1e-9, held[1:], setpoint[1:], p_ref)
             self._account(start)
@@ -682,7 +649,7 @@ class WinchSimulatorNode(Node):
 
     def _step_held(self, start_ns: int, end_ns: int) -> None:
         rho, rate = self._command_at(start_ns)
-        p_ref = self._references.nearest(start_ns, self._ref_tolerance_ns)
+        p_ref = self._reference(*rho)
         self._step((end_ns - start_ns) * 1e-9, rho, rate, self._command.tau, p_ref)
 
     def _command_at(self, at_ns: int) -> Tuple[Vec3, Vec3]:
@@ -749,7 +716,7 @@ class WinchSimulatorNode(Node):
         point = self._point_msg.point
         point.x, point.y, point.z = p
         self._point_pub.publish(self._point_msg)
-        p_ref = self._references.nearest(t_ns, self._ref_tolerance_ns)
+        p_ref = self._reference(*rho_ref)
         pos_err = math.nan if p_ref is None else math.dist(p, p_ref)
         self._error_msg.data = [pos_err, *(abs(r - q) for r, q in zip(rho, rho_ref))]
         self._error_pub.publish(self._error_msg)
