@@ -174,6 +174,16 @@ def _abs_max_on_unit_interval(poly: Poly) -> float:
     return max(abs(low), abs(high))
 
 
+def _powers(x: np.ndarray, count: int) -> np.ndarray:
+    """Rows 1, x, x^2, ... x^(count - 1), shape (count, n): faster than np.vander."""
+    out = np.empty((count, x.size))
+    out[0] = 1.0
+    out[1] = x
+    for k in range(2, count):
+        np.multiply(out[k - 1], x, out=out[k])
+    return out
+
+
 # ---------------------------------------------------------------------------- polynomial laws
 
 class PolynomialLaw:
@@ -199,8 +209,8 @@ class PolynomialLaw:
             self._table[:len(poly), row] = [float(c) for c in poly]
 
     def table(self, xi: np.ndarray) -> np.ndarray:
-        """Return U, V, W and the integral at xi in [0, 1], shape (..., 4), unchecked (fast)."""
-        return np.vander(np.ravel(xi), self._table.shape[0], increasing=True) @ self._table
+        """Return U, V, W and the integral at xi in [0, 1], shape (n, 4), unchecked (fast)."""
+        return (self._table.T @ _powers(np.ravel(xi), self._table.shape[0])).T
 
     def _check_shape(self, u_poly: Poly, v_poly: Poly, w_poly: Poly) -> None:
         zero, one = Fraction(0), Fraction(1)
@@ -329,12 +339,12 @@ class LinearParabolicBlendLaw:
 
     def table(self, xi: np.ndarray) -> np.ndarray:
         """Return u, v, w and the integral at xi in [0, 1], shape (n, 4), in one pass (fast)."""
-        s = np.clip(np.ravel(xi), 0.0, 1.0)
-        piece = (s >= self.blend).astype(np.intp) + (s > 1.0 - self.blend)
+        s = np.minimum(np.maximum(np.ravel(xi), 0.0), 1.0)
+        tail = s > 1.0 - self.blend
         # The last blend is a cubic in r = 1 - s: u(1) = 1 and v(1) = 0 stay exact there.
-        x = np.where(piece == 2, 1.0 - s, s)
-        values = np.vander(x, 4, increasing=True) @ self._piece_table
-        return values.reshape(s.size, 3, 4)[np.arange(s.size), piece]
+        values = self._piece_table.T @ _powers(np.where(tail, 1.0 - s, s), 4)
+        return np.where(s < self.blend, values[0:4],
+                        np.where(tail, values[8:12], values[4:8])).T
 
     def _pieces_in_powers(self) -> np.ndarray:
         """(4, 12): per piece (head, line, tail), u, v, w and the integral as cubics."""
