@@ -118,6 +118,16 @@ def kinematics(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) ->
     Kinematics at local times tau (1-D), xi = tau / T clipped, for durations big_t.
 
     big_t is the segment's duration or one per sample (a batch of durations at once).
+    """
+    p, v, a, psi, psi_dot = _motion(segment, tau, xi, big_t, True)
+    return Kinematics(p.T, v.T, a.T, psi, psi_dot)
+
+
+def _motion(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any,
+            velocity: bool) -> tuple:
+    """
+    Return p, v (None unless velocity), a as (3, n) arrays, psi and psi_dot at tau.
+
     ``p = C + s p_d(psi)`` and its derivatives are linear in (C0, delta C, p_dc, p_ds): one
     product of a per-sample coefficient table with those four vectors gives p, v and a.
     """
@@ -125,29 +135,32 @@ def kinematics(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) ->
     delta_s = segment.scale1 - segment.scale0
     psi, w1, w2 = _phase(segment, tau, xi, big_t)
     sin, cos = np.sin(psi), np.cos(psi)
-    coef = np.zeros((3, tau.shape[0], 4))
-    coef[0, :, 0] = 1.0
+    # rows p, a (and v): coefficients of C0, delta C, p_dc and p_ds per sample
+    coef = np.zeros((3 if velocity else 2, 4, tau.shape[0]))
+    coef[0, 0] = 1.0
     if delta_s or np.any(delta_c):
         table = get_law(segment.law).table(xi)
         inv = 1.0 / np.asarray(big_t, dtype=float)
-        coef[0, :, 1] = table[:, 0]
-        coef[1, :, 1] = table[:, 1] * inv
-        coef[2, :, 1] = table[:, 2] * (inv * inv)
-        s = segment.scale0 + delta_s * coef[0, :, 1]
-        s1, s2 = delta_s * coef[1, :, 1], delta_s * coef[2, :, 1]
+        u, u2 = coef[0, 1], coef[1, 1]
+        u[:] = table[:, 0]
+        np.multiply(table[:, 2], inv * inv, out=u2)
+        u1 = coef[2, 1] if velocity else np.empty(tau.shape)
+        np.multiply(table[:, 1], inv, out=u1)
+        s, s1, s2 = segment.scale0 + delta_s * u, delta_s * u1, delta_s * u2
     else:
         s, s1, s2 = segment.scale0, 0.0, 0.0
     sw = s * w1
     # a = (s'' - s psi'^2) p_d + (2 s' psi' + s psi'') p_d', with p_d' = p_dc cos - p_ds sin
     radial, tangent = s2 - sw * w1, 2.0 * s1 * w1 + s * w2
-    coef[0, :, 2], coef[0, :, 3] = s * sin, s * cos
-    coef[1, :, 2], coef[1, :, 3] = s1 * sin + sw * cos, s1 * cos - sw * sin
-    coef[2, :, 2] = radial * sin + tangent * cos
-    coef[2, :, 3] = radial * cos - tangent * sin
-    basis = np.stack((segment.center0, delta_c, segment.p_dc, segment.p_ds)).astype(float)
-    p, v, a = coef @ basis
+    coef[0, 2], coef[0, 3] = s * sin, s * cos
+    coef[1, 2] = radial * sin + tangent * cos
+    coef[1, 3] = radial * cos - tangent * sin
+    if velocity:
+        coef[2, 2], coef[2, 3] = s1 * sin + sw * cos, s1 * cos - sw * sin
+    basis = np.stack((segment.center0, delta_c, segment.p_dc, segment.p_ds), axis=1)
+    rows = basis.astype(float) @ coef
     psi_dot = w1 if isinstance(w1, np.ndarray) else np.full(tau.shape, w1)
-    return Kinematics(p, v, a, psi, psi_dot)
+    return rows[0], (rows[2] if velocity else None), rows[1], psi, psi_dot
 
 
 def _phase(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) -> tuple:
@@ -281,6 +294,7 @@ class Sweep:
         self.det0 = float(a[0] @ nu[0])
         self.det_p = _cross_rows(a[1:2] - a[2:3], a[0:1])[0] - nu[0]
         self.anchors = a
+        self.anchor_norm2 = np.einsum('ij,ij->i', a, a)
 
     def __call__(self, durations: Any) -> np.ndarray:
         """Return the slack at each duration (a 1-D array)."""
@@ -292,32 +306,35 @@ class Sweep:
         # as np.linspace: i * step, and the last sample exactly at the duration
         tau = index * np.repeat(durations / (counts - 1), counts)
         tau[starts + counts - 1] = durations
-        kin = kinematics(self.segment, tau, np.minimum(tau / big_t, 1.0), big_t)
         lim = self.robot.limits
-        p = kin.p - self.origin
-        force, diff, rho = self._tensions(p, kin.a)
+        speeds = math.isfinite(lim.cable_speed_max)
+        p, v, a, _, _ = _motion(self.segment, tau, np.minimum(tau / big_t, 1.0), big_t, speeds)
+        p = p - self.origin[:, None]
+        force, rho = self._tensions(p, a)
         slack = -_sampled_max(-force, starts) - lim.tension_min
         if math.isfinite(lim.tension_max):
             slack = np.minimum(slack, lim.tension_max - _sampled_max(force, starts))
-        if math.isfinite(lim.cable_speed_max):
-            speed = np.abs(np.einsum('nij,nj->ni', diff, kin.v)) / rho
+        if speeds:
+            # rho_dot_i = (p - a_i) . v / rho_i
+            speed = np.abs(np.einsum('jn,jn->n', p, v) - self.anchors @ v) / rho
             slack = np.minimum(slack, lim.cable_speed_max - _sampled_max(speed, starts))
         return slack
 
     def _tensions(self, p: np.ndarray, acc: np.ndarray) -> tuple:
-        """Tensions by Cramer's rule at points p (relative to the anchor centroid); p - a_i."""
+        """Tensions (3, n) by Cramer's rule at p (3, n, from the anchor centroid), and rho."""
         robot = self.robot
-        f = robot.mass * acc
-        f[:, 2] += robot.mass * robot.gravity
-        fp = np.empty((p.shape[0], 6))
-        fp[:, :3] = f
-        fp[:, 3] = f[:, 1] * p[:, 2] - f[:, 2] * p[:, 1]
-        fp[:, 4] = f[:, 2] * p[:, 0] - f[:, 0] * p[:, 2]
-        fp[:, 5] = f[:, 0] * p[:, 1] - f[:, 1] * p[:, 0]
-        det = p @ self.det_p + self.det0
-        diff = p[:, None, :] - self.anchors
-        rho = np.sqrt(np.einsum('nij,nij->ni', diff, diff))
-        return (fp @ self.numerator) * rho / det[:, None], diff, rho
+        fp = np.empty((6, p.shape[1]))
+        f = fp[:3]
+        np.multiply(acc, robot.mass, out=f)
+        f[2] += robot.mass * robot.gravity
+        fp[3] = f[1] * p[2] - f[2] * p[1]
+        fp[4] = f[2] * p[0] - f[0] * p[2]
+        fp[5] = f[0] * p[1] - f[1] * p[0]
+        det = self.det_p @ p + self.det0
+        # |p - a_i|^2 expanded: the anchors are centred, so nothing large cancels
+        rho = np.sqrt(np.einsum('jn,jn->n', p, p) - 2.0 * (self.anchors @ p)
+                      + self.anchor_norm2[:, None])
+        return (self.numerator.T @ fp) * (rho / det), rho
 
 
 def _cross_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -327,18 +344,18 @@ def _cross_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def _sampled_max(values: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Per grid (rows from each start on): _parabolic_max over every column, then the max."""
-    left, mid, right = values[:-2], values[1:-1], values[2:]
+    """Per grid (columns from each start on): _parabolic_max over every row, then the max."""
+    left, mid, right = values[:, :-2], values[:, 1:-1], values[:, 2:]
     curve = left - 2.0 * mid + right
     with np.errstate(divide='ignore', invalid='ignore'):
         vertex = mid - (right - left) ** 2 / (8.0 * curve)
     interior = (mid >= left) & (mid >= right) & (curve < 0.0)
     # a parabola through the last sample of one grid and the first of the next is no sample
-    interior[starts[1:] - 1] = False
-    interior[starts[1:] - 2] = False
-    best = values.copy()
-    best[1:-1] = np.where(interior, np.maximum(best[1:-1], vertex), best[1:-1])
-    return np.maximum.reduceat(best.max(axis=1), starts)
+    interior[:, starts[1:] - 1] = False
+    interior[:, starts[1:] - 2] = False
+    best = values.max(axis=0)
+    best[1:-1] = np.maximum(best[1:-1], np.where(interior, vertex, -np.inf).max(axis=0))
+    return np.maximum.reduceat(best, starts)
 
 
 def _summary(values: np.ndarray, tau: np.ndarray) -> tuple:
