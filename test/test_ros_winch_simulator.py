@@ -293,6 +293,43 @@ def test_a_stream_above_omega_max_makes_a_cable_go_slack(make, lab):
                for level, message, _, _ in h.diagnostics)
 
 
+def test_wall_clock_bridges_holes_in_a_moving_stream(make, lab):
+    """Wall clock, 100 Hz: a ramp-up with 30 ms holes is followed without slack."""
+    robot, _, _, plan = lab
+    rate = 100.0
+    data = stream(robot, plan, rate, duration=2.5)
+    # A long jitter buffer: the test is about the holes, not about this machine's load.
+    h = make(Parameter('control_rate', value=rate), Parameter('stream_delay', value=0.5),
+             QUIET_WATCHDOG)
+    clock = h.node.get_clock()
+    origin = clock.now().nanoseconds + int(0.01 * NS)
+    sent = 0
+    for k in range(len(data['t'])):
+        if k % 10 in (5, 6, 7):
+            continue  # a 40 ms gap every 100 ms: the periods a late generator skips
+        stamp = origin + int(round(data['t'][k] * NS))
+        while clock.now().nanoseconds < stamp:
+            h.executor.spin_once(timeout_sec=0.001)
+        h.setpoints.publish(setpoint(stamp, data['rho'][k], data['rho_dot'][k],
+                                     data['tau'][k]))
+        sent += 1
+    # Up to the last setpoint: past it the command is held, as a lost stream is.
+    assert h.spin_until(lambda: h.sim.sim_time_ns >= stamp, 5.0)
+    stats = h.sim.stats()
+    assert h.sim.late_setpoints == 0, 'setpoints arrived after their stamp: machine overloaded'
+    times = np.array([(j[0] - origin) * 1e-9 for j in h.joints])
+    effort = np.array([j[3] for j in h.joints])
+    inside = (times > 0.0) & (times <= data['t'][-1])
+    planned = np.array([np.interp(times[inside], data['t'], data['tau'][:, i])
+                        for i in range(3)]).T
+    error = np.abs(effort[inside] - planned) / planned
+    print(f'\nwall clock with 40 ms gaps: {sent} setpoints, worst tension error '
+          f'{error.max():.1%}, max tracking error {stats["max_position_error"] * 1e3:.2f} mm')
+    assert stats['slack_event_count'] == 0 and min(stats['min_tension']) > 0.0
+    assert error.max() < 0.10
+    assert stats['max_position_error'] < 1e-3
+
+
 # ------------------------------------------------------------------------ watchdog
 def test_watchdog_trips_when_the_stream_stops_and_clears_when_it_resumes(make, lab):
     """Wall clock at 20 Hz: ERROR 'setpoint stream lost' ~5 periods after the last one."""

@@ -385,6 +385,25 @@ def test_step_hermite_rejects_bad_setpoints(start, end, message):
     assert sim.time == 0.0 and np.all(sim.position == before)
 
 
+def test_step_hermite_in_pieces_equals_one_step():
+    whole, pieces = (WinchSimulator(ANCHORS, 5.0, G, substep=1e-4) for _ in range(2))
+    for sim in (whole, pieces):
+        sim.reset_at_rest(CENTRE)
+    rho = whole.lengths
+    start = (rho, ZERO, whole.tensions)
+    end = (rho + [2e-4, -1e-4, 3e-4], np.array([0.05, -0.02, 0.1]), whole.tensions * 1.01)
+    whole.step_hermite(4 * DT, start, end)
+    for k in range(4):
+        pieces.step_hermite(4 * DT, start, end, span=(k * DT, (k + 1) * DT))
+    assert pieces.time == pytest.approx(whole.time)
+    # The same curve on the same substep grid, in four calls: equal to rounding.
+    np.testing.assert_allclose(pieces.position, whole.position, atol=1e-12)
+    np.testing.assert_allclose(pieces.unstretched_lengths, whole.unstretched_lengths,
+                               atol=1e-12)
+    with pytest.raises(ValueError, match='span must satisfy'):
+        pieces.step_hermite(DT, start, end, span=(0.5 * DT, 0.25 * DT))
+
+
 def test_slack_history_is_bounded_and_totals_cover_every_event():
     detector = SlackDetector(threshold=0.05, dwell=0.0, history=5)
     t = 0.0

@@ -61,6 +61,9 @@ MAX_STAMP_STEP_NS = NS
 # / 2, 3 mm after 30 ms on the lab ellipse) where freezing at once would be off by rate x
 # t (6 cm); past ~0.5 s the ramp would be the worse of the two.
 HOLD_RAMP_S = 0.1
+# Wall clock: past the last setpoint in hand, wait this many control periods for the next
+# (normally queued long before: stream_delay is 50 periods at 1 kHz), then hold.
+WALL_WAIT_PERIODS = 2
 # Wall clock: a tick later than this (suspended process, clock jump) is not simulated.
 MAX_TICK_S = 1.0
 DIAGNOSTICS_PERIOD_S = 0.5
@@ -358,6 +361,7 @@ class WinchSimulatorNode(Node):
         self._command: Optional[Setpoint] = None  # the setpoint in force
         self._pending: List[Setpoint] = []  # wall clock: stamped later than the sim time
         self.restamped_setpoints = 0
+        self.late_setpoints = 0  # wall clock: arrived after the physics passed their stamp
         self._last_tick_ns: Optional[int] = None
         self._gate = StampGate()
         self._watchdog = Watchdog(int(round(self.watchdog_periods * self.period * NS)))
@@ -368,6 +372,7 @@ class WinchSimulatorNode(Node):
         self._reference = Trilaterator(self.robot.anchors, self.robot.gravity_vector)
         self._period_ns = int(round(self.period * NS))
         self._delay_ns = int(round(self.stream_delay * NS))
+        self._wait_ns = WALL_WAIT_PERIODS * self._period_ns
         self._last_slot = 0
         self._anchor_rows = [tuple(row) for row in self.robot.anchors.tolist()]
         self._start_problem = ''
@@ -542,10 +547,11 @@ class WinchSimulatorNode(Node):
             # Not simulated (a suspended process, a clock jump): keep stamps on the clock.
             self.clock_jumps += 1
             self._origin_ns += now_ns - last
-        target = now_ns - self._delay_ns
-        if target > self.sim_time_ns:
+        target, before = now_ns - self._delay_ns, self.sim_time_ns
+        if target > before:
             self._advance_wall(target)
-            self._publish_state(self._command_at(target)[0])
+            if self.sim_time_ns > before:
+                self._publish_state(self._command_at(self.sim_time_ns)[0])
 
     def _check_watchdog(self, now_ns: Optional[int] = None) -> None:
         """
@@ -614,18 +620,16 @@ class WinchSimulatorNode(Node):
         ends (``WinchSimulator.step_hermite``), so a stiff cable does not see the
         zero-order-hold error 0.5 rho_ddot dt^2 as tension.
         """
-        held = self._command
         if step_ns > 0:
-            p_ref = self._reference(*held.rho)
-            start = time.monotonic()
-            self.sim.step_hermite(step_ns * 1e-9, held[1:], setpoint[1:], p_ref)
-            self._account(start)
+            self._step_between(self._command, setpoint._replace(
+                stamp_ns=self._command.stamp_ns + step_ns))
         self._command = setpoint
         self._publish_state(setpoint.rho, force=False)
 
     def _schedule(self, setpoint: Setpoint) -> None:
         """Wall clock: queue a setpoint for its stamp, or put it in force if that is past."""
         if setpoint.stamp_ns <= self.sim_time_ns:
+            self.late_setpoints += 1
             self._command = setpoint  # late: in force now, ramped from its stamp
             return
         stamps = [p.stamp_ns for p in self._pending]
@@ -636,16 +640,48 @@ class WinchSimulatorNode(Node):
             self._pending.insert(index, setpoint)
 
     def _advance_wall(self, end_ns: int) -> None:
-        """Step to ``end_ns``, putting each queued setpoint in force at its stamp."""
+        """
+        Step towards ``end_ns``, putting each queued setpoint in force at its stamp.
+
+        Towards the next setpoint queued, the winch follows the Hermite curve of the one in
+        force and that one, as in lockstep: a hole in the stream up to ``stream_delay``
+        long (a generator that skipped stale periods) is bridged smoothly instead of by a
+        ramp that misses the curve by rho_ddot t^2 / 2.  With nothing queued the physics
+        waits up to ``WALL_WAIT_PERIODS`` for the next setpoint, then goes on with the held
+        command; so it does towards a setpoint after a longer outage.
+        """
         t_ns = self.sim_time_ns
-        while self._pending and self._pending[0].stamp_ns <= end_ns:
-            setpoint = self._pending.pop(0)
-            if setpoint.stamp_ns > t_ns:
-                self._step_held(t_ns, setpoint.stamp_ns)
-                t_ns = setpoint.stamp_ns
-            self._command = setpoint
-        if end_ns > t_ns:
-            self._step_held(t_ns, end_ns)
+        while t_ns < end_ns:
+            if self._pending and self._pending[0].stamp_ns <= t_ns:
+                self._command = self._pending.pop(0)
+            elif self._pending:
+                upcoming = self._pending[0]
+                stop = min(end_ns, upcoming.stamp_ns)
+                if upcoming.stamp_ns - self._command.stamp_ns <= max(self._delay_ns,
+                                                                     self._wait_ns):
+                    self._step_between(self._command, upcoming, t_ns, stop)
+                else:
+                    self._step_held(t_ns, stop)
+                t_ns = stop
+            elif end_ns - t_ns > self._wait_ns:
+                self._step_held(t_ns, end_ns)
+                t_ns = end_ns
+            else:
+                break
+        while self._pending and self._pending[0].stamp_ns <= t_ns:
+            self._command = self._pending.pop(0)
+
+    def _step_between(self, start: Setpoint, end: Setpoint, from_ns: Optional[int] = None,
+                      to_ns: Optional[int] = None) -> None:
+        """Step along the Hermite curve from setpoint ``start`` to ``end`` (or part of it)."""
+        began = time.monotonic()
+        length_ns = end.stamp_ns - start.stamp_ns
+        span = None
+        if from_ns is not None:
+            span = ((from_ns - start.stamp_ns) * 1e-9, (to_ns - start.stamp_ns) * 1e-9)
+        self.sim.step_hermite(length_ns * 1e-9, start[1:], end[1:],
+                              self._reference(*start.rho), span)
+        self._account(began)
 
     def _step_held(self, start_ns: int, end_ns: int) -> None:
         rho, rate = self._command_at(start_ns)
@@ -758,7 +794,8 @@ class WinchSimulatorNode(Node):
                   'bad setpoints': self.bad_setpoints,
                   'last bad setpoint': self.last_bad_setpoint or 'none',
                   'clock jumps': self.clock_jumps,
-                  'setpoints restamped on arrival': self.restamped_setpoints}
+                  'setpoints restamped on arrival': self.restamped_setpoints,
+                  'setpoints late': self.late_setpoints}
         values.update(self._run_values())
         values.update(self.latency.to_dict())
         return DiagnosticStatus(

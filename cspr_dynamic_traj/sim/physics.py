@@ -432,7 +432,8 @@ class WinchSimulator:
                                   for r, v, k in zip(rho_r, rate_r, scale)])
 
     def step_hermite(self, dt: float, start: Sequence, end: Sequence,
-                     p_ref: Optional[np.ndarray] = None) -> None:
+                     p_ref: Optional[np.ndarray] = None,
+                     span: Optional[Tuple[float, float]] = None) -> None:
         """
         Advance ``dt`` from setpoint ``start`` to setpoint ``end``, both known in advance.
 
@@ -440,7 +441,9 @@ class WinchSimulator:
         unstretched length ``L_cmd = rho EA / (EA + tau)`` through its values and rates at
         both ends (the tension taken linear in between), as a drive with one sample of
         look-ahead follows it: no zero-order-hold error ``0.5 rho_ddot dt^2`` reaches the
-        stiff cable as tension.  Tracking errors are sampled at ``start``.
+        stiff cable as tension.  ``span`` = (s0, s1) advances only the part of the interval
+        from s0 to s1 (0 <= s0 < s1 <= dt), for a caller that reaches ``end`` in pieces;
+        tracking errors are sampled at ``start`` when s0 is 0.
         """
         self._require_ready()
         _require_positive('dt', dt, 's (the time from start to end)')
@@ -453,8 +456,13 @@ class WinchSimulator:
                          _vec3(f'{label} rho_dot', setpoint[1], 'm/s'),
                          _vec3(f'{label} tau', setpoint[2], 'N')))
         (rho_a, rate_a, tau_a), (rho_b, rate_b, tau_b) = ends
-        self._record_errors(rho_a, None if p_ref is None else _vec3('p_ref', p_ref, 'metres'))
         dt, ea = float(dt), self._cable.ea
+        s0, s1 = (0.0, dt) if span is None else (float(span[0]), float(span[1]))
+        if not 0.0 <= s0 < s1 <= dt * (1.0 + 1e-12):
+            raise ValueError(f'span must satisfy 0 <= s0 < s1 <= dt = {dt:g} s; got {span!r}')
+        if s0 == 0.0:
+            ref = None if p_ref is None else _vec3('p_ref', p_ref, 'metres')
+            self._record_errors(rho_a, ref)
         coeffs = []
         for i in range(3):
             ta, tb = max(tau_a[i], 0.0), max(tau_b[i], 0.0)
@@ -465,9 +473,11 @@ class WinchSimulator:
             ma = rate_a[i] * ka - rho_a[i] * ka * ka * tau_dot / ea
             mb = rate_b[i] * kb - rho_b[i] * kb * kb * tau_dot / ea
             slope = (lb - la) / dt
-            coeffs.append((la, ma, (3.0 * slope - 2.0 * ma - mb) / dt,
-                           (ma + mb - 2.0 * slope) / (dt * dt)))
-        self._advance(dt, coeffs)
+            c2, c3 = (3.0 * slope - 2.0 * ma - mb) / dt, (ma + mb - 2.0 * slope) / (dt * dt)
+            # The same cubic in s - s0 (a Taylor shift), so the integration starts at 0.
+            coeffs.append((la + s0 * (ma + s0 * (c2 + s0 * c3)),
+                           ma + s0 * (2.0 * c2 + 3.0 * c3 * s0), c2 + 3.0 * c3 * s0, c3))
+        self._advance(s1 - s0, coeffs)
 
     def _advance(self, dt: float, coeffs: List[Tuple[float, float, float, float]]) -> None:
         """Integrate ``dt`` under the cubic winch commands ``coeffs`` (one per cable, in s)."""
