@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -153,8 +154,10 @@ def _robot_joint_state(node, robot, point, rates=(0.0, 0.0, 0.0)):
                                 cable_lengths(robot, point), rates, [5.0, 5.0, 5.0])
 
 
-@pytest.mark.parametrize('rates, adopted', [((0.0, 0.0, 0.0), True), ((0.2, -0.1, 0.0), False)])
-def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted):
+@pytest.mark.parametrize('rates, adopted, kind', [
+    ((0.0, 0.0, 0.0), True, 'wait_set'), ((0.2, -0.1, 0.0), False, 'wait_set'),
+    ((0.0, 0.0, 0.0), True, 'events')])
+def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted, kind):
     """A generator started while the robot already reports its state (a restart)."""
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -162,7 +165,9 @@ def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted)
         Parameter('stream_mode', value='manual')])
     node = rclpy.create_node('robot_driver', context=context)
     pub = node.create_publisher(JointState, '/cspr/joint_states', 10)
-    executor = SingleThreadedExecutor(context=context)
+    # main() spins the generator with the EventsExecutor: the same adoption must work there,
+    # down to dropping the joint_states subscription from a timer once the state is known.
+    executor = (EventsExecutor if kind == 'events' else SingleThreadedExecutor)(context=context)
     executor.add_node(gen)
     executor.add_node(node)
     try:
@@ -178,6 +183,8 @@ def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted)
         if adopted:
             np.testing.assert_allclose(gen.core.plan.segments[0].center0, elsewhere, atol=1e-9)
             assert gen.may_stream()
+            assert _spin_until(executor, lambda: gen._state_sub is None)
+            assert not [s for s in gen.subscriptions if s.topic_name == '/cspr/joint_states']
             moved = {**ELLIPSE, 'center': elsewhere.tolist()}
             ok, message = client.request('start', omega=2.4, **moved)
             assert ok, message
@@ -193,18 +200,18 @@ def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted)
         rclpy.shutdown(context=context)
 
 
-def malformed_parameter_survives() -> str:
+def malformed_parameter_survives(spin=None) -> str:
     """Return '' if a SetParameters with an unknown value type leaves the node answering."""
     import threading
 
     from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterValue
     from rcl_interfaces.srv import SetParameters
-    from cspr_dynamic_traj.ros.spin import spin_until_shutdown
+    from cspr_dynamic_traj.ros.trajectory_generator import spin_events
 
     context = rclpy.Context()
     rclpy.init(context=context)
     gen = TrajectoryGenerator(context=context, parameter_overrides=LAB)
-    spinner = threading.Thread(target=spin_until_shutdown, args=(gen,), daemon=True)
+    spinner = threading.Thread(target=spin or spin_events, args=(gen,), daemon=True)
     spinner.start()
     node = rclpy.create_node('bad_parameter_client', context=context)
     try:
@@ -226,9 +233,12 @@ def malformed_parameter_survives() -> str:
         gen.destroy_node()
 
 
-def test_malformed_parameter_message_does_not_end_the_node():
-    """A node spun by main() survives rclpy's parameter service raising on a bad type."""
-    assert malformed_parameter_survives() == ''
+@pytest.mark.parametrize('spinner', ['events', 'wait_set'])
+def test_malformed_parameter_message_does_not_end_the_node(spinner):
+    """A node spun as main() does (or by spin.py) survives a parameter service exception."""
+    from cspr_dynamic_traj.ros.spin import spin_until_shutdown
+    spin = None if spinner == 'events' else spin_until_shutdown
+    assert malformed_parameter_survives(spin) == ''
 
 
 def test_updaters_refill_like_the_builders():

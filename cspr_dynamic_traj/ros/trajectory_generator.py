@@ -20,6 +20,7 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -31,7 +32,6 @@ import yaml
 
 from . import messages
 from .params import declare_robot_parameters
-from .spin import spin_until_shutdown
 from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
 from ..core.transitions import Options
@@ -366,6 +366,9 @@ class TrajectoryGenerator(Node):
                     if rclpy.ok(context=self.context):
                         raise
                     break  # the context went down under us (Ctrl-C): stop quietly
+                # The next block is evaluated now, in this period's slack, not at the next
+                # grid time: evaluating 50 points takes 0.2-1 ms on a loaded machine.
+                self._buffer.prefetch(index + 1)
 
     def publish_at(self, index: int) -> None:
         """Publish the setpoint for grid time index / control_rate (also used by tests)."""
@@ -559,6 +562,11 @@ class SetpointBuffer:
         """Forget the block: the plan changed."""
         self._rows = None
 
+    def prefetch(self, index: int) -> None:
+        """Evaluate the block that starts at grid index now if get(index) would."""
+        if self._rows is None or not 0 <= index - self._start < self.BLOCK:
+            self._fill(index)
+
     def get(self, index: int) -> Optional[tuple]:
         """Return p, v, a, rho, rho_dot, tau (lists) at grid index, or None if non-finite."""
         k = index - self._start
@@ -631,6 +639,37 @@ def _default_rest(anchors: np.ndarray) -> np.ndarray:
     return point
 
 
+def spin_events(node: Node) -> None:
+    """
+    Spin the node with rclpy's EventsExecutor until shutdown, surviving one bad callback.
+
+    The stream thread needs the GIL at every period; the wait-set executor takes it for
+    every wake-up (a Python wait-set rebuild), the EventsExecutor only to run a callback.
+    Like spin.spin_until_shutdown, an exception out of one callback (rclpy's parameter
+    service raises on an unknown ParameterValue type) is logged and the spin goes on.
+    spin_once with a timeout, not spin(): the EventsExecutor's own SIGINT handling does not
+    stop a spin() here (rclpy 7.1), while Python's KeyboardInterrupt comes out of spin_once.
+    """
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while rclpy.ok(context=node.context):
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except ExternalShutdownException:
+                break
+            except KeyboardInterrupt:
+                raise
+            except Exception as err:  # one bad request must not end the node
+                if not rclpy.ok(context=node.context):
+                    break
+                node.get_logger().error(f'a callback failed and was dropped: '
+                                        f'{type(err).__name__}: {err}')
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)
+
+
 def main(args=None) -> None:
     """Run the node until Ctrl-C (ros2/demos style)."""
     # The stream thread must get the GIL back quickly while a request is being planned.
@@ -639,7 +678,7 @@ def main(args=None) -> None:
     node = None
     try:
         node = TrajectoryGenerator()
-        spin_until_shutdown(node)
+        spin_events(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except InvalidInput as err:
