@@ -5,6 +5,7 @@ import time
 from cspr_dynamic_traj.client import GeneratorClient
 from cspr_dynamic_traj.core.errors import InvalidInput
 from cspr_dynamic_traj.ros.trajectory_generator import TrajectoryGenerator
+from geometry_msgs.msg import AccelStamped, PointStamped
 import numpy as np
 import pytest
 import rclpy
@@ -258,6 +259,79 @@ def test_updaters_refill_like_the_builders():
     array = messages.float_array([0.0] * 3)
     messages.update_float_array(array, tau)
     assert serialize_message(array) == serialize_message(messages.float_array(tau))
+    # The raw packers write the very bytes rclpy serialises from the built messages.
+    packer = messages.RawPacker.make(messages.cable_state(0, p, p, p, 'world'),
+                                     ('position', 'velocity', 'effort'))
+    assert packer.pack(ns, rho, rate, tau) == serialize_message(
+        messages.cable_state(ns, rho, rate, tau, 'world'))
+    for k, path in enumerate(('point', 'twist.linear', 'accel.linear')):
+        proto = messages.reference(0, 'a_longer_frame', p, p, p)[k]
+        proto.header = messages.header(0, 'a_longer_frame')
+        got = messages.RawPacker.make(proto, (path,)).pack(ns, (p, v, a)[k])
+        assert got == serialize_message(messages.reference(ns, 'a_longer_frame', p, v, a)[k])
+    packer = messages.RawPacker.make(messages.float_array([1.0]), ('data',))
+    assert packer.pack(0, tau) == serialize_message(messages.float_array(tau))
+
+
+@pytest.mark.parametrize('raw', [True, False])
+def test_raw_and_object_streams_carry_the_same_messages(raw):
+    """Both ways of publishing (packed bytes, refilled objects) deliver the same setpoints."""
+    from cspr_dynamic_traj.ros.trajectory_generator import StreamMessages
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    extra = [Parameter('stream_mode', value='manual'),
+             Parameter('length_command_topic', value='/cspr/lengths')]
+    gen = TrajectoryGenerator(context=context, parameter_overrides=LAB + extra)
+    gen._out = StreamMessages(gen.frame_id, raw=raw)
+    assert (gen._out.raw is not None) == raw
+    node = rclpy.create_node('listener', context=context)
+    got = {'setpoints': [], 'position': [], 'acceleration': [], 'lengths': []}
+    for key, kind, topic in (('setpoints', JointState, '/cspr/cable_setpoints'),
+                             ('position', PointStamped, '/cspr/reference/position'),
+                             ('acceleration', AccelStamped, '/cspr/reference/acceleration'),
+                             ('lengths', Float64MultiArray, '/cspr/lengths')):
+        node.create_subscription(kind, topic, got[key].append, 100)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(gen)
+    executor.add_node(node)
+    try:
+        client = GeneratorClient(node, executor=executor)
+        assert client.wait(10.0)
+        assert client.request('start', omega=2.6, **ELLIPSE)[0]
+        assert _spin_until(executor, lambda: gen.setpoint_pub.get_subscription_count() > 0
+                           and gen.length_pub.get_subscription_count() > 0)
+        start = int(gen.core.plan.segments[1].t_start * gen.rate) + 100
+        for index in range(start, start + 5):
+            gen.publish_at(index)
+        assert _spin_until(executor, lambda: all(len(x) >= 5 for x in got.values()))
+        s = gen.core.sample((start + np.arange(5)) / gen.rate)
+        for k, msg in enumerate(got['setpoints']):
+            ns = gen.origin_ns + int(round((start + k) / gen.rate * 1e9))
+            assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == divmod(ns, 10 ** 9)
+            assert msg.header.frame_id == gen.frame_id and list(msg.name) == [
+                'cable_1', 'cable_2', 'cable_3']
+            assert list(msg.position) == s.rho[k].tolist()
+            assert list(msg.velocity) == s.rho_dot[k].tolist()
+            assert list(msg.effort) == s.tau[k].tolist()
+            assert got['position'][k].header.stamp == msg.header.stamp
+            point, accel = got['position'][k].point, got['acceleration'][k].accel.linear
+            assert [point.x, point.y, point.z] == s.p[k].tolist()
+            assert [accel.x, accel.y, accel.z] == s.a[k].tolist()
+            assert list(got['lengths'][k].data) == s.rho[k].tolist()
+    finally:
+        executor.shutdown()
+        gen.destroy_node()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def test_the_stream_thread_refuses_sim_time_at_run_time(ros):
+    """The thread streams on the system clock: switching use_sim_time on is refused."""
+    gen = ros[0]
+    assert gen.stream_mode == 'thread'
+    result = gen.set_parameters([Parameter('use_sim_time', value=True)])
+    assert not result[0].successful and 'stream_mode timer' in result[0].reason
+    assert gen.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
 
 
 def test_a_non_finite_row_is_never_published():

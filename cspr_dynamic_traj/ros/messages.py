@@ -5,7 +5,7 @@ Topic names and types are documented in ``msg_docs/interfaces.md``.
 """
 
 from array import array
-from typing import Iterable, Sequence
+from typing import Iterable, Optional, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -96,6 +96,100 @@ def update_reference(messages: tuple, nanoseconds: int, p: Sequence[float],
 def update_float_array(msg: Float64MultiArray, values: Sequence[float]) -> None:
     """Refill a float_array() message of the same length in place."""
     msg.data[:] = array('d', values)
+
+
+class RawPacker:
+    """
+    One message serialised once, then re-packed as CDR bytes with a new stamp and 3-vectors.
+
+    rclpy publishes bytes as they are (publish_raw): no Python-to-C conversion and no
+    serialisation per message, the stream's largest Python cost after the DDS write. The
+    layout comes from rclpy's own serialisation of a prototype with sentinel numbers, and a
+    round trip is checked; ``RawPacker.make`` returns None where either fails (then publish
+    the message objects). ``vectors`` name the 3-vectors in pack() order: a float64
+    sequence (``position``, made 3 long) or an x/y/z message (``twist.linear``). The
+    prototype's other fields (frame_id, names) are kept; its numbers are overwritten.
+    """
+
+    STAMP = (0x5EC0_71D5, 0x1A2B_3C4D)  # sec, nanosec of the prototype (nanosec < 1e9)
+
+    def __init__(self, msg, vectors: Sequence[str]) -> None:
+        import struct
+
+        from rclpy.serialization import deserialize_message, serialize_message
+        self.has_stamp = hasattr(msg, 'header')
+        sentinels = [[-1.0e-290 * (1 + 3 * k + i) for i in range(3)]
+                     for k in range(len(vectors))]
+        for path, values in zip(vectors, sentinels):
+            _set_vector(msg, path, values)
+        if self.has_stamp:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = self.STAMP
+        proto = serialize_message(msg)
+        if proto[:2] != b'\x00\x01':  # CDR little endian: the '<' formats below
+            raise ValueError('not little-endian CDR')
+        # (offset, key): key k is vector k, -1 the stamp
+        slots = [(_find_once(proto, struct.pack('<3d', *v)), k) for k, v in enumerate(sentinels)]
+        if self.has_stamp:
+            slots.append((_find_once(proto, struct.pack('<iI', *self.STAMP)), -1))
+        slots.sort()
+        fmt, self._chunks, at = '<', [], 0
+        for offset, key in slots:
+            if offset < at:
+                raise ValueError('overlapping fields')
+            code = 'iI' if key < 0 else '3d'
+            fmt += f'{offset - at}s{code}'
+            self._chunks.append(proto[at:offset])
+            at = offset + struct.calcsize('<' + code)
+        fmt += f'{len(proto) - at}s'
+        self._tail = proto[at:]
+        self._keys = [key for _, key in slots]
+        self._struct = struct.Struct(fmt)
+        # Round trip: what pack() writes is what rclpy would have serialised.
+        values = [[0.25 + 3 * k + i for i in range(3)] for k in range(len(vectors))]
+        for path, v in zip(vectors, values):
+            _set_vector(msg, path, v)
+        ns = 1_700_000_000_123_456_789
+        if self.has_stamp:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        packed = self.pack(ns, *values)
+        if packed != serialize_message(msg) or \
+                serialize_message(deserialize_message(packed, type(msg))) != packed:
+            raise ValueError('round trip failed')
+
+    @classmethod
+    def make(cls, msg, vectors: Sequence[str]) -> Optional['RawPacker']:
+        """Return a packer for this message's layout, or None if it cannot be made safely."""
+        try:
+            return cls(msg, vectors)
+        except (ValueError, TypeError, ImportError):
+            return None
+
+    def pack(self, nanoseconds: int, *vectors: Sequence[float]) -> bytes:
+        """Return the message's CDR bytes with this stamp (ignored without header) and vectors."""
+        args = []
+        for chunk, key in zip(self._chunks, self._keys):
+            args.append(chunk)
+            args.extend(divmod(nanoseconds, 1_000_000_000) if key < 0 else vectors[key])
+        args.append(self._tail)
+        return self._struct.pack(*args)
+
+
+def _set_vector(msg, path: str, values: Sequence[float]) -> None:
+    *parents, last = path.split('.')
+    for name in parents:
+        msg = getattr(msg, name)
+    field = getattr(msg, last)
+    if hasattr(field, 'x'):
+        field.x, field.y, field.z = (float(x) for x in values)
+    else:
+        setattr(msg, last, array('d', values))
+
+
+def _find_once(data: bytes, pattern: bytes) -> int:
+    offset = data.find(pattern)
+    if offset < 0 or data.find(pattern, offset + 1) >= 0:
+        raise ValueError('sentinel not found exactly once')
+    return offset
 
 
 def diagnostic(name: str, hardware_id: str, level: bytes, message: str,

@@ -336,9 +336,13 @@ class TrajectoryGenerator(Node):
         """Publish each grid point at its time; a late stream skips ahead, never floods."""
         _realtime(self.get_parameter('stream_priority').value, self.get_logger())
         period_ns = 1e9 / self.rate
+        # The thread runs only without sim time (the parameter callback keeps it so): the
+        # node clock is then the system clock, read here without building a Time each call.
+        now_ns = time.time_ns
+        context = self.context
         while self._streaming:
             index = self.last_index + 1
-            now = self.get_clock().now().nanoseconds
+            now = now_ns()
             # Behind by up to catch_up: send the missed points at once (a consumer that
             # goes by the stamps loses nothing); further behind, they are stale: skip them.
             if now - self.origin_ns > (index + self.catch_up_periods) * period_ns:
@@ -351,19 +355,18 @@ class TrajectoryGenerator(Node):
             if not self.may_stream():
                 # Nothing goes out until the robot's state allows; the plan rests meanwhile.
                 time.sleep(0.01)
-                self.last_index = int((self.get_clock().now().nanoseconds - self.origin_ns)
-                                      / period_ns)
+                self.last_index = int((now_ns() - self.origin_ns) / period_ns)
                 continue
             with self._cond:
                 while self._streaming and index / self.rate >= self._barrier:
                     self._cond.wait(0.05)
-                if not self._streaming or not rclpy.ok(context=self.context):
+                if not self._streaming or not context.ok():
                     break
-                self.lateness.add(self.get_clock().now().nanoseconds - target)
+                self.lateness.add(now_ns() - target)
                 try:
                     self.publish_at(index)
                 except RuntimeError:  # rclpy's RCLError
-                    if rclpy.ok(context=self.context):
+                    if context.ok():
                         raise
                     break  # the context went down under us (Ctrl-C): stop quietly
                 # The next block is evaluated now, in this period's slack, not at the next
@@ -381,18 +384,29 @@ class TrajectoryGenerator(Node):
         p, v, a, rho, rho_dot, tau = row
         ns = self.origin_ns + int(round(t * 1e9))
         out = self._out
-        messages.update_cable_state(out.setpoint, ns, rho, rho_dot, tau)
-        self.setpoint_pub.publish(out.setpoint)
-        messages.update_reference(out.reference, ns, p, v, a)
-        self.position_pub.publish(out.reference[0])
-        self.velocity_pub.publish(out.reference[1])
-        self.accel_pub.publish(out.reference[2])
-        if self.length_pub:
-            messages.update_float_array(out.lengths, rho)
-            self.length_pub.publish(out.lengths)
-        if self.tension_pub:
-            messages.update_float_array(out.tensions, tau)
-            self.tension_pub.publish(out.tensions)
+        if out.raw is not None:
+            setpoint, position, velocity, accel, array = out.raw
+            self.setpoint_pub.publish(setpoint.pack(ns, rho, rho_dot, tau))
+            self.position_pub.publish(position.pack(ns, p))
+            self.velocity_pub.publish(velocity.pack(ns, v))
+            self.accel_pub.publish(accel.pack(ns, a))
+            if self.length_pub:
+                self.length_pub.publish(array.pack(0, rho))
+            if self.tension_pub:
+                self.tension_pub.publish(array.pack(0, tau))
+        else:
+            messages.update_cable_state(out.setpoint, ns, rho, rho_dot, tau)
+            self.setpoint_pub.publish(out.setpoint)
+            messages.update_reference(out.reference, ns, p, v, a)
+            for pub, msg in zip((self.position_pub, self.velocity_pub, self.accel_pub),
+                                out.reference):
+                pub.publish(msg)
+            if self.length_pub:
+                messages.update_float_array(out.lengths, rho)
+                self.length_pub.publish(out.lengths)
+            if self.tension_pub:
+                messages.update_float_array(out.tensions, tau)
+                self.tension_pub.publish(out.tensions)
         self.published += 1
         self.streamed = True
         phase = self.core.phase(t)
@@ -452,6 +466,11 @@ class TrajectoryGenerator(Node):
     def _on_set_parameters(self, params: list) -> SetParametersResult:
         """Refuse request values of the wrong type, size or with non-finite numbers."""
         for param in params:
+            if param.name == 'use_sim_time' and getattr(self, 'stream_mode', None) == 'thread' \
+                    and bool(param.value):
+                return SetParametersResult(successful=False, reason=(
+                    'use_sim_time: the stream thread runs on the system clock; start the node '
+                    'with use_sim_time:=true to stream on sim time (stream_mode timer)'))
             if not param.name.startswith('request.'):
                 continue
             if param.type_ == Parameter.Type.NOT_SET:
@@ -525,15 +544,33 @@ class LatenessStats:
 
 
 class StreamMessages:
-    """The stream's messages, built once and refilled in place every period."""
+    """
+    The stream's messages, built once and refilled every period.
 
-    def __init__(self, frame_id: str) -> None:
+    With ``raw`` (the default) each is a RawPacker: its CDR bytes are re-packed and
+    published as they are. Without, or where a packer cannot be made, the message objects
+    are refilled in place (rclpy serialises at publish, so one object serves every period).
+    """
+
+    def __init__(self, frame_id: str, raw: bool = True) -> None:
         zeros = [0.0, 0.0, 0.0]
         self.setpoint = messages.cable_state(0, zeros, zeros, zeros, frame_id)
         self.reference = tuple(_own_header(m) for m in
                                messages.reference(0, frame_id, zeros, zeros, zeros))
         self.lengths = messages.float_array(zeros)
         self.tensions = messages.float_array(zeros)
+        self.raw = None
+        if raw:
+            position, velocity, accel = messages.reference(0, frame_id, zeros, zeros, zeros)
+            packers = (
+                messages.RawPacker.make(messages.cable_state(0, zeros, zeros, zeros, frame_id),
+                                        ('position', 'velocity', 'effort')),
+                messages.RawPacker.make(position, ('point',)),
+                messages.RawPacker.make(_own_header(velocity), ('twist.linear',)),
+                messages.RawPacker.make(_own_header(accel), ('accel.linear',)),
+                messages.RawPacker.make(messages.float_array(zeros), ('data',)))
+            if all(packers):
+                self.raw = packers
 
 
 def _own_header(msg):
