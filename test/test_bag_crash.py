@@ -122,7 +122,9 @@ def test_signal_finishes_the_bag_with_a_summary(tmp_path, sig):
         assert bag.indexed and not bag.truncated and bag.message_count == written
 
 
-def test_run_recorder_main_stops_cleanly_on_sigint(tmp_path):
+@pytest.mark.parametrize('reception_stamps', [False, True])
+def test_run_recorder_main_stops_cleanly_on_sigint(tmp_path, reception_stamps):
+    """Both executors of main(): EventsExecutor (default) and reception_stamps:=true."""
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from sensor_msgs.msg import JointState
@@ -141,16 +143,19 @@ def test_run_recorder_main_stops_cleanly_on_sigint(tmp_path):
         latched.publish(String(data='published before the recorder started'))
         proc = subprocess.Popen(
             [sys.executable, '-m', 'cspr_dynamic_traj.bag.recorder', '--ros-args',
-             '-p', f'output:={out}', '-p', topics], env=_env(domain_id),
+             '-p', f'output:={out}', '-p', topics,
+             '-p', f'reception_stamps:={str(reception_stamps).lower()}'], env=_env(domain_id),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 20
         while joints.get_subscription_count() < 1 or latched.get_subscription_count() < 1:
             assert time.monotonic() < deadline and proc.poll() is None, 'recorder never subscribed'
             time.sleep(0.01)
+        sent_from = time.time_ns()
         for i in range(200):
             joints.publish(JointState(name=['c1'], position=[float(i)], effort=[0.0]))
             time.sleep(0.001)
         _wait_for_count(out, 201, proc)
+        sent_to = time.time_ns()
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=20)
         assert proc.returncode == 0, stderr
@@ -165,4 +170,7 @@ def test_run_recorder_main_stops_cleanly_on_sigint(tmp_path):
         assert {n: t.count for n, t in bag.topics.items()} == {JOINTS: 200, CONFIG: 1}
         assert 'transient_local' in bag.topics[CONFIG].qos_yaml
         config = next(bag.messages([CONFIG]))
+        times = [m.log_time_ns for m in bag.messages([JOINTS])]
     assert deserialize(config.type, config.data).data == 'published before the recorder started'
+    # Reception (DDS) or callback (clock) times: in order, within the publishing window.
+    assert times == sorted(times) and sent_from <= times[0] and times[-1] <= sent_to

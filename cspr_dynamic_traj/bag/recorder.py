@@ -138,11 +138,15 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 
 
-def _spin(node: Any) -> None:
+def _spin(node: Any, executor: Any = None) -> None:
     import rclpy
     from rclpy.executors import ExternalShutdownException
     try:
-        rclpy.spin(node)
+        if executor is None:
+            rclpy.spin(node)
+        else:
+            from cspr_dynamic_traj.ros.spin import spin_until_shutdown
+            spin_until_shutdown(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
 
@@ -159,8 +163,15 @@ def _run_node(ros_args: Optional[list[str]], kwargs: dict, prog: str = NODE_NAME
     from cspr_dynamic_traj.bag.run_recorder import RunRecorder
     node = None
     try:
+        # A run's dozen 1 kHz topics: the EventsExecutor takes them at 0.6x the CPU of the
+        # SingleThreadedExecutor, whose MessageInfo only reception_stamps:=true asks for.
+        kwargs.setdefault('reception_stamps', False)
         node = RunRecorder(**kwargs)
-        _spin(node)
+        executor = None
+        if not node.reception_stamps:
+            from cspr_dynamic_traj.ros.spin import events_executor
+            executor = events_executor(node)
+        _spin(node, executor)
     except BagError as err:
         print(f'{prog}: error: {err}', file=sys.stderr)
         return 2

@@ -42,9 +42,15 @@ class RunRecorder(Node):
         self, output_dir: Optional[str | os.PathLike] = None,
         topics: Optional[Sequence[str]] = None, record_all: Optional[bool] = None,
         *, node_name: str = NODE_NAME, compression: str = 'zstd',
-        discovery_period_s: float = DEFAULT_DISCOVERY_PERIOD_S, **node_kwargs: Any,
+        discovery_period_s: float = DEFAULT_DISCOVERY_PERIOD_S,
+        reception_stamps: Optional[bool] = None, **node_kwargs: Any,
     ) -> None:
         super().__init__(node_name, **node_kwargs)
+        # True: log/publish times from the middleware's MessageInfo (reception and source
+        # times), which only the SingleThreadedExecutor passes to a raw callback.  False:
+        # the callback's clock time, so main() can spin the far cheaper EventsExecutor.
+        self.reception_stamps = self._param_bool(
+            'reception_stamps', True if reception_stamps is None else reception_stamps)
         output = self._param_str('output', '' if output_dir is None else str(output_dir))
         specs = self._param_list('topics', list(topics or []))
         self._record_all = self._param_bool('all', bool(record_all))
@@ -150,8 +156,9 @@ class RunRecorder(Node):
         request = bag_qos.adapt_request_to_offers(offers)
         request['depth'] = SUBSCRIPTION_DEPTH
         self.recorder.add_topic(name, type_name, bag_qos.to_yaml(offers))
+        callback = self._on_message if self.reception_stamps else self._on_message_now
         self._bag_subscriptions[name] = self.create_subscription(
-            msg_class, name, functools.partial(self._on_message, name),
+            msg_class, name, functools.partial(callback, name),
             bag_qos.to_qos_profile(request), raw=True)
         self.get_logger().info(f'subscribed to {name} ({type_name}, {len(offers)} publishers)')
 
@@ -161,6 +168,10 @@ class RunRecorder(Node):
             stamp = self.get_clock().now().nanoseconds
         source = int(info.get('source_timestamp', 0) or 0) if info else 0
         self.recorder.record(topic, data, stamp, source or stamp)
+
+    def _on_message_now(self, topic: str, data: bytes) -> None:
+        stamp = self.get_clock().now().nanoseconds
+        self.recorder.record(topic, data, stamp, stamp)
 
     def _warn_once(self, key: str, text: str) -> None:
         if key not in self._warned:
