@@ -709,7 +709,9 @@ def spin_events(node: Node) -> None:
 
 def main(args=None) -> None:
     """Run the node until Ctrl-C (ros2/demos style)."""
-    # The stream thread must get the GIL back quickly while a request is being planned.
+    # The stream thread must get the GIL back quickly while a request is being planned (a
+    # start or change plans for 20-60 ms in Python; the default 5 ms interval would make
+    # the stream wait up to 5 ms at a time). Uncontended, the interval costs nothing.
     sys.setswitchinterval(2e-4)
     rclpy.init(args=args)
     node = None
