@@ -1376,7 +1376,8 @@ def test_generator_other_parameters_and_protocol(generator_rig):
 
     def bad_type_keeps_spinning() -> str:
         # rclpy's own parameter service raises on it; the nodes' main() spins with
-        # spin_until_shutdown, which drops that one callback: check that set-up.
+        # spin.spin_events (spin_until_shutdown on the EventsExecutor), which drops that one
+        # callback: check that set-up.
         from test_ros_generator import malformed_parameter_survives
         return malformed_parameter_survives()
 

@@ -207,7 +207,7 @@ def malformed_parameter_survives(spin=None) -> str:
 
     from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterValue
     from rcl_interfaces.srv import SetParameters
-    from cspr_dynamic_traj.ros.trajectory_generator import spin_events
+    from cspr_dynamic_traj.ros.spin import spin_events
 
     context = rclpy.Context()
     rclpy.init(context=context)

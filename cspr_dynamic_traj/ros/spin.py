@@ -51,3 +51,15 @@ def spin_until_shutdown(node: Node, executor: Optional[Executor] = None) -> None
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=1.0)
+
+
+def spin_events(node: Node) -> None:
+    """
+    Spin the node on the EventsExecutor (``events_executor``) until shutdown.
+
+    The nodes' main(): a stream thread needs the GIL every period, and the wait-set
+    executor takes it at every wake-up.  ``spin_once`` in a loop, not ``spin()``: with
+    rclpy 7.1 Ctrl-C does not stop the EventsExecutor's ``spin()``, while Python's
+    KeyboardInterrupt comes out of ``spin_once``.
+    """
+    spin_until_shutdown(node, events_executor(node))

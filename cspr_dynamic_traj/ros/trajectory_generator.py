@@ -20,7 +20,6 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -32,6 +31,7 @@ import yaml
 
 from . import messages
 from .params import declare_robot_parameters
+from .spin import spin_events
 from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
 from ..core.transitions import Options
@@ -674,37 +674,6 @@ def _default_rest(anchors: np.ndarray) -> np.ndarray:
     point = anchors.mean(axis=0)
     point[2] = anchors[:, 2].min() - 1.0
     return point
-
-
-def spin_events(node: Node) -> None:
-    """
-    Spin the node with rclpy's EventsExecutor until shutdown, surviving one bad callback.
-
-    The stream thread needs the GIL at every period; the wait-set executor takes it for
-    every wake-up (a Python wait-set rebuild), the EventsExecutor only to run a callback.
-    Like spin.spin_until_shutdown, an exception out of one callback (rclpy's parameter
-    service raises on an unknown ParameterValue type) is logged and the spin goes on.
-    spin_once with a timeout, not spin(): the EventsExecutor's own SIGINT handling does not
-    stop a spin() here (rclpy 7.1), while Python's KeyboardInterrupt comes out of spin_once.
-    """
-    executor = EventsExecutor(context=node.context)
-    executor.add_node(node)
-    try:
-        while rclpy.ok(context=node.context):
-            try:
-                executor.spin_once(timeout_sec=0.1)
-            except ExternalShutdownException:
-                break
-            except KeyboardInterrupt:
-                raise
-            except Exception as err:  # one bad request must not end the node
-                if not rclpy.ok(context=node.context):
-                    break
-                node.get_logger().error(f'a callback failed and was dropped: '
-                                        f'{type(err).__name__}: {err}')
-    finally:
-        executor.remove_node(node)
-        executor.shutdown(timeout_sec=1.0)
 
 
 def main(args=None) -> None:

@@ -39,7 +39,7 @@ import yaml
 
 from .messages import RawPacker
 from .params import declare, declare_robot_parameters
-from .spin import events_executor, spin_until_shutdown
+from .spin import spin_events
 from ..core.dynamics import trilaterate, Trilaterator
 from ..core.errors import InvalidInput
 from ..core.robot import Robot
@@ -394,10 +394,10 @@ class WinchSimulatorNode(Node):
         self._rtf_mark: Tuple[float, float] = (time.monotonic(), 0.0)
 
     def _make_interfaces(self) -> None:
-        # A reader queue of 0.1 s of stream: a callback held up by the GIL or a busy core
-        # must not lose setpoints (a depth of 10 is 10 ms at 1 kHz).
-        # In lockstep every setpoint is physics: keep 2 s of stream for a bursting writer.
-        depth = max(10, int(math.ceil((2.0 if self.lockstep else 0.1) * self.control_rate)))
+        # A reader queue of 1 s of stream on the wall clock: a process starved of a CPU for
+        # a moment must not lose setpoints (depth 10 is 10 ms at 1 kHz; 0.1 s still lost
+        # 0.6 % in the 5-minute load test).  In lockstep every setpoint is physics: 2 s.
+        depth = max(10, int(math.ceil((2.0 if self.lockstep else 1.0) * self.control_rate)))
         setpoint_qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.VOLATILE)
         self.create_subscription(JointState, 'cable_setpoints', self._on_setpoint, setpoint_qos)
@@ -892,7 +892,7 @@ def main(args: Optional[List[str]] = None) -> int:
         rclpy.try_shutdown()
         return 1
     try:
-        spin_until_shutdown(node, events_executor(node))
+        spin_events(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
