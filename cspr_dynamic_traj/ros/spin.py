@@ -1,5 +1,6 @@
 """Spin a node until shutdown, surviving an exception raised by one bad request."""
 
+import gc
 from typing import Optional
 
 import rclpy
@@ -60,6 +61,10 @@ def spin_events(node: Node) -> None:
     The nodes' main(): a stream thread needs the GIL every period, and the wait-set
     executor takes it at every wake-up.  ``spin_once`` in a loop, not ``spin()``: with
     rclpy 7.1 Ctrl-C does not stop the EventsExecutor's ``spin()``, while Python's
-    KeyboardInterrupt comes out of ``spin_once``.
+    KeyboardInterrupt comes out of ``spin_once``.  What is alive when the spin starts
+    (modules, numpy, rclpy, the node) is frozen out of the garbage collector: a full
+    collection of it paused the stream for ~17 ms; now it scans only what the run adds.
     """
+    gc.collect()
+    gc.freeze()
     spin_until_shutdown(node, events_executor(node))

@@ -652,9 +652,11 @@ class WinchSimulatorNode(Node):
         Towards the next setpoint queued, the winch follows the Hermite curve of the one in
         force and that one, as in lockstep: a hole in the stream up to ``stream_delay``
         long (a generator that skipped stale periods) is bridged smoothly instead of by a
-        ramp that misses the curve by rho_ddot t^2 / 2.  With nothing queued the physics
-        waits up to ``WALL_WAIT_PERIODS`` for the next setpoint, then goes on with the held
-        command; so it does towards a setpoint after a longer outage.
+        ramp that misses the curve by rho_ddot t^2 / 2.  The physics advances by whole
+        intervals between setpoints, lagging ``end_ns`` by less than one, and within one only
+        in a gap over ``WALL_WAIT_PERIODS``; with nothing queued it waits that long for the
+        next setpoint, then goes on with the held command (as towards a setpoint after an
+        outage longer than ``stream_delay``).
         """
         t_ns = self.sim_time_ns
         while t_ns < end_ns:
@@ -662,6 +664,8 @@ class WinchSimulatorNode(Node):
                 self._command = self._pending.pop(0)
             elif self._pending:
                 upcoming = self._pending[0]
+                if upcoming.stamp_ns > end_ns and end_ns - t_ns <= self._wait_ns:
+                    break  # whole intervals, one physics call each, unless in a gap
                 stop = min(end_ns, upcoming.stamp_ns)
                 if upcoming.stamp_ns - self._command.stamp_ns <= max(self._delay_ns,
                                                                      self._wait_ns):
