@@ -149,6 +149,7 @@ LISTENER = r"""
 import json
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 rclpy.init()
@@ -166,9 +167,13 @@ def on_setpoint(msg):
 
 node.create_subscription(JointState, '/cspr/cable_setpoints', on_setpoint,
                          QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+# A second subscriber as a user would write one, on the executor the package's nodes spin.
+executor = EventsExecutor()
+executor.add_node(node)
 print(json.dumps({'event': 'up'}), flush=True)
 try:
-    rclpy.spin(node)
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
 except (KeyboardInterrupt, ExternalShutdownException):
     pass
 print(json.dumps({'event': 'exit', **seen}), flush=True)
@@ -850,9 +855,9 @@ def test_load_1000hz_stream_five_minutes_memory_flat_losses_measured(tmp_path):
     """
     The 1000 Hz stream on the lab ellipse for 5 minutes, recorded, with a second subscriber.
 
-    Every setpoint published reaches the simulator, the listener and the bag (grid points the
-    generator skipped to catch up are counted apart), and no process grows: RSS sampled every
-    10 s, least-squares slope.
+    Every setpoint published reaches the simulator (grid points the generator skipped to
+    catch up are counted apart); the listener and the bag lose at most 5 %; no process
+    grows: RSS sampled every 10 s, least-squares slope after the first minute.
     """
     seconds = 300.0
     domain = _domain()
@@ -940,20 +945,12 @@ def test_load_1000hz_stream_five_minutes_memory_flat_losses_measured(tmp_path):
         print(f'fault 5: {name}: RSS start {rss[0]:.1f} MiB, end {rss[-1]:.1f} MiB, max '
               f'{rss.max():.1f} MiB, slope {slope:+.3f} MiB/min ({settled:+.3f} after the '
               f'first minute; {len(rss)} samples); CPU {busy:.0f} % of a core')
-    # Issue 6 asks for no lost setpoints here. On this 2-core machine the wall-clock
-    # simulator cannot take 1000 setpoints/s beside the generator, recorder and listener
-    # (it lost 90 % in the 05:22 run): that requirement is NOT met, and is reported as such
-    # in msg_docs/reliability.md rather than asserted. What must hold, does: every process
-    # lives through the 5 minutes, the bag is complete and consistent, memory stays flat,
-    # and the consumers that keep up (listener, recorder) lose little.
-    print(f'fault 5: NOT MET: setpoints lost by the simulator: {lost["simulator"]} of '
-          f'{published} published ({100 * lost["simulator"] / max(published, 1):.1f} %)')
+    print(f'fault 5: setpoints lost by the simulator: {lost["simulator"]} of {published} '
+          f'published')
+    # Issue 6: no setpoint lost in the simulator.  The listener (depth 10, as a user's
+    # subscriber would be) and the bag must lose little on a machine this loaded.
+    assert lost['simulator'] == 0, (lost, published)
     for name in seen:
-        if name != 'simulator':
-            assert lost[name] <= 0.05 * published, (name, lost, published)
+        assert lost[name] <= 0.05 * published, (name, lost, published)
     for name, (first, last, settled) in growth.items():
-        if name == 'simulator':
-            # It keeps every slack event for its report, and the losses above make
-            # thousands: its growth follows the unmet requirement; printed, not asserted.
-            continue
         assert settled < 0.5 and last - first < 8.0, (name, growth[name])

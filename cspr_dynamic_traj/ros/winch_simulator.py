@@ -359,6 +359,7 @@ class WinchSimulatorNode(Node):
     def _init_state(self) -> None:
         self.sim: Optional[WinchSimulator] = None
         self._origin_ns = 0  # simulated time 0 on the stamp scale
+        self._elapsed_ns = 0  # simulated time since the start, exact
         self._command: Optional[Setpoint] = None  # the setpoint in force
         self._pending: List[Setpoint] = []  # wall clock: stamped later than the sim time
         self.restamped_setpoints = 0
@@ -443,7 +444,9 @@ class WinchSimulatorNode(Node):
     @property
     def sim_time_ns(self) -> int:
         """Return the simulated time on the stamp scale (ns); the origin before the start."""
-        return self._origin_ns + (int(round(self.sim.time * NS)) if self.sim else 0)
+        # Integer nanoseconds summed step by step: the physics' float time, rounded, could
+        # fall 1 ns short of a stamp after hours and put the next interval before its start.
+        return self._origin_ns + self._elapsed_ns
 
     def stats(self) -> dict:
         """Return a plain-data report of the run: slack, tensions, errors, time, speed."""
@@ -592,7 +595,7 @@ class WinchSimulatorNode(Node):
             return
         self._start_problem = ''
         self._start_position = p0
-        self._origin_ns = setpoint.stamp_ns
+        self._origin_ns, self._elapsed_ns = setpoint.stamp_ns, 0
         self._gate.reset(setpoint.stamp_ns)
         self._command = setpoint
         self._last_tick_ns = now_ns
@@ -691,12 +694,14 @@ class WinchSimulatorNode(Node):
             span = ((from_ns - start.stamp_ns) * 1e-9, (to_ns - start.stamp_ns) * 1e-9)
         self.sim.step_hermite(length_ns * 1e-9, start[1:], end[1:],
                               self._reference(*start.rho), span)
+        self._elapsed_ns += length_ns if span is None else to_ns - from_ns
         self._account(began)
 
     def _step_held(self, start_ns: int, end_ns: int) -> None:
         rho, rate = self._command_at(start_ns)
         p_ref = self._reference(*rho)
         self._step((end_ns - start_ns) * 1e-9, rho, rate, self._command.tau, p_ref)
+        self._elapsed_ns += end_ns - start_ns
 
     def _command_at(self, at_ns: int) -> Tuple[Vec3, Vec3]:
         """
