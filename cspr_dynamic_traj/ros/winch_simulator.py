@@ -63,7 +63,7 @@ MAX_STAMP_STEP_NS = NS
 # t (6 cm); past ~0.5 s the ramp would be the worse of the two.
 HOLD_RAMP_S = 0.1
 # Wall clock: past the last setpoint in hand, wait this many control periods for the next
-# (normally queued long before: stream_delay is 50 periods at 1 kHz), then hold.
+# (normally queued long before: stream_delay is 100 periods at 1 kHz), then hold.
 WALL_WAIT_PERIODS = 2
 # Wall clock: a tick later than this (suspended process, clock jump) is not simulated.
 MAX_TICK_S = 1.0
@@ -337,7 +337,7 @@ class WinchSimulatorNode(Node):
             self, 'lockstep', False, 'step the physics by setpoint stamps instead of the '
             'wall clock', read_only=True))
         self.stream_delay = float(declare(
-            self, 'stream_delay', 0.05, 'wall clock: the physics runs this far behind the '
+            self, 'stream_delay', 0.1, 'wall clock: the physics runs this far behind the '
             'node clock, so a setpoint arriving up to this late still takes effect at its '
             'stamp', 's', 0.0, 1.0, read_only=True))
 
