@@ -762,8 +762,8 @@ def _bench_lockstep(ctx: Context, bs: Any, params: str) -> dict:
     verdict = ctx.target('lockstep_rtf', rtf, '>=', LOCKSTEP_RTF_TARGET, 'x')
     name = {'events': 'EventsExecutor', 'single': 'SingleThreadedExecutor'}
     ctx.say(f'stream: lockstep winch_simulator (control_rate {bs.RATE:g}), {len(setpoints)} '
-            f'setpoints of the lab ellipse from rest fed in-process as fast as it takes them '
-            f'({repeat} x {seconds:g} s simulated)')
+            f'setpoints of the lab ellipse from rest (CDR bytes) fed in-process as fast as it '
+            f'takes them ({repeat} x {seconds:g} s simulated)')
     ctx.say(f'  real-time factor, {name[kind]} (as the node spins)  median {rtf:5.2f} x   '
             f'(runs {each}; per CPU second of this process {per_cpu:.2f}; inside '
             f'WinchSimulator alone {physics:.2f})   target >= {LOCKSTEP_RTF_TARGET:g} x  '

@@ -413,9 +413,11 @@ def lockstep_setpoints(seconds: float) -> list:
     Setpoints of the lab ellipse from rest at the 1000 Hz stamp spacing (direct dynamics).
 
     As in test/test_ros_winch_simulator.py: the plan (start, hold) sampled at the rate,
-    tensions from Newton's law clamped at 0, stamps from t = 1000 s.
+    tensions from Newton's law clamped at 0, stamps from t = 1000 s; each one serialised
+    JointState (CDR bytes, what the generator publishes).
     """
     import numpy as np
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
     from .core import plan as core_plan
@@ -436,7 +438,9 @@ def lockstep_setpoints(seconds: float) -> list:
         msg.header.stamp = to_stamp(1000 * 10 ** 9 + int(round(t[k] * 1e9)))
         msg.position, msg.velocity, msg.effort = rho[k].tolist(), rate[k].tolist(), \
             tau[k].tolist()
-        out.append(msg)
+        # Serialised here, as the generator publishes them (CDR bytes): the feeder's own
+        # Python-to-C conversion is not the simulator's cost.
+        out.append(serialize_message(msg))
     return out
 
 
