@@ -703,11 +703,23 @@ def bench_stream(ctx: Context) -> dict:
                 '= CPUs kept busy by other processes (/proc/stat), runnable = threads '
                 'runnable on the machine (median/max of ~3 samples a second; above the CPU '
                 'count, threads wait for a CPU)')
+        floor = _bench_floor(ctx, bs, window)
         lockstep = _bench_lockstep(ctx, bs, params)
     finally:
         bs.restore_terminate(saved)
     return {'rate_hz': bs.RATE, 'window_s': window, 'ellipse': bs.ELLIPSE, 'root': root,
-            'runs': runs, 'lockstep': lockstep}
+            'runs': runs, 'sleep_loop_floor': floor, 'lockstep': lockstep}
+
+
+def _bench_floor(ctx: Context, bs: Any, window: float) -> list:
+    """Measure the machine's own floor for the on-time target: a bare 1 kHz sleep loop."""
+    seconds = min(window, 10.0)
+    floor = [bs.sleep_loop_floor(priority, seconds) for priority in (0, STREAM_PRIORITY)]
+    each = ', '.join(f'priority {f["priority"]}: {f["on_time_percent"]:.3f} % on time, worst '
+                     f'{f["worst_ms"]:.1f} ms' for f in floor)
+    ctx.say(f'stream: floor of this machine, a bare Python loop sleeping to a 1 ms grid for '
+            f'{seconds:g} s (no ROS, no DDS; information): {each}')
+    return floor
 
 
 def _say_stream_run(ctx: Context, run: dict) -> None:

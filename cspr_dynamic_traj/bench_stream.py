@@ -16,6 +16,7 @@ Ctrl-C, and dies with this process if that is killed outright (PR_SET_PDEATHSIG)
 """
 
 import ctypes
+import json
 import math
 import os
 import random
@@ -525,6 +526,46 @@ def lockstep_rtf(params_file: str, setpoints: list, executor_kind: str, domain_i
         rclpy.try_shutdown(context=context)
         rclpy.logging.set_logger_level('cspr.winch_simulator',
                                        rclpy.logging.LoggingSeverity.UNSET)
+
+
+# ------------------------------------------------------------ the machine's own floor
+
+SLEEP_LOOP = r"""
+import json, os, sys, time
+priority, seconds, period = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+if priority > 0:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, PermissionError, OSError):
+        priority = 0
+count = int(seconds * 1e9 / period)
+t0, late, worst = time.monotonic_ns(), 0, 0
+for k in range(1, count + 1):
+    target = t0 + k * period
+    delay = target - time.monotonic_ns()
+    if delay > 0:
+        time.sleep(delay * 1e-9)
+    lateness = time.monotonic_ns() - target
+    late += lateness > 500_000
+    worst = max(worst, lateness)
+print(json.dumps({'priority': priority, 'periods': count,
+                  'on_time_percent': 100.0 * (count - late) / count,
+                  'worst_ms': worst * 1e-6}))
+"""
+
+
+def sleep_loop_floor(priority: int, seconds: float) -> dict:
+    """
+    Return how a bare 1 kHz sleep loop keeps time here: % of periods within 0.5 ms, worst.
+
+    A process that does nothing but sleep to an absolute 1 ms grid, with no ROS, no DDS and
+    no GIL contention: the machine's own floor for the on-time target.
+    """
+    period = int(round(1e9 / RATE))
+    out = subprocess.run([sys.executable, '-c', SLEEP_LOOP, str(int(priority)), str(seconds),
+                          str(period)], capture_output=True, text=True, check=True,
+                         timeout=seconds + 30.0)
+    return json.loads(out.stdout)
 
 
 def terminate_as_interrupt() -> Tuple[bool, object]:

@@ -99,3 +99,20 @@ def test_transition_figures(bench):
         _spread(figures['exact_s'], f'{kind}.exact_s')
         _spread(figures['bound_over_exact'], f'{kind}.bound_over_exact')
         assert figures['infinite_bounds'] >= 0
+
+
+def test_stream_figures(bench):
+    """The stream section: its runs, the machine's sleep-loop floor and the lockstep RTF."""
+    _, report = bench
+    stream = report['sections']['stream']
+    if 'skipped' in stream:
+        pytest.fail(f'the stream section was skipped: {stream["skipped"]}')
+    assert stream['runs'] and all(run['periods'] > 0 for run in stream['runs'])
+    floor = stream['sleep_loop_floor']
+    assert [f['priority'] for f in floor][0] == 0 and len(floor) == 2
+    for item in floor:
+        assert item['periods'] > 0 and 0.0 < item['on_time_percent'] <= 100.0
+        assert item['worst_ms'] >= 0.0
+    lockstep = stream['lockstep']
+    assert lockstep['executor'] in ('events', 'single')
+    _positive(lockstep['rtf_median'], 'lockstep.rtf_median')
