@@ -242,23 +242,25 @@ def test_malformed_parameter_message_does_not_end_the_node(spinner):
     assert malformed_parameter_survives(spin) == ''
 
 
-def test_updaters_refill_like_the_builders():
-    """The in-place updaters give the messages the builders would build."""
+def test_refill_packers_give_what_the_builders_build():
+    """The in-place refills (the raw packers' fallback) give the builders' messages."""
     from cspr_dynamic_traj.ros import messages
     from rclpy.serialization import serialize_message
     ns, rho, rate, tau = 1_700_000_123_456_789, [2.1, 2.2, 2.3], [0.1, -0.2, 0.3], [5.0, 6, 7]
     p, v, a = [0.1, 0.2, 1.5], [-1.0, 0.5, 0.0], [3.0, -2.0, 0.25]
-    msg = messages.cable_state(0, [0.0] * 3, [0.0] * 3, [0.0] * 3, 'world')
-    messages.update_cable_state(msg, ns, rho, rate, tau)
-    assert serialize_message(msg) == serialize_message(
+    zeros = [0.0] * 3
+    refill = messages.packer(lambda: messages.cable_state(0, zeros, zeros, zeros, 'world'),
+                             ('position', 'velocity', 'effort'), raw=False)
+    assert isinstance(refill, messages.RefillPacker)
+    assert serialize_message(refill.pack(ns, rho, rate, tau)) == serialize_message(
         messages.cable_state(ns, rho, rate, tau, 'world'))
-    refs = messages.reference(0, 'world', [0.0] * 3, [0.0] * 3, [0.0] * 3)
-    messages.update_reference(refs, ns, p, v, a)
-    for got, want in zip(refs, messages.reference(ns, 'world', p, v, a)):
-        assert serialize_message(got) == serialize_message(want)
-    array = messages.float_array([0.0] * 3)
-    messages.update_float_array(array, tau)
-    assert serialize_message(array) == serialize_message(messages.float_array(tau))
+    for k, path in enumerate(('point', 'twist.linear', 'accel.linear')):
+        refill = messages.RefillPacker(messages.reference(0, 'world', zeros, zeros, zeros)[k],
+                                       (path,))
+        want = messages.reference(ns, 'world', p, v, a)[k]
+        assert serialize_message(refill.pack(ns, (p, v, a)[k])) == serialize_message(want)
+    refill = messages.RefillPacker(messages.float_array(zeros), ('data',))
+    assert serialize_message(refill.pack(0, tau)) == serialize_message(messages.float_array(tau))
     # The raw packers write the very bytes rclpy serialises from the built messages.
     packer = messages.RawPacker.make(messages.cable_state(0, p, p, p, 'world'),
                                      ('position', 'velocity', 'effort'))
@@ -283,7 +285,7 @@ def test_raw_and_object_streams_carry_the_same_messages(raw):
              Parameter('length_command_topic', value='/cspr/lengths')]
     gen = TrajectoryGenerator(context=context, parameter_overrides=LAB + extra)
     gen._out = StreamMessages(gen.frame_id, raw=raw)
-    assert (gen._out.raw is not None) == raw
+    assert gen._out.raw == raw
     node = rclpy.create_node('listener', context=context)
     got = {'setpoints': [], 'position': [], 'acceleration': [], 'lengths': []}
     for key, kind, topic in (('setpoints', JointState, '/cspr/cable_setpoints'),

@@ -5,7 +5,7 @@ Topic names and types are documented in ``msg_docs/interfaces.md``.
 """
 
 from array import array
-from typing import Iterable, Optional, Sequence
+from typing import Any, Callable, Iterable, Optional, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -63,39 +63,44 @@ def float_array(values: Iterable[float]) -> Float64MultiArray:
     return Float64MultiArray(data=[float(x) for x in values])
 
 
-# In-place updaters: a stream fills the same messages every period instead of building new
-# ones (rclpy's publish serialises synchronously, so a message may be reused at once).
-
 def set_stamp(msg, nanoseconds: int) -> None:
     """Set msg.header.stamp in place to an integer time in nanoseconds."""
     stamp_ = msg.header.stamp
     stamp_.sec, stamp_.nanosec = divmod(int(nanoseconds), 1_000_000_000)
 
 
-def update_cable_state(msg: JointState, nanoseconds: int, rho: Sequence[float],
-                       rho_dot: Sequence[float], tau: Sequence[float]) -> None:
-    """Refill a cable_state() message in place: stamp, length, rate and tension."""
-    set_stamp(msg, nanoseconds)
-    msg.position[:] = array('d', rho)
-    msg.velocity[:] = array('d', rho_dot)
-    msg.effort[:] = array('d', tau)
+def packer(build: Callable[[], Any], vectors: Sequence[str],
+           raw: bool = True) -> 'RawPacker | RefillPacker':
+    """
+    Return what a stream publishes ``build()``'s message with, period after period.
+
+    A RawPacker where one can be made safely (and ``raw``), else a RefillPacker: the same
+    ``pack(nanoseconds, *vectors)``, giving CDR bytes or the refilled message object.
+    """
+    made = RawPacker.make(build(), vectors) if raw else None
+    return made if made is not None else RefillPacker(build(), vectors)
 
 
-def update_reference(messages: tuple, nanoseconds: int, p: Sequence[float],
-                     v: Sequence[float], a: Sequence[float]) -> None:
-    """Refill the three reference() messages in place."""
-    position, velocity, accel = messages
-    for msg in messages:
-        set_stamp(msg, nanoseconds)
-    point, linear_v, linear_a = position.point, velocity.twist.linear, accel.accel.linear
-    point.x, point.y, point.z = p
-    linear_v.x, linear_v.y, linear_v.z = v
-    linear_a.x, linear_a.y, linear_a.z = a
+class RefillPacker:
+    """
+    RawPacker's fallback: one message object, its stamp and 3-vectors refilled in place.
 
+    rclpy serialises at publish, so the one object serves every period.
+    """
 
-def update_float_array(msg: Float64MultiArray, values: Sequence[float]) -> None:
-    """Refill a float_array() message of the same length in place."""
-    msg.data[:] = array('d', values)
+    def __init__(self, msg, vectors: Sequence[str]) -> None:
+        """Keep ``msg``; ``vectors`` name its 3-vectors in pack() order, as for RawPacker."""
+        self._msg = msg
+        self._vectors = tuple(vectors)
+        self.has_stamp = hasattr(msg, 'header')
+
+    def pack(self, nanoseconds: int, *vectors: Sequence[float]):
+        """Return the message with this stamp (ignored without header) and vectors."""
+        if self.has_stamp:
+            set_stamp(self._msg, nanoseconds)
+        for path, values in zip(self._vectors, vectors):
+            _set_vector(self._msg, path, values)
+        return self._msg
 
 
 class RawPacker:
@@ -105,8 +110,8 @@ class RawPacker:
     rclpy publishes bytes as they are (publish_raw): no Python-to-C conversion and no
     serialisation per message, the stream's largest Python cost after the DDS write. The
     layout comes from rclpy's own serialisation of a prototype with sentinel numbers, and a
-    round trip is checked; ``RawPacker.make`` returns None where either fails (then publish
-    the message objects). ``vectors`` name the 3-vectors in pack() order: a float64
+    round trip is checked; ``RawPacker.make`` returns None where either fails (``packer``
+    then gives a RefillPacker). ``vectors`` name the 3-vectors in pack() order: a float64
     sequence (``position``, made 3 long) or an x/y/z message (``twist.linear``). The
     prototype's other fields (frame_id, names) are kept; its numbers are overwritten.
     """

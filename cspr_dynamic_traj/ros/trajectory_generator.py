@@ -384,29 +384,14 @@ class TrajectoryGenerator(Node):
         p, v, a, rho, rho_dot, tau = row
         ns = self.origin_ns + int(round(t * 1e9))
         out = self._out
-        if out.raw is not None:
-            setpoint, position, velocity, accel, array = out.raw
-            self.setpoint_pub.publish(setpoint.pack(ns, rho, rho_dot, tau))
-            self.position_pub.publish(position.pack(ns, p))
-            self.velocity_pub.publish(velocity.pack(ns, v))
-            self.accel_pub.publish(accel.pack(ns, a))
-            if self.length_pub:
-                self.length_pub.publish(array.pack(0, rho))
-            if self.tension_pub:
-                self.tension_pub.publish(array.pack(0, tau))
-        else:
-            messages.update_cable_state(out.setpoint, ns, rho, rho_dot, tau)
-            self.setpoint_pub.publish(out.setpoint)
-            messages.update_reference(out.reference, ns, p, v, a)
-            for pub, msg in zip((self.position_pub, self.velocity_pub, self.accel_pub),
-                                out.reference):
-                pub.publish(msg)
-            if self.length_pub:
-                messages.update_float_array(out.lengths, rho)
-                self.length_pub.publish(out.lengths)
-            if self.tension_pub:
-                messages.update_float_array(out.tensions, tau)
-                self.tension_pub.publish(out.tensions)
+        self.setpoint_pub.publish(out.setpoint.pack(ns, rho, rho_dot, tau))
+        self.position_pub.publish(out.position.pack(ns, p))
+        self.velocity_pub.publish(out.velocity.pack(ns, v))
+        self.accel_pub.publish(out.accel.pack(ns, a))
+        if self.length_pub:
+            self.length_pub.publish(out.array.pack(0, rho))
+        if self.tension_pub:
+            self.tension_pub.publish(out.array.pack(0, tau))
         self.published += 1
         self.streamed = True
         phase = self.core.phase(t)
@@ -545,32 +530,32 @@ class LatenessStats:
 
 class StreamMessages:
     """
-    The stream's messages, built once and refilled every period.
+    The stream's messages, one packer each (``messages.packer``), made once.
 
-    With ``raw`` (the default) each is a RawPacker: its CDR bytes are re-packed and
-    published as they are. Without, or where a packer cannot be made, the message objects
-    are refilled in place (rclpy serialises at publish, so one object serves every period).
+    With ``raw`` (the default) each is a RawPacker where one can be made: its CDR bytes are
+    re-packed and published as they are. Otherwise the message object is refilled in place
+    (rclpy serialises at publish, so one object serves every period).
     """
 
     def __init__(self, frame_id: str, raw: bool = True) -> None:
         zeros = [0.0, 0.0, 0.0]
-        self.setpoint = messages.cable_state(0, zeros, zeros, zeros, frame_id)
-        self.reference = tuple(_own_header(m) for m in
-                               messages.reference(0, frame_id, zeros, zeros, zeros))
-        self.lengths = messages.float_array(zeros)
-        self.tensions = messages.float_array(zeros)
-        self.raw = None
-        if raw:
-            position, velocity, accel = messages.reference(0, frame_id, zeros, zeros, zeros)
-            packers = (
-                messages.RawPacker.make(messages.cable_state(0, zeros, zeros, zeros, frame_id),
-                                        ('position', 'velocity', 'effort')),
-                messages.RawPacker.make(position, ('point',)),
-                messages.RawPacker.make(_own_header(velocity), ('twist.linear',)),
-                messages.RawPacker.make(_own_header(accel), ('accel.linear',)),
-                messages.RawPacker.make(messages.float_array(zeros), ('data',)))
-            if all(packers):
-                self.raw = packers
+
+        def reference(k: int):
+            return lambda: _own_header(messages.reference(0, frame_id, zeros, zeros, zeros)[k])
+        self.setpoint = messages.packer(
+            lambda: messages.cable_state(0, zeros, zeros, zeros, frame_id),
+            ('position', 'velocity', 'effort'), raw)
+        self.position = messages.packer(reference(0), ('point',), raw)
+        self.velocity = messages.packer(reference(1), ('twist.linear',), raw)
+        self.accel = messages.packer(reference(2), ('accel.linear',), raw)
+        # Lengths and tensions alike: published one after the other from the same packer.
+        self.array = messages.packer(lambda: messages.float_array(zeros), ('data',), raw)
+
+    @property
+    def raw(self) -> bool:
+        """Return True if every message goes out as re-packed CDR bytes."""
+        return all(isinstance(p, messages.RawPacker) for p in
+                   (self.setpoint, self.position, self.velocity, self.accel, self.array))
 
 
 def _own_header(msg):

@@ -34,10 +34,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, String
 import yaml
 
-from .messages import RawPacker
+from .messages import packer
 from .params import declare, declare_robot_parameters
 from .spin import spin_events
 from ..core.dynamics import trilaterate, Trilaterator
@@ -408,14 +408,11 @@ class WinchSimulatorNode(Node):
                                                 STREAM_QOS)
         self._slack_pub = self.create_publisher(String, '~/slack_events', EVENT_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._joint_msg = JointState(name=list(CABLE_NAMES))
-        self._point_msg = PointStamped()
-        self._point_msg.header.frame_id = self.frame_id
-        # CDR bytes re-packed from a checked template (None: publish the objects).
-        self._joint_raw = RawPacker.make(JointState(name=list(CABLE_NAMES)),
-                                         ('position', 'velocity', 'effort'))
-        self._point_raw = RawPacker.make(PointStamped(header=self._point_msg.header),
-                                         ('point',))
+        # CDR bytes re-packed from a checked template (else the objects, refilled in place).
+        self._joint_out = packer(lambda: JointState(name=list(CABLE_NAMES)),
+                                 ('position', 'velocity', 'effort'))
+        self._point_out = packer(lambda: PointStamped(header=Header(frame_id=self.frame_id)),
+                                 ('point',))
         self._error_msg = Float64MultiArray()
         self._error_msg.layout.dim = [MultiArrayDimension(
             label='position,cable_1,cable_2,cable_3', size=4, stride=4)]
@@ -758,32 +755,12 @@ class WinchSimulatorNode(Node):
         # and message constructors cost as much as the physics step itself.
         p, v, tensions = self.sim.measured()
         rho, rate = _cable_kinematics(self._anchor_rows, p, v)
-        self._publish_joints(t_ns, rho, rate, tensions)
-        self._publish_point(t_ns, p)
+        self._joint_pub.publish(self._joint_out.pack(t_ns, rho, rate, tensions))
+        self._point_pub.publish(self._point_out.pack(t_ns, p))
         p_ref = self._reference(*rho_ref)
         pos_err = math.nan if p_ref is None else math.dist(p, p_ref)
         self._error_msg.data = [pos_err, *(abs(r - q) for r, q in zip(rho, rho_ref))]
         self._error_pub.publish(self._error_msg)
-
-    def _publish_joints(self, t_ns: int, rho: List[float], rate: List[float],
-                        tensions: List[float]) -> None:
-        if self._joint_raw is not None:
-            self._joint_pub.publish(self._joint_raw.pack(t_ns, rho, rate, tensions))
-            return
-        _set_stamp(self._joint_msg.header.stamp, t_ns)
-        self._joint_msg.position = rho
-        self._joint_msg.velocity = rate
-        self._joint_msg.effort = tensions
-        self._joint_pub.publish(self._joint_msg)
-
-    def _publish_point(self, t_ns: int, p: List[float]) -> None:
-        if self._point_raw is not None:
-            self._point_pub.publish(self._point_raw.pack(t_ns, p))
-            return
-        _set_stamp(self._point_msg.header.stamp, t_ns)
-        point = self._point_msg.point
-        point.x, point.y, point.z = p
-        self._point_pub.publish(self._point_msg)
 
     def _reject(self, bad: BadSetpoint) -> None:
         self.bad_setpoints += 1
@@ -879,10 +856,6 @@ def _cable_kinematics(anchors: List[Vec3], p: List[float], v: List[float]
         lengths.append(r)
         rates.append(-(dx * v[0] + dy * v[1] + dz * v[2]) / r)
     return lengths, rates
-
-
-def _set_stamp(stamp: Time, nanoseconds: int) -> None:
-    stamp.sec, stamp.nanosec = divmod(int(nanoseconds), NS)
 
 
 def _text(value: object) -> str:
