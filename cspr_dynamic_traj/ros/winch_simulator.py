@@ -695,10 +695,13 @@ class WinchSimulatorNode(Node):
         self._account(began)
 
     def _step_held(self, start_ns: int, end_ns: int) -> None:
+        """Step with the setpoint in force held (ramped by its rate) from start to end."""
+        began = time.monotonic()
         rho, rate = self._command_at(start_ns)
-        p_ref = self._reference(*rho)
-        self._step((end_ns - start_ns) * 1e-9, rho, rate, self._command.tau, p_ref)
+        self.sim.step((end_ns - start_ns) * 1e-9, rho, rate, self._command.tau,
+                      self._reference(*rho))
         self._elapsed_ns += end_ns - start_ns
+        self._account(began)
 
     def _command_at(self, at_ns: int) -> Tuple[Vec3, Vec3]:
         """
@@ -714,11 +717,6 @@ class WinchSimulatorNode(Node):
         rate = cmd.rate if age < limit else ZERO3
         age = min(max(age, -limit), limit)
         return tuple(r + v * age for r, v in zip(cmd.rho, cmd.rate)), rate
-
-    def _step(self, dt: float, rho: Vec3, rate: Vec3, tau: Vec3, p_ref: Optional[Vec3]) -> None:
-        start = time.monotonic()
-        self.sim.step(dt, rho, rate, tau, p_ref)
-        self._account(start)
 
     def _account(self, start: float) -> None:
         """Count the physics time since ``start``; publish slack events that changed."""
