@@ -245,34 +245,76 @@ def test_malformed_parameter_message_does_not_end_the_node(spinner):
 def test_refill_packers_give_what_the_builders_build():
     """The in-place refills (the raw packers' fallback) give the builders' messages."""
     from cspr_dynamic_traj.ros import messages
-    from rclpy.serialization import serialize_message
     ns, rho, rate, tau = 1_700_000_123_456_789, [2.1, 2.2, 2.3], [0.1, -0.2, 0.3], [5.0, 6, 7]
     p, v, a = [0.1, 0.2, 1.5], [-1.0, 0.5, 0.0], [3.0, -2.0, 0.25]
     zeros = [0.0] * 3
     refill = messages.packer(lambda: messages.cable_state(0, zeros, zeros, zeros, 'world'),
                              ('position', 'velocity', 'effort'), raw=False)
     assert isinstance(refill, messages.RefillPacker)
-    assert serialize_message(refill.pack(ns, rho, rate, tau)) == serialize_message(
-        messages.cable_state(ns, rho, rate, tau, 'world'))
+    assert refill.pack(ns, rho, rate, tau) == messages.cable_state(ns, rho, rate, tau, 'world')
+    assert refill.pack(ns, rate, rho, tau) != messages.cable_state(ns, rho, rate, tau, 'world')
     for k, path in enumerate(('point', 'twist.linear', 'accel.linear')):
         refill = messages.RefillPacker(messages.reference(0, 'world', zeros, zeros, zeros)[k],
                                        (path,))
-        want = messages.reference(ns, 'world', p, v, a)[k]
-        assert serialize_message(refill.pack(ns, (p, v, a)[k])) == serialize_message(want)
+        assert refill.pack(ns, (p, v, a)[k]) == messages.reference(ns, 'world', p, v, a)[k]
     refill = messages.RefillPacker(messages.float_array(zeros), ('data',))
-    assert serialize_message(refill.pack(0, tau)) == serialize_message(messages.float_array(tau))
-    # The raw packers write the very bytes rclpy serialises from the built messages.
+    assert refill.pack(0, tau) == messages.float_array(tau)
+
+
+def _padding(data: bytes, message_type) -> list:
+    """Return the offsets of the bytes deserialisation ignores (alignment padding)."""
+    from rclpy.serialization import deserialize_message
+    want, out = deserialize_message(data, message_type), []
+    for i in range(4, len(data)):
+        trial = data[:i] + bytes([data[i] ^ 0xA5]) + data[i + 1:]
+        try:
+            if deserialize_message(trial, message_type) == want:
+                out.append(i)
+        except RuntimeError:  # a changed length
+            pass
+    return out
+
+
+def _scrambling_serialiser(monkeypatch):
+    """Make every rclpy serialisation fill its padding with a new value, as reused buffers do."""
+    import itertools
+
+    import rclpy.serialization
+    real, calls = rclpy.serialization.serialize_message, itertools.count(1)
+
+    def serialize(msg):
+        data = bytearray(real(msg))
+        fill = next(calls) & 0xFF
+        for i in _padding(bytes(data), type(msg)):
+            data[i] = fill
+        return bytes(data)
+    monkeypatch.setattr(rclpy.serialization, 'serialize_message', serialize)
+
+
+def test_raw_packers_write_what_rclpy_would_deliver(monkeypatch):
+    """Raw bytes deserialise to the builders' messages, whatever the padding bytes hold."""
+    from cspr_dynamic_traj.ros import messages
+    from rclpy.serialization import deserialize_message, serialize_message
+    assert len(_padding(serialize_message(messages.cable_state(0, [1.0] * 3, [1.0] * 3, [1.0] * 3,
+                                                               'world')), JointState)) >= 6
+    _scrambling_serialiser(monkeypatch)
+    ns, rho, rate, tau = 1_700_000_123_456_789, [2.1, 2.2, 2.3], [0.1, -0.2, 0.3], [5.0, 6, 7]
+    p, v, a = [0.1, 0.2, 1.5], [-1.0, 0.5, 0.0], [3.0, -2.0, 0.25]
     packer = messages.RawPacker.make(messages.cable_state(0, p, p, p, 'world'),
                                      ('position', 'velocity', 'effort'))
-    assert packer.pack(ns, rho, rate, tau) == serialize_message(
-        messages.cable_state(ns, rho, rate, tau, 'world'))
+    assert packer is not None  # CI saw padding differ between two serialisations
+    want = messages.cable_state(ns, rho, rate, tau, 'world')
+    got = packer.pack(ns, rho, rate, tau)
+    assert deserialize_message(got, JointState) == want
+    assert len(got) == len(serialize_message(want))
     for k, path in enumerate(('point', 'twist.linear', 'accel.linear')):
         proto = messages.reference(0, 'a_longer_frame', p, p, p)[k]
         proto.header = messages.header(0, 'a_longer_frame')
         got = messages.RawPacker.make(proto, (path,)).pack(ns, (p, v, a)[k])
-        assert got == serialize_message(messages.reference(ns, 'a_longer_frame', p, v, a)[k])
+        want = messages.reference(ns, 'a_longer_frame', p, v, a)[k]
+        assert deserialize_message(got, type(want)) == want
     packer = messages.RawPacker.make(messages.float_array([1.0]), ('data',))
-    assert packer.pack(0, tau) == serialize_message(messages.float_array(tau))
+    assert deserialize_message(packer.pack(0, tau), Float64MultiArray) == messages.float_array(tau)
 
 
 @pytest.mark.parametrize('raw', [True, False])

@@ -111,9 +111,12 @@ class RawPacker:
     serialisation per message, the stream's largest Python cost after the DDS write. The
     layout comes from rclpy's own serialisation of a prototype with sentinel numbers, and a
     round trip is checked; ``RawPacker.make`` returns None where either fails (``packer``
-    then gives a RefillPacker). ``vectors`` name the 3-vectors in pack() order: a float64
-    sequence (``position``, made 3 long) or an x/y/z message (``twist.linear``). The
-    prototype's other fields (frame_id, names) are kept; its numbers are overwritten.
+    then gives a RefillPacker). The round trip compares messages, not bytes: Fast CDR skips
+    alignment padding without writing it, so two serialisations of one message may differ
+    there (the padding holds whatever the reused buffer held). ``vectors`` name the
+    3-vectors in pack() order: a float64 sequence (``position``, made 3 long) or an x/y/z
+    message (``twist.linear``). The prototype's other fields (frame_id, names) are kept; its
+    numbers are overwritten.
     """
 
     STAMP = (0x5EC0_71D5, 0x1A2B_3C4D)  # sec, nanosec of the prototype (nanosec < 1e9)
@@ -157,8 +160,8 @@ class RawPacker:
         if self.has_stamp:
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         packed = self.pack(ns, *values)
-        if packed != serialize_message(msg) or \
-                serialize_message(deserialize_message(packed, type(msg))) != packed:
+        if len(packed) != len(serialize_message(msg)) or \
+                deserialize_message(packed, type(msg)) != msg:
             raise ValueError('round trip failed')
 
     @classmethod
