@@ -23,6 +23,7 @@ import contextlib
 import copy
 from dataclasses import dataclass, field
 import datetime
+import gc
 import io
 import json
 import math
@@ -691,7 +692,7 @@ class Outcome:
     rc: object
     out: str
     err: str
-    warnings: int
+    warnings: list
     crash: str = ''
 
 
@@ -710,10 +711,16 @@ def _run_cli(argv: List[str]) -> Outcome:
     return Outcome(rc, out.getvalue(), err.getvalue(), _shown(caught))
 
 
-def _shown(caught: list) -> int:
-    """Count the warnings a user would see: not the deprecations of third-party imports."""
-    hidden = (DeprecationWarning, PendingDeprecationWarning)
-    return sum(1 for w in caught if not issubclass(w.category, hidden))
+def _shown(caught: list) -> list:
+    """
+    Return the warnings a user would see, as text.
+
+    Not the deprecations of third-party imports, nor ResourceWarnings: Python hides those by
+    default, and in this process they come from the collector finalising other tests' objects.
+    """
+    hidden = (DeprecationWarning, PendingDeprecationWarning, ResourceWarning)
+    return [f'{w.category.__name__}: {w.message} ({Path(w.filename).name}:{w.lineno})'
+            for w in caught if not issubclass(w.category, hidden)]
 
 
 def _error_line_problem(command: str, err: str, needles: tuple, path: str) -> str:
@@ -756,7 +763,8 @@ def _judge(case: Case, outcome: Outcome, path: str, reference: Optional[Outcome]
         if outcome.out.strip():
             return f'exit 2 with output on stdout: {outcome.out[:100]!r}'
         if outcome.warnings:
-            return f'{outcome.warnings} warnings before the error (extra stderr lines)'
+            return f'{len(outcome.warnings)} warnings before the error (extra stderr ' \
+                f'lines): {outcome.warnings[:2]}'
         return ''
     if case.expect == 'bad':
         return f'malformed input accepted with exit {rc}: {outcome.out.strip()[:200]!r}'
@@ -851,6 +859,7 @@ def _cli_fuzz(tmp_path: Path, command: str, count: int, name: str) -> List[tuple
 def cli_results(tmp_path_factory):
     """Run the request-file fuzz of both commands once; the tests below judge it."""
     tmp_path = tmp_path_factory.mktemp('cli_fuzz')
+    gc.collect()  # earlier tests' garbage is finalised now, not while a case records warnings
     return {'check': _cli_fuzz(tmp_path, 'check', N_CHECK, 'cspr-traj check (in-process)'),
             'plan': _cli_fuzz(tmp_path, 'plan', N_PLAN, 'cspr-traj plan (in-process)')}
 
