@@ -54,8 +54,26 @@ LAB = {'center': [0.0, 0.0, 1.5], 'amplitude': [1.1, 0.9, 0.25],
 REST = ['-p', 'rest_position:=[0.0, 0.0, 1.5]']
 SETPOINTS = '/cspr/cable_setpoints'
 
+# On SIGUSR1 a process holds its GIL, as a starved callback would be held. The DDS threads go
+# on receiving meanwhile, so its reader queues grow to a backlog on purpose.
+HOLD_S = 0.5  # half the 1 s that the 1 kHz queues (depth 1000) hold: nothing is dropped
+HOLD = rf"""
+import signal
+import sys
+import time
+
+
+def hold(signum, frame):
+    end = time.monotonic() + {HOLD_S}
+    while time.monotonic() < end:
+        pass
+
+
+signal.signal(signal.SIGUSR1, hold)
+"""
+
 # Runs a node's main() and reports its counters; argv: kind, then the node's ROS arguments.
-PROBE = r'''
+PROBE = HOLD + r'''
 import atexit, json, sys, time
 from array import array
 kind = sys.argv[1]
@@ -198,6 +216,12 @@ print(i, flush=True)
 
 TOPICS = DEMO_TOPICS  # the demo's recording: the load test records what a run records
 
+# `cspr-traj record` that holds its GIL on SIGUSR1 (HOLD, as PROBE does for the nodes).
+HELD_RECORDER = HOLD + r"""
+from cspr_dynamic_traj import cli
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
 
 def _die_with_parent() -> None:
     """In the child: SIGKILL when the test process dies, so no node outlives a killed run."""
@@ -271,6 +295,7 @@ class NodeProcess:
         self.proc.kill()
         self.proc.wait(10)
         self._reader.join(5)
+        self.proc.stdout.close()
         return killed_ns
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> Optional[int]:
@@ -283,6 +308,9 @@ class NodeProcess:
                 self.proc.kill()
                 self.proc.wait(10)
         self._reader.join(5)
+        # Closed here, not by the collector: a failed test's traceback keeps these alive, and
+        # their ResourceWarnings would land in whatever test runs when they are collected.
+        self.proc.stdout.close()
         self._log.close()
         return self.proc.returncode
 
@@ -851,6 +879,12 @@ class Published:
         return int(np.clip(overlap, 0, None).sum())
 
 
+def _theil_sen(x: np.ndarray, y: np.ndarray) -> float:
+    """Return the median of the slopes between every two points (robust to a few steps)."""
+    i, j = np.triu_indices(len(x), 1)
+    return float(np.median((y[j] - y[i]) / (x[j] - x[i])))
+
+
 def test_load_1000hz_stream_five_minutes_memory_flat_losses_measured(tmp_path):
     """
     The 1000 Hz stream on the lab ellipse for 5 minutes, recorded, with a second subscriber.
@@ -858,6 +892,12 @@ def test_load_1000hz_stream_five_minutes_memory_flat_losses_measured(tmp_path):
     Every setpoint published reaches the simulator (grid points the generator skipped to
     catch up are counted apart); the listener and the bag lose at most 5 %; no process
     grows: RSS sampled every 10 s, least-squares slope after the first minute.
+
+    A process's RSS keeps the high-water mark of its reader queues (Fast DDS pools the
+    samples, malloc keeps the pages), so a loaded machine's longest stall shows as a step.
+    The recorder and the simulator, the 1 kHz subscribers, are driven to a deep backlog in
+    the first minute (GIL held for HOLD_S, twice each), and the slope is Theil-Sen's (the
+    median of all pairwise slopes): a leak is a trend, one longer stall later is one step.
     """
     seconds = 300.0
     domain = _domain()
@@ -870,7 +910,7 @@ def test_load_1000hz_stream_five_minutes_memory_flat_losses_measured(tmp_path):
         procs['listener'] = NodeProcess('listener', [sys.executable, '-c', LISTENER], env,
                                         tmp_path)
         rec = procs['recorder'] = NodeProcess(
-            'recorder', [sys.executable, '-m', 'cspr_dynamic_traj.cli', 'record',
+            'recorder', [sys.executable, '-c', HELD_RECORDER, 'record',
                          str(tmp_path / 'load_bag'), '--topics', *TOPICS], env, tmp_path)
         procs['listener'].wait_for(lambda: procs['listener'].event('up'), 60, 'start-up')
         rec.wait_for(lambda: 'recording to' in rec.log_path.read_text(), 60, 'start-up')
@@ -888,6 +928,8 @@ def test_load_1000hz_stream_five_minutes_memory_flat_losses_measured(tmp_path):
                 assert proc.proc.poll() is None, f'{name} died: {proc.log_tail()}'
                 samples[name].append((time.monotonic() - started, _rss_mib(proc.pid),
                                       _cpu_s(proc.pid)))
+            if k in (1, 2, 3, 4):  # one at a time: two held GILs would starve the machine
+                procs['recorder' if k % 2 else 'simulator'].proc.send_signal(signal.SIGUSR1)
         gen_diag = observer.latest('trajectory_generator')
         sim_diag = observer.latest('winch_simulator')
         assert procs['generator'].stop() == 0, procs['generator'].log_tail()
@@ -937,14 +979,15 @@ def test_load_1000hz_stream_five_minutes_memory_flat_losses_measured(tmp_path):
     growth = {}
     for name, points in samples.items():
         t, rss, cpu = np.array(points).T
-        slope = float(np.polyfit(t / 60.0, rss, 1)[0])
+        slope = _theil_sen(t / 60.0, rss)
         warm = t >= min(60.0, t[-2])  # after the first minute's warm-up
-        settled = float(np.polyfit(t[warm] / 60.0, rss[warm], 1)[0])
-        growth[name] = (rss[0], rss[-1], settled)
+        settled = _theil_sen(t[warm] / 60.0, rss[warm])
+        growth[name] = (rss[warm][0], rss[-1], settled)
         busy = 100 * (cpu[-1] - cpu[0]) / (t[-1] - t[0])
-        print(f'fault 5: {name}: RSS start {rss[0]:.1f} MiB, end {rss[-1]:.1f} MiB, max '
-              f'{rss.max():.1f} MiB, slope {slope:+.3f} MiB/min ({settled:+.3f} after the '
-              f'first minute; {len(rss)} samples); CPU {busy:.0f} % of a core')
+        print(f'fault 5: {name}: RSS start {rss[0]:.1f} MiB, at 1 min {rss[warm][0]:.1f} MiB, '
+              f'end {rss[-1]:.1f} MiB, max {rss.max():.1f} MiB, Theil-Sen slope {slope:+.3f} '
+              f'MiB/min ({settled:+.3f} after the first minute; {len(rss)} samples); CPU '
+              f'{busy:.0f} % of a core')
     print(f'fault 5: setpoints lost by the simulator: {lost["simulator"]} of {published} '
           f'published')
     # Issue 6: no setpoint lost in the simulator.  The listener (depth 10, as a user's
@@ -952,5 +995,8 @@ def test_load_1000hz_stream_five_minutes_memory_flat_losses_measured(tmp_path):
     assert lost['simulator'] == 0, (lost, published)
     for name in seen:
         assert lost[name] <= 0.05 * published, (name, lost, published)
-    for name, (first, last, settled) in growth.items():
-        assert settled < 0.5 and last - first < 8.0, (name, growth[name])
+    # 0.5 MiB/min is 1.4 bytes a message recorded; the queues' high-water mark
+    # (7 topics at 1 kHz, 1000 samples each) is a few MiB, reached once.
+    for name, (warm, last, settled) in growth.items():
+        series = ' '.join(f'{rss:.1f}' for _, rss, _ in samples[name])
+        assert settled < 0.5 and last - warm < 4.0, (name, growth[name], f'RSS [MiB]: {series}')
