@@ -80,8 +80,9 @@ class TrajectoryGenerator(Node):
         self._buffer = SetpointBuffer(self.core.sample, self.rate)
         self._out = StreamMessages(self.frame_id)
         if not self._out.raw:
-            self.get_logger().warn('no CDR template could be checked for every stream message: '
-                                   'publishing message objects, which costs more CPU')
+            self.get_logger().warning('no CDR template could be checked for every stream '
+                                      'message: publishing message objects, which costs more '
+                                      'CPU')
         self._declare_state_watch()
         self._make_interfaces()
         self.add_on_set_parameters_callback(self._on_set_parameters)
