@@ -891,7 +891,7 @@ def test_load_1000hz_stream_five_minutes_memory_flat_losses_measured(tmp_path):
 
     Every setpoint published reaches the simulator (grid points the generator skipped to
     catch up are counted apart); the listener and the bag lose at most 5 %; no process
-    grows: RSS sampled every 10 s, least-squares slope after the first minute.
+    grows: RSS sampled every 10 s, slope and growth judged after the first minute.
 
     A process's RSS keeps the high-water mark of its reader queues (Fast DDS pools the
     samples, malloc keeps the pages), so a loaded machine's longest stall shows as a step.
