@@ -275,6 +275,15 @@ def _padding(data: bytes, message_type) -> list:
     return out
 
 
+def _same_but_padding(got: bytes, want) -> bool:
+    """Whether ``got`` is rclpy's serialisation of ``want``, byte for byte outside padding."""
+    from rclpy.serialization import serialize_message
+    ref = serialize_message(want)
+    skip = set(_padding(ref, type(want)))
+    return len(got) == len(ref) and all(
+        g == r for i, (g, r) in enumerate(zip(got, ref)) if i not in skip)
+
+
 def _scrambling_serialiser(monkeypatch):
     """Make every rclpy serialisation fill its padding with a new value, as reused buffers do."""
     import itertools
@@ -297,7 +306,7 @@ def test_raw_packers_write_what_rclpy_would_deliver(monkeypatch):
     from rclpy.serialization import deserialize_message, serialize_message
     assert len(_padding(serialize_message(messages.cable_state(0, [1.0] * 3, [1.0] * 3, [1.0] * 3,
                                                                'world')), JointState)) >= 6
-    _scrambling_serialiser(monkeypatch)
+    _scrambling_serialiser(monkeypatch)  # the names imported above stay rclpy's own
     ns, rho, rate, tau = 1_700_000_123_456_789, [2.1, 2.2, 2.3], [0.1, -0.2, 0.3], [5.0, 6, 7]
     p, v, a = [0.1, 0.2, 1.5], [-1.0, 0.5, 0.0], [3.0, -2.0, 0.25]
     packer = messages.RawPacker.make(messages.cable_state(0, p, p, p, 'world'),
@@ -306,15 +315,17 @@ def test_raw_packers_write_what_rclpy_would_deliver(monkeypatch):
     want = messages.cable_state(ns, rho, rate, tau, 'world')
     got = packer.pack(ns, rho, rate, tau)
     assert deserialize_message(got, JointState) == want
-    assert len(got) == len(serialize_message(want))
+    assert _same_but_padding(got, want)
+    assert not _same_but_padding(packer.pack(ns, rate, rho, tau), want)
     for k, path in enumerate(('point', 'twist.linear', 'accel.linear')):
         proto = messages.reference(0, 'a_longer_frame', p, p, p)[k]
         proto.header = messages.header(0, 'a_longer_frame')
         got = messages.RawPacker.make(proto, (path,)).pack(ns, (p, v, a)[k])
         want = messages.reference(ns, 'a_longer_frame', p, v, a)[k]
-        assert deserialize_message(got, type(want)) == want
+        assert deserialize_message(got, type(want)) == want and _same_but_padding(got, want)
     packer = messages.RawPacker.make(messages.float_array([1.0]), ('data',))
-    assert deserialize_message(packer.pack(0, tau), Float64MultiArray) == messages.float_array(tau)
+    got, want = packer.pack(0, tau), messages.float_array(tau)
+    assert deserialize_message(got, Float64MultiArray) == want and _same_but_padding(got, want)
 
 
 @pytest.mark.parametrize('raw', [True, False])
