@@ -424,6 +424,27 @@ def test_permuted_names_are_reordered(make, lab):
     assert np.allclose(h.sim.sim.position, REST, atol=1e-9)
 
 
+def test_without_cdr_templates_it_warns_and_publishes_the_objects(make, lab, monkeypatch):
+    """Where no RawPacker can be made, the outputs are refilled objects and a warning says so."""
+    from cspr_dynamic_traj.ros import messages
+    from rclpy.impl.rcutils_logger import RcutilsLogger
+    warned = []
+    warning = RcutilsLogger.warning
+    monkeypatch.setattr(messages.RawPacker, 'make', classmethod(lambda cls, msg, v: None))
+    monkeypatch.setattr(RcutilsLogger, 'warning',
+                        lambda self, text, **kw: warned.append(text) or warning(self, text, **kw))
+    robot = lab[0]
+    h = make(LOCKSTEP, QUIET_WATCHDOG)
+    assert not messages.all_raw(h.sim._joint_out, h.sim._point_out)
+    assert messages.FALLBACK_WARNING in warned
+    rho, period_ns = cable_lengths(robot, REST), NS // 500
+    h.send(rest_setpoint(robot, BASE_NS))
+    h.send(rest_setpoint(robot, BASE_NS + period_ns))
+    assert h.sim.setpoints_accepted == 2
+    assert h.spin_until(lambda: h.joints and h.joints[-1][0] == BASE_NS + period_ns)
+    assert np.allclose(h.joints[-1][1], rho, atol=1e-6)
+
+
 def test_lockstep_stamp_jump_is_rejected_then_resynchronised(make, lab):
     """A jump > 1 s is refused; a stream that goes on from the new time is followed."""
     robot = lab[0]

@@ -81,6 +81,15 @@ def packer(build: Callable[[], Any], vectors: Sequence[str],
     return made if made is not None else RefillPacker(build(), vectors)
 
 
+def all_raw(*packers: 'RawPacker | RefillPacker') -> bool:
+    """Return True if every packer gives CDR bytes (none fell back to a RefillPacker)."""
+    return all(isinstance(p, RawPacker) for p in packers)
+
+
+FALLBACK_WARNING = ('no CDR template could be checked for every stream message: publishing '
+                    'message objects, which costs more CPU')
+
+
 class RefillPacker:
     """
     RawPacker's fallback: one message object, its stamp and 3-vectors refilled in place.

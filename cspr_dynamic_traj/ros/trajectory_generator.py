@@ -80,9 +80,7 @@ class TrajectoryGenerator(Node):
         self._buffer = SetpointBuffer(self.core.sample, self.rate)
         self._out = StreamMessages(self.frame_id)
         if not self._out.raw:
-            self.get_logger().warning('no CDR template could be checked for every stream '
-                                      'message: publishing message objects, which costs more '
-                                      'CPU')
+            self.get_logger().warning(messages.FALLBACK_WARNING)
         self._declare_state_watch()
         self._make_interfaces()
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -558,8 +556,8 @@ class StreamMessages:
     @property
     def raw(self) -> bool:
         """Return True if every message goes out as re-packed CDR bytes."""
-        return all(isinstance(p, messages.RawPacker) for p in
-                   (self.setpoint, self.position, self.velocity, self.accel, self.array))
+        return messages.all_raw(self.setpoint, self.position, self.velocity, self.accel,
+                                self.array)
 
 
 def _own_header(msg):

@@ -37,7 +37,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, String
 import yaml
 
-from .messages import packer
+from .messages import all_raw, FALLBACK_WARNING, packer
 from .params import declare, declare_robot_parameters
 from .spin import spin_events
 from ..core.dynamics import trilaterate, Trilaterator
@@ -413,6 +413,8 @@ class WinchSimulatorNode(Node):
                                  ('position', 'velocity', 'effort'))
         self._point_out = packer(lambda: PointStamped(header=Header(frame_id=self.frame_id)),
                                  ('point',))
+        if not all_raw(self._joint_out, self._point_out):
+            self.get_logger().warning(FALLBACK_WARNING)
         self._error_msg = Float64MultiArray()
         self._error_msg.layout.dim = [MultiArrayDimension(
             label='position,cable_1,cable_2,cable_3', size=4, stride=4)]
