@@ -8,6 +8,7 @@ import re
 import subprocess
 import sys
 
+from conftest import new_domain_id
 from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag import recorder as bag_recorder
 from cspr_dynamic_traj.bag import replay as bag_replay
@@ -25,7 +26,7 @@ TOPIC = '/cspr/cable_setpoints'
 @pytest.fixture(autouse=True)
 def own_domain(monkeypatch):
     """Give every test that may init rclpy a domain of its own, on this host only."""
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 100)))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(new_domain_id()))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 

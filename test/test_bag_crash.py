@@ -2,12 +2,12 @@
 
 import os
 from pathlib import Path
-import random
 import signal
 import subprocess
 import sys
 import time
 
+from conftest import new_domain_id
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.reader import deserialize
 from cspr_dynamic_traj.bag.reader import open_bag
@@ -129,7 +129,7 @@ def test_run_recorder_main_stops_cleanly_on_sigint(tmp_path, reception_stamps):
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
-    domain_id = random.SystemRandom().randint(1, 100)
+    domain_id = new_domain_id()
     out = tmp_path / 'ros_run'
     topics = f"topics:=['{JOINTS}:sensor_msgs/msg/JointState','{CONFIG}:std_msgs/msg/String']"
     context = rclpy.Context()

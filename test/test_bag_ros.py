@@ -5,6 +5,7 @@ import statistics
 import time
 from types import SimpleNamespace
 
+from conftest import new_domain_id
 from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.errors import BagError
@@ -26,7 +27,7 @@ def ros():
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=random.SystemRandom().randint(1, 100))
+    rclpy.init(context=context, domain_id=new_domain_id())
     executor = SingleThreadedExecutor(context=context)
     nodes = []
 

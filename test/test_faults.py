@@ -25,6 +25,7 @@ import threading
 import time
 from typing import Callable, List, NamedTuple, Optional
 
+from conftest import new_domain_id
 from cspr_dynamic_traj.bag.reader import deserialize, open_bag
 from cspr_dynamic_traj.bag.repair import repair_bag
 from cspr_dynamic_traj.bag.yamlio import load as yaml_load
@@ -230,7 +231,7 @@ def _die_with_parent() -> None:
 
 
 def _domain() -> int:
-    return random.SystemRandom().randint(1, 100)
+    return new_domain_id()
 
 
 def _env(domain: int, short_lease: bool = False) -> dict:

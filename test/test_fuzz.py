@@ -38,6 +38,7 @@ import traceback
 from typing import Callable, List, Optional, Tuple
 import warnings
 
+from conftest import new_domain_id
 from cspr_dynamic_traj import cli
 from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
@@ -958,7 +959,7 @@ class GeneratorRig:
         from cspr_dynamic_traj.client import GeneratorClient
         from cspr_dynamic_traj.ros.trajectory_generator import TrajectoryGenerator
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=random.SystemRandom().randint(1, 100))
+        rclpy.init(context=self.context, domain_id=new_domain_id())
         self.gen = TrajectoryGenerator(context=self.context, parameter_overrides=[
             Parameter(k, value=v) for k, v in GEN_PARAMS])
         self.gen.get_logger().set_level(LoggingSeverity.ERROR)  # hundreds of rejections
@@ -1479,7 +1480,7 @@ class SimulatorRig:
         from sensor_msgs.msg import JointState
         from cspr_dynamic_traj.ros.winch_simulator import STREAM_QOS, WinchSimulatorNode
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=random.SystemRandom().randint(1, 100))
+        rclpy.init(context=self.context, domain_id=new_domain_id())
         self.sim = WinchSimulatorNode(
             context=self.context,
             cli_args=['--ros-args', '--params-file', str(CONFIG / 'lab_robot.yaml')],

@@ -10,12 +10,12 @@ Run with ``-s`` to see the measured figures.
 import math
 import os
 from pathlib import Path
-import random
 import subprocess
 import sys
 import time
 from typing import Callable, List, Optional
 
+from conftest import new_domain_id
 from cspr_dynamic_traj.core import plan as core_plan
 from cspr_dynamic_traj.core.dynamics import cable_lengths, cable_rates, tensions
 from cspr_dynamic_traj.core.errors import InvalidInput
@@ -73,7 +73,7 @@ class Harness:
     def __init__(self, overrides: List[Parameter], executor: str = 'single',
                  listen: bool = True) -> None:
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=random.SystemRandom().randint(1, 100))
+        rclpy.init(context=self.context, domain_id=new_domain_id())
         self.sim = WinchSimulatorNode(context=self.context,
                                       cli_args=['--ros-args', '--params-file', LAB_PARAMS],
                                       parameter_overrides=overrides)
@@ -492,7 +492,7 @@ def test_initial_setpoint_outside_the_static_workspace_waits(make, lab):
 def test_bad_parameters_refuse_the_node(override, words):
     """Collinear anchors, negative mass, too few substeps: InvalidInput naming the field."""
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=random.SystemRandom().randint(1, 100))
+    rclpy.init(context=context, domain_id=new_domain_id())
     try:
         with pytest.raises(InvalidInput) as err:
             WinchSimulatorNode(context=context, parameter_overrides=[override])
@@ -506,7 +506,7 @@ def test_main_refuses_to_start_with_one_line(tmp_path):
     """The console script exits 1 with a single FATAL line naming the parameter."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(ROOT)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]),
-        ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
+        ROS_DOMAIN_ID=str(new_domain_id()),
         ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     proc = subprocess.run(
         [sys.executable, '-m', 'cspr_dynamic_traj.ros.winch_simulator', '--ros-args',
