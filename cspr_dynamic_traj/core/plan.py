@@ -185,7 +185,7 @@ def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
         return _move_center(robot, state, np.asarray(params['center'], dtype=float),
                             params.get('omega'), options, duration)
     if kind == 'stop':
-        return [tr.plan_stop(robot, state, options, duration)]
+        return tr.stop_segments(robot, state, options, duration)
     raise InvalidInput('sequence', f'unknown step {kind!r}', ', '.join(STEP_KEYS))
 
 

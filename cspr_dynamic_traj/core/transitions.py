@@ -485,6 +485,16 @@ def plan_stop(robot: Robot, state: State, options: Options,
         2 * math.pi / state.omega, options, duration, 'stop', paper)
 
 
+def stop_segments(robot: Robot, state: State, options: Options,
+                  duration: Optional[float] = None) -> List[Segment]:
+    """
+    Return the path from a state on an ellipse to rest at its centre (Sec. 6.1).
+
+    The one stop planner: a requested ``stop`` and the stream's stop tail both use it.
+    """
+    return [plan_stop(robot, state, options, duration)]
+
+
 def plan_rescale(robot: Robot, state: State, factor: float, options: Options,
                  duration: Optional[float] = None) -> Segment:
     """Ellipse -> the same ellipse scaled by factor, same centre and phases (Sec. 6.1)."""
