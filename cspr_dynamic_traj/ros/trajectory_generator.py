@@ -238,6 +238,9 @@ class TrajectoryGenerator(Node):
             return
         changed = state != self.state
         self.state, self.state_detail = state, detail
+        if changed:
+            # Clients (cspr-traj call, status) wait on the latched status for a known state.
+            self.publish_status()
         if state == 'known':
             self.get_logger().info(f'robot state known: {detail}')
             # From here on joint_states would only take the GIL from the stream (1 kHz).
@@ -475,6 +478,8 @@ class TrajectoryGenerator(Node):
         status = self.core.status(max(self.last_index, 0) / self.rate)
         # Plan time 0 on the stamp clock: lets a reader align plan times and stamps exactly.
         status['origin_stamp_ns'] = self.origin_ns
+        status['robot_state'] = self.state
+        status['robot_state_detail'] = self.state_detail
         text = yaml.safe_dump(plain_data(status), sort_keys=False, default_flow_style=None)
         self.status_pub.publish(String(data=text))
 
