@@ -138,19 +138,6 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 
 
-def _spin(node: Any, executor: Any = None) -> None:
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    try:
-        if executor is None:
-            rclpy.spin(node)
-        else:
-            from cspr_dynamic_traj.ros.spin import spin_until_shutdown
-            spin_until_shutdown(node, executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-
-
 def main(args: Optional[list[str]] = None) -> int:
     """Run ``run_recorder`` (parameters: output, topics, all) until SIGINT/SIGTERM."""
     return _run_node(args, {})
@@ -159,28 +146,33 @@ def main(args: Optional[list[str]] = None) -> int:
 def _run_node(ros_args: Optional[list[str]], kwargs: dict, prog: str = NODE_NAME) -> int:
     ensure_ament_prefix_path()
     import rclpy
-    rclpy.init(args=ros_args)
-    from cspr_dynamic_traj.bag.run_recorder import RunRecorder
-    node = None
-    try:
-        # A run's dozen 1 kHz topics: the EventsExecutor takes them at 0.6x the CPU of the
-        # SingleThreadedExecutor, whose MessageInfo only reception_stamps:=true asks for.
-        kwargs.setdefault('reception_stamps', False)
-        node = RunRecorder(**kwargs)
-        executor = None
-        if not node.reception_stamps:
-            from cspr_dynamic_traj.ros.spin import events_executor
-            executor = events_executor(node)
-        _spin(node, executor)
-    except BagError as err:
-        print(f'{prog}: error: {err}', file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    from rclpy.executors import SingleThreadedExecutor
+    from cspr_dynamic_traj.ros import stop_signals
+    # The signal only asks the spin loop to stop: the bag is finished, and its last line
+    # logged, while the context is still valid; rclpy shuts down after that.
+    with stop_signals.StopSignals() as stop:
+        stop_signals.init(ros_args)
+        from cspr_dynamic_traj.bag.run_recorder import RunRecorder
+        node = None
+        try:
+            # A run's dozen 1 kHz topics: the EventsExecutor takes them at 0.6x the CPU of
+            # the SingleThreadedExecutor, whose MessageInfo only reception_stamps:=true
+            # asks for.
+            kwargs.setdefault('reception_stamps', False)
+            node = RunRecorder(**kwargs)
+            if node.reception_stamps:
+                executor = SingleThreadedExecutor(context=node.context)
+            else:
+                from cspr_dynamic_traj.ros.spin import events_executor
+                executor = events_executor(node)
+            stop_signals.spin_until_stopped(node, executor, stop.requested)
+        except BagError as err:
+            print(f'{prog}: error: {err}', file=sys.stderr)
+            return 2
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 

@@ -1,0 +1,87 @@
+"""
+SIGINT and SIGTERM as a request to stop, handled before rclpy's context goes down.
+
+rclpy's own handlers (installed by ``rclpy.init`` on the default context) shut the context
+down inside the signal handler, *before* the program's ``finally`` runs: whatever the
+program does on its way out (finish a bag, log what it did, destroy its node) then meets an
+invalid context, and rcl prints ``Failed to publish log message to rosout: publisher's
+context is invalid`` or raises out of a half-made node. Here the order is the program's:
+``init()`` starts rclpy without those handlers, ``StopSignals`` turns the two signals into
+a stop request (or a ``KeyboardInterrupt``), the program stops its loop, cleans up while the
+context is still valid, and shuts rclpy down last.
+"""
+
+import signal
+import threading
+from typing import Any, Callable, List, Optional
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+EXIT_INTERRUPTED = 130  # what a shell reports for a command ended by Ctrl-C
+
+
+def init(args: Optional[List[str]] = None) -> None:
+    """Initialise rclpy's default context without rclpy's signal handlers."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+
+class StopSignals:
+    """
+    Within the block, SIGINT and SIGTERM set ``requested`` (and call ``on_stop``).
+
+    With ``interrupt=True`` both raise ``KeyboardInterrupt`` instead, for commands with
+    nothing to finish (a service call, a status view): the exception leaves any wait at
+    once. Without it the signal only sets a flag, so a callback half way through writing a
+    bag is never cut; the loop sees the flag within its spin period. Further signals while
+    stopping are absorbed: the clean-up is bounded, and a bag cut in it would be lost.
+    """
+
+    def __init__(self, on_stop: Optional[Callable[[], None]] = None,
+                 interrupt: bool = False) -> None:
+        self.requested = threading.Event()
+        self._on_stop = on_stop
+        self._interrupt = interrupt
+        self._previous: dict = {}
+
+    def __enter__(self) -> 'StopSignals':
+        self._previous = {sig: signal.signal(sig, self._handle) for sig in SIGNALS}
+        return self
+
+    def __exit__(self, *exc_info: Any) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        first = not self.requested.is_set()
+        self.requested.set()
+        if self._interrupt and first:
+            raise KeyboardInterrupt
+        if first and self._on_stop is not None:
+            self._on_stop()
+
+
+def spin_until_stopped(node: Any, executor: Any, stop: threading.Event,
+                       period_s: float = 0.1) -> None:
+    """
+    Spin ``node`` on ``executor`` until ``stop`` is set or the context shuts down.
+
+    As ``ros.spin.spin_until_shutdown``: one callback that raises is logged and dropped
+    (rclpy's parameter service raises on a malformed request), it does not end the node.
+    """
+    from rclpy.executors import ExternalShutdownException
+    executor.add_node(node)
+    try:
+        while not stop.is_set() and node.context.ok():
+            try:
+                executor.spin_once(timeout_sec=period_s)
+            except ExternalShutdownException:
+                break
+            except Exception as err:  # one bad request must not end the node
+                if not node.context.ok():
+                    break
+                node.get_logger().error(f'a callback failed and was dropped: '
+                                        f'{type(err).__name__}: {err}')
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)
