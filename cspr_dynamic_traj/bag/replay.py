@@ -11,6 +11,13 @@ the cost of one busy core while messages are less than ``spin_window_s`` apart. 
 ``clock=True`` it also publishes ``/clock`` (rosgraph_msgs/msg/Clock) at
 ``clock_rate_hz`` with the bag time, for nodes running with ``use_sim_time``.
 
+Replaying next to a live system must not drive it: before publishing, ``cspr-traj replay``
+watches the ROS graph and refuses a topic that already has a publisher other than a replay
+(``live_publishers``), unless the topics go under another namespace (``remap_prefix``) or
+the user forces it. A replay's node is named ``cspr_bag_replay_<pid>`` (``is_replay_node``),
+so that two replays do not refuse each other and a subscriber can tell a replay from the
+node whose topic it plays.
+
 This module imports rclpy only when a ``Replayer`` is built, so ``register_cli``
 costs nothing for commands that do not replay.
 """
@@ -18,6 +25,7 @@ costs nothing for commands that do not replay.
 import argparse
 from dataclasses import dataclass
 import os
+import re
 import sys
 import threading
 import time
@@ -30,7 +38,18 @@ from cspr_dynamic_traj.bag.reader import Bag
 from cspr_dynamic_traj.bag.reader import get_message_class
 from cspr_dynamic_traj.bag.reader import open_bag
 
-NODE_NAME = 'bag_replayer'
+REPLAY_NODE_PREFIX = 'cspr_bag_replay'
+# Nodes that replay bags: this package's and rosbag2's (``ros2 bag play``).
+REPLAY_NODE_PATTERN = re.compile(rf'^({REPLAY_NODE_PREFIX}(_\w*)?|rosbag2_player)$')
+# Every node publishes these two: they would refuse every replay, and they drive nothing.
+GRAPH_TOPICS = ('/rosout', '/parameter_events')
+# The graph a new participant sees fills in over discovery: watch it at least this long,
+# until it stayed unchanged for GRAPH_QUIET_S, but no longer than GRAPH_WAIT_MAX_S.
+GRAPH_WAIT_MIN_S = 1.0
+GRAPH_QUIET_S = 0.5
+GRAPH_WAIT_MAX_S = 5.0
+EXIT_REFUSED = 3
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'  # rmw's name for an endpoint of a node not yet known
 DEFAULT_CLOCK_RATE_HZ = 40.0
 DEFAULT_SPIN_WINDOW_S = 0.05
 DEFAULT_MAX_LATENESS_S = 0.002
@@ -59,6 +78,91 @@ def check_topics(bag: Bag, topics: Optional[Iterable[str]]) -> Optional[list[str
     return wanted
 
 
+def replay_node_name() -> str:
+    """Return the node name of a replay process: marked as a replay, unique on the host."""
+    return f'{REPLAY_NODE_PREFIX}_{os.getpid()}'
+
+
+def is_replay_node(name: str) -> bool:
+    """Whether a node name (without namespace) is a bag replay's (ours or rosbag2's)."""
+    return bool(REPLAY_NODE_PATTERN.match(name))
+
+
+def normalize_prefix(prefix: str) -> str:
+    """Return ``prefix`` as an absolute namespace (``replay`` -> ``/replay``), or raise."""
+    from cspr_dynamic_traj.ros.names import normalize_namespace
+    try:
+        return normalize_namespace(prefix, '--remap-prefix')
+    except ValueError as err:
+        raise BagError(str(err)) from None
+
+
+def remap(name: str, prefix: str) -> str:
+    """Return the topic ``name`` under the namespace ``prefix`` ('' leaves it as it is)."""
+    return prefix + name if prefix else name
+
+
+def topics_to_publish(bag: Bag, topics: Optional[Iterable[str]], remap_prefix: str = '',
+                      clock: bool = False) -> list[str]:
+    """Return the names a replay of ``bag`` publishes on, after remapping."""
+    wanted = check_topics(bag, topics)
+    names = [n for n in bag.topics if wanted is None or n in wanted]
+    if clock:
+        names.append('/clock')
+    return [remap(n, remap_prefix) for n in names]
+
+
+def live_publishers(node: Any, topics: Iterable[str]) -> list[tuple[str, str]]:
+    """Return (topic, node) for every publisher of ``topics`` that is not a replay's."""
+    found = []
+    own = node.get_fully_qualified_name()
+    for topic in topics:
+        if topic in GRAPH_TOPICS:
+            continue
+        for info in node.get_publishers_info_by_topic(topic):
+            who = f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+            if who != own and not is_replay_node(info.node_name):
+                found.append((topic, who))
+    return found
+
+
+def watch_for_live_publishers(
+    node: Any, topics: Iterable[str], stop: Optional[threading.Event] = None,
+    min_s: float = GRAPH_WAIT_MIN_S, quiet_s: float = GRAPH_QUIET_S,
+    max_s: float = GRAPH_WAIT_MAX_S,
+) -> list[tuple[str, str]]:
+    """Watch the graph while discovery fills it in; return the live publishers found."""
+    topics = list(topics)
+    start = changed = time.monotonic()
+    seen, found = None, []
+    while stop is None or not stop.is_set():
+        found = live_publishers(node, topics)
+        # An endpoint is often discovered before its node's name: wait for the name.
+        if any(UNKNOWN_NODE not in who for _, who in found):
+            return sorted(found, key=lambda item: UNKNOWN_NODE in item[1])
+        now = time.monotonic()
+        graph = sorted(node.get_node_names_and_namespaces())
+        if graph != seen:
+            seen, changed = graph, now
+        if now - start >= max_s or (now - start >= min_s and now - changed >= quiet_s
+                                    and not found):
+            break
+        time.sleep(0.05)
+    return found
+
+
+def refusal(live: list[tuple[str, str]]) -> str:
+    """Return the one-line refusal naming the first live topic and its node."""
+    topic, who = live[0]
+    if UNKNOWN_NODE in who:
+        who = 'unknown (a DDS participant that names no ROS node)'
+    more = len({t for t, _ in live}) - 1
+    others = f' (and {more} more topic{"s" if more > 1 else ""})' if more else ''
+    return (f'{topic} already has a publisher that is not a replay, node {who}{others}: '
+            'refusing to publish into a live system; --remap-prefix NS publishes under '
+            'another namespace, --force publishes anyway')
+
+
 class Replayer:
     """Publish a bag's messages through ``node`` with the recorded timing and QoS."""
 
@@ -69,6 +173,7 @@ class Replayer:
         spin_window_s: float = DEFAULT_SPIN_WINDOW_S,
         max_lateness_s: Optional[float] = DEFAULT_MAX_LATENESS_S,
         monotonic_ns: Callable[[], int] = time.monotonic_ns,
+        remap_prefix: str = '', stop: Optional[threading.Event] = None,
     ) -> None:
         if not rate > 0:
             raise BagError(f'rate must be positive, got {rate}')
@@ -79,8 +184,10 @@ class Replayer:
         self.topics = check_topics(self.bag, topics)
         self.rate = float(rate)
         self.loop = loop
+        self.remap_prefix = normalize_prefix(remap_prefix) if remap_prefix else ''
         self._now = monotonic_ns
-        self._stop = threading.Event()
+        # Shared with a signal handler, if given: a stop request ends play() at once.
+        self._stop = threading.Event() if stop is None else stop
         self._clock_period_ns = int(1e9 / clock_rate_hz)
         self._spin_window_ns = int(max(spin_window_s, 0.0) * 1e9)
         self._max_lateness_ns = None if max_lateness_s is None else int(max_lateness_s * 1e9)
@@ -100,7 +207,7 @@ class Replayer:
             offers = bag_qos.from_yaml(info.qos_yaml)
             profile = bag_qos.to_qos_profile(bag_qos.adapt_offer_to_recorded_offers(offers))
             publishers[name] = self.node.create_publisher(
-                get_message_class(info.type), name, profile)
+                get_message_class(info.type), remap(name, self.remap_prefix), profile)
         return publishers
 
     def _make_clock_publisher(self) -> Any:
@@ -108,7 +215,8 @@ class Replayer:
         from rosgraph_msgs.msg import Clock
         # Same QoS as rclcpp::ClockQoS and rclpy's TimeSource subscription.
         return self.node.create_publisher(
-            Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+            Clock, remap('/clock', self.remap_prefix),
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
 
     def wait_for_subscribers(self, timeout_s: float, count: int = 1) -> bool:
         """Wait until every topic publisher has ``count`` subscribers; False on timeout."""
@@ -213,6 +321,10 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--spin-window', type=float, default=DEFAULT_SPIN_WINDOW_S,
                         metavar='S', help='busy-wait this long before each message '
                         '(precise timing; 0 sleeps only, saving CPU)')
+    parser.add_argument('--remap-prefix', default='', metavar='NS',
+                        help='publish every topic under this namespace (/x -> NS/x)')
+    parser.add_argument('--force', action='store_true',
+                        help='publish even where a live node (not a replay) publishes')
 
 
 def check_replayable(bag: Bag, topics: Optional[Iterable[str]]) -> None:
@@ -235,6 +347,7 @@ def check_replayable(bag: Bag, topics: Optional[Iterable[str]]) -> None:
 def _open_for_replay(args: argparse.Namespace) -> Bag:
     if not args.rate > 0:
         raise BagError(f'--rate must be positive, got {args.rate}')
+    args.remap_prefix = normalize_prefix(args.remap_prefix) if args.remap_prefix else ''
     bag = open_bag(args.bag)
     try:
         check_topics(bag, args.topics)
@@ -266,25 +379,36 @@ def _replay_with_ros(bag: Bag, args: argparse.Namespace, prog: str) -> int:
     ensure_ament_prefix_path()
     import rclpy
     from rclpy.node import Node
-    rclpy.init()
-    node = Node(NODE_NAME)
-    try:
-        replayer = Replayer(node, bag, rate=args.rate, topics=args.topics, loop=args.loop,
-                            clock=args.clock, spin_window_s=args.spin_window,
-                            max_lateness_s=None if args.catch_up else DEFAULT_MAX_LATENESS_S)
-        time.sleep(max(args.delay, 0.0))
-        count = replayer.play()
-        stats = replayer.stats
-        print(f'{prog}: published {count} messages from {bag.path} (worst lateness '
-              f'{stats.max_lateness_ns / 1e6:.2f} ms, {stats.slips} slips)', file=sys.stderr)
-    except KeyboardInterrupt:
-        pass
-    except BagError as err:
-        print(f'{prog}: error: {err}', file=sys.stderr)
-        return 2
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    from cspr_dynamic_traj.ros import stop_signals
+    # A signal stops play() through the shared event; the node goes and rclpy shuts down
+    # after that, so nothing meets a context that is already invalid.
+    with stop_signals.StopSignals() as stop:
+        stop_signals.init()
+        node = Node(replay_node_name())
+        try:
+            if not args.force:
+                names = topics_to_publish(bag, args.topics, args.remap_prefix, args.clock)
+                live = watch_for_live_publishers(node, names, stop.requested)
+                if live:
+                    print(f'{prog}: error: {refusal(live)}', file=sys.stderr)
+                    return EXIT_REFUSED
+            replayer = Replayer(node, bag, rate=args.rate, topics=args.topics, loop=args.loop,
+                                clock=args.clock, spin_window_s=args.spin_window,
+                                max_lateness_s=None if args.catch_up
+                                else DEFAULT_MAX_LATENESS_S,
+                                remap_prefix=args.remap_prefix, stop=stop.requested)
+            stop.requested.wait(max(args.delay, 0.0))
+            count = replayer.play()
+            stats = replayer.stats
+            print(f'{prog}: published {count} messages from {bag.path} (worst lateness '
+                  f'{stats.max_lateness_ns / 1e6:.2f} ms, {stats.slips} slips)',
+                  file=sys.stderr)
+        except BagError as err:
+            print(f'{prog}: error: {err}', file=sys.stderr)
+            return 2
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 
