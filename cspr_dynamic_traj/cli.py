@@ -1,4 +1,4 @@
-"""The ``cspr-traj`` command line: check, plan, bench, demo, call, replay, plot."""
+"""The ``cspr-traj`` command line: check, plan, bench, demo, call, status, record, replay, plot."""
 
 import argparse
 import sys
@@ -52,7 +52,8 @@ def _register_optional(sub: argparse._SubParsersAction) -> None:
     """Subcommands from other modules; each adds itself with register_cli(subparsers)."""
     import importlib
 
-    for name in ('.plan_cli', '.bag.recorder', '.bag.replay', '.client', '.demo', '.plots'):
+    for name in ('.plan_cli', '.bag.recorder', '.bag.replay', '.client', '.status_view',
+                 '.demo', '.plots'):
         try:
             module = importlib.import_module(name, __package__)
         except ImportError as err:
