@@ -20,8 +20,9 @@ GENERATOR = 'trajectory_generator'
 SIMULATOR_HARDWARE_ID = 'cspr_winch_simulator'
 SIMULATOR_SUFFIX = ': simulated cable drive'
 DEFAULT_TIMEOUT_S = 5.0
-# Once the generator's status is in, how long to wait for the diagnostics (1-2 Hz).
-DIAGNOSTICS_GRACE_S = 2.5
+# Once the generator's status is in, how long to wait for the diagnostics (1 and 2 Hz): a
+# robot without the simulator has none of its own, and waits no longer than this.
+DIAGNOSTICS_GRACE_S = 3.0
 LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 # Simulator figures that move with every report: shown in neither view, so follow reprints
 # on a change of state, not twice a second.
@@ -42,7 +43,9 @@ class StatusWatch:
         self.status: Optional[dict] = None
         self.generator_health: Optional[dict] = None
         self.simulator: Optional[dict] = None
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        # Depth 10, not the writer's 1: phase changes 0.1 s apart must each be seen by a
+        # follow loop held up for longer.
+        latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         node.create_subscription(String, f'{self.generator}/status', self._on_status, latched)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)

@@ -118,9 +118,10 @@ def node(kind: str, domain: int, log_dir: Path, *ros_args: str) -> Proc:
                        '--params-file', ROBOT_FILE, *ros_args], domain, log_dir)
 
 
-def start_pair(domain: int, log_dir: Path) -> List[Proc]:
+def start_pair(domain: int, log_dir: Path, *ros_args: str) -> List[Proc]:
     """Start the generator (resting at the small ellipse's centre) and the simulator."""
-    return [node('generator', domain, log_dir, *REST), node('simulator', domain, log_dir)]
+    return [node('generator', domain, log_dir, *REST, *ros_args),
+            node('simulator', domain, log_dir, *ros_args)]
 
 
 def stop_all(procs: List[Optional[Proc]]) -> None:
@@ -137,4 +138,5 @@ def run_cli(args: List[str], domain: int, log_dir: Path, timeout: float = 60.0) 
     """Run ``cspr-traj ARGS`` to its end (with a deadline); return the finished process."""
     proc = cli(args[0], args, domain, log_dir)
     proc.wait(timeout)
+    proc.took = time.monotonic() - proc.started
     return proc
