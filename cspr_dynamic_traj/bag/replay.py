@@ -131,24 +131,24 @@ def watch_for_live_publishers(
     min_s: float = GRAPH_WAIT_MIN_S, quiet_s: float = GRAPH_QUIET_S,
     max_s: float = GRAPH_WAIT_MAX_S,
 ) -> list[tuple[str, str]]:
-    """Watch the graph while discovery fills it in; return the live publishers found."""
+    """Watch the graph until discovery has filled it in; return the live publishers."""
     topics = list(topics)
     start = changed = time.monotonic()
     seen, found = None, []
     while stop is None or not stop.is_set():
         found = live_publishers(node, topics)
-        # An endpoint is often discovered before its node's name: wait for the name.
-        if any(UNKNOWN_NODE not in who for _, who in found):
-            return sorted(found, key=lambda item: UNKNOWN_NODE in item[1])
         now = time.monotonic()
-        graph = sorted(node.get_node_names_and_namespaces())
+        # An endpoint is often discovered before its node's name: that is a change too.
+        graph = (sorted(node.get_node_names_and_namespaces()), found)
         if graph != seen:
             seen, changed = graph, now
-        if now - start >= max_s or (now - start >= min_s and now - changed >= quiet_s
-                                    and not found):
+        named = all(UNKNOWN_NODE not in who for _, who in found)
+        if now - start >= max_s or (now - start >= min_s and now - changed >= quiet_s and
+                                    named):
             break
         time.sleep(0.05)
-    return found
+    # Named nodes first, then by topic: the refusal names a node where it can.
+    return sorted(found, key=lambda item: (UNKNOWN_NODE in item[1], item))
 
 
 def refusal(live: list[tuple[str, str]]) -> str:
