@@ -140,3 +140,43 @@ def run_cli(args: List[str], domain: int, log_dir: Path, timeout: float = 60.0) 
     proc.wait(timeout)
     proc.took = time.monotonic() - proc.started
     return proc
+
+
+class Watcher:
+    """The test's own participant on ``domain``: subscriptions spun in bounded spin_once."""
+
+    def __init__(self, domain: int, name: str = 'test_watcher') -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
+        """Spin until ``condition`` holds; fail naming ``what`` after ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < deadline, f'no {what} within {timeout} s'
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def spin_while(self, proc: Proc, timeout: float) -> int:
+        """Spin until ``proc`` exits (with a deadline); return its exit status."""
+        deadline = time.monotonic() + timeout
+        while proc.proc.poll() is None:
+            assert time.monotonic() < deadline, f'{proc.name} still running:\n{proc.logs()}'
+            self.executor.spin_once(timeout_sec=0.02)
+        return proc.proc.returncode
+
+    def publishers(self, topic: str) -> List[str]:
+        """Return the nodes publishing ``topic``, as /namespace/name."""
+        return sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                      for i in self.node.get_publishers_info_by_topic(topic))
+
+    def close(self) -> None:
+        """Destroy the node and shut the context down."""
+        import rclpy
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)

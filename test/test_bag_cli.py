@@ -1,4 +1,10 @@
-"""The replay and record commands: argparse wiring, one-line errors and exit status 2."""
+"""
+The replay and record commands: argparse wiring, one-line errors and exit status 2.
+
+And replay next to a live generator and simulator (real processes): refused without
+--force, published beside the pair with --remap-prefix, and, with --force, harmless once
+the simulator ignores stale setpoints.
+"""
 
 import argparse
 import os
@@ -15,6 +21,7 @@ from cspr_dynamic_traj.bag import replay as bag_replay
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.memcheck import joint_state_cdr
 from cspr_dynamic_traj.bag.writer import BagWriter
+import live_nodes
 import pytest
 
 ensure_ament_prefix_path()
@@ -154,3 +161,153 @@ def test_exit_status_of_a_real_process(tmp_path):
                           env=_env(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip() == f'replay: error: {missing}: no such file or directory'
+
+
+# ------------------------------------------------------------- replay next to a live pair
+
+LIVE_TOPICS = ('/cspr/cable_setpoints', '/cspr/joint_states')
+
+
+def _recorded_run(path, seconds=8.0, rate=500.0, topics=LIVE_TOPICS):
+    """Write the setpoints of a start on the lab's small ellipse, recorded an hour ago."""
+    import math
+    import time
+    import numpy as np
+    from rclpy.serialization import serialize_message
+    from cspr_dynamic_traj.core.transitions import Options
+    from cspr_dynamic_traj.generator import Generator, request_from_values
+    from cspr_dynamic_traj.requests import robot_from_file
+    from cspr_dynamic_traj.ros.messages import cable_state
+    gen = Generator(robot_from_file(live_nodes.ROBOT_FILE), Options(frequency_law='quintic'),
+                    [0.0, 0.0, 1.5], 0.1)
+    small = {'center': [0.0, 0.0, 1.5], 'amplitude': [0.3, 0.3, 0.1],
+             'phase': [0.0, math.pi / 2, 0.6], 'omega': 2.26}
+    assert gen.handle('start', request_from_values(small), 0.0).success
+    t = np.arange(0.0, seconds, 1.0 / rate)
+    sample = gen.sample(t)
+    origin = time.time_ns() - 3600 * 10**9
+    with BagWriter(path) as writer:
+        for topic in topics:
+            writer.add_topic(topic, 'sensor_msgs/msg/JointState',
+                             bag_qos.to_yaml([bag_qos.make_profile()]))
+        for k, tk in enumerate(t):
+            stamp = origin + int(round(tk * 1e9))
+            data = serialize_message(cable_state(stamp, sample.rho[k], sample.rho_dot[k],
+                                                 sample.tau[k], 'world'))
+            for topic in topics:
+                writer.write(topic, data, stamp)
+    return path, len(t)
+
+
+def _wait_for_the_pair(watcher):
+    watcher.spin_until(lambda: all(watcher.publishers(t) for t in LIVE_TOPICS), 60,
+                       'publishers of the pair')
+
+
+@pytest.mark.slow
+def test_replay_next_to_a_live_pair_is_refused_or_goes_under_a_prefix(tmp_path):
+    """Refused naming the topic and the node; --remap-prefix publishes beside the pair."""
+    from sensor_msgs.msg import JointState
+    domain = new_domain_id()
+    bag, count = _recorded_run(tmp_path / 'run', seconds=2.0)
+    procs, watcher = [], live_nodes.Watcher(domain)
+    try:
+        # 100 Hz: what is tested is the graph, and the shared machine is spared the load.
+        procs = live_nodes.start_pair(domain, tmp_path, '-p', 'control_rate:=100.0')
+        _wait_for_the_pair(watcher)
+        refused = live_nodes.run_cli(['replay', str(bag)], domain, tmp_path)
+        assert refused.proc.returncode == 3, refused.logs()
+        assert refused.err.splitlines() == [
+            'cspr-traj replay: error: /cspr/cable_setpoints already has a publisher that is '
+            'not a replay, node /cspr/trajectory_generator (and 1 more topic): refusing to '
+            'publish into a live system; --remap-prefix NS publishes under another '
+            'namespace, --force publishes anyway'], refused.logs()
+        assert refused.out == ''
+
+        under = []
+        watcher.node.create_subscription(JointState, '/replay/cspr/cable_setpoints',
+                                         under.append, 1000)
+        looping = live_nodes.cli('replay_loop', ['replay', str(bag), '--loop',
+                                                 '--remap-prefix', '/replay'], domain, tmp_path)
+        procs.append(looping)
+        watcher.spin_until(lambda: under, 60, 'a message under /replay')
+        # A second replay beside the first: a replay is not a live publisher.
+        second = live_nodes.cli('replay', ['replay', str(bag), '--rate', '4',
+                                           '--remap-prefix', 'replay'], domain, tmp_path)
+        assert watcher.spin_while(second, 60) == 0, second.logs()
+        assert f'published {count * len(LIVE_TOPICS)} messages' in second.err
+        assert watcher.publishers('/cspr/cable_setpoints') == ['/cspr/trajectory_generator']
+        replays = watcher.publishers('/replay/cspr/cable_setpoints')
+        assert len(replays) == 1 and replays[0].startswith('/cspr_bag_replay_'), replays
+        assert looping.stop() == 0 and live_nodes.bad_lines(looping.err) == []
+    finally:
+        live_nodes.stop_all(procs)
+        watcher.close()
+
+
+def _simulator_statuses(watcher):
+    from diagnostic_msgs.msg import DiagnosticArray
+    seen = []
+
+    def take(msg):
+        for s in msg.status:
+            if s.hardware_id == 'cspr_winch_simulator':
+                seen.append({kv.key: kv.value for kv in s.values} | {'_message': s.message})
+    watcher.node.create_subscription(DiagnosticArray, '/diagnostics', take, 100)
+    return seen
+
+
+def _reports_second_publisher(status):
+    """Whether a simulator status counts two or more publishers of its command topic."""
+    for key, value in status.items():
+        if 'publisher' in key.lower() and value.strip().isdigit() and int(value) >= 2:
+            return True
+    return False
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    'needs the winch_simulator change of issue 14 (other branch): ignore setpoints stamped '
+    'more than stamp_tolerance from its clock instead of restamping them, and report a '
+    'second publisher of its command topic in /diagnostics'))
+def test_forced_replay_leaves_the_robot_on_its_plan(tmp_path):
+    """--force next to a running pair: 0 slack events, on the plan, second publisher seen."""
+    import numpy as np
+    from geometry_msgs.msg import PointStamped
+    domain = new_domain_id()
+    bag, _ = _recorded_run(tmp_path / 'run', topics=LIVE_TOPICS[:1])
+    procs, watcher = [], live_nodes.Watcher(domain)
+    try:
+        statuses = _simulator_statuses(watcher)
+        refs, actual = [], []
+
+        def point(into):
+            return lambda m: into.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                                          m.point.x, m.point.y, m.point.z))
+        watcher.node.create_subscription(PointStamped, '/cspr/reference/position',
+                                         point(refs), 1000)
+        watcher.node.create_subscription(PointStamped, '/cspr/winch_simulator/end_effector',
+                                         point(actual), 1000)
+        procs = live_nodes.start_pair(domain, tmp_path)
+        start = live_nodes.cli('call', ['call', 'start', *live_nodes.SMALL], domain, tmp_path)
+        assert watcher.spin_while(start, 60) == 0, start.logs()
+        watcher.spin_until(lambda: len(refs) > 1500, 30, '3 s of the ellipse')  # periodic
+        first_ns = refs[-1][0]
+        replay = live_nodes.cli('replay', ['replay', str(bag), '--force', '--rate', '4'],
+                                domain, tmp_path)
+        assert watcher.spin_while(replay, 60) == 0, replay.logs()
+        watcher.spin_until(lambda: len(statuses) >= 4 and actual and actual[-1][0] >
+                           refs[-1][0] - 200_000_000, 10, 'the simulator after the replay')
+    finally:
+        live_nodes.stop_all(procs)
+        watcher.close()
+    slack = [int(s['slack events']) for s in statuses if 'slack events' in s]
+    assert slack and max(slack) == 0, f'slack events {max(slack)} ({statuses[-1]})'
+    # On its plan: where the robot is against the generator's reference at the same stamp.
+    ref = np.array(refs, dtype=float)
+    during = np.array([a for a in actual if a[0] >= first_ns and ref[0, 0] <= a[0] <=
+                       ref[-1, 0]], dtype=float)
+    expected = np.stack([np.interp(during[:, 0], ref[:, 0], ref[:, k]) for k in (1, 2, 3)], 1)
+    worst = float(np.max(np.linalg.norm(during[:, 1:] - expected, axis=1)))
+    assert worst < 0.005, f'{worst * 1e3:.1f} mm off the plan during the replay'
+    assert any(_reports_second_publisher(s) for s in statuses), statuses[-1]

@@ -317,3 +317,74 @@ def test_a_bag_recorded_from_a_replay_holds_the_same_messages(ros, tmp_path):
         assert sorted(first) == sorted(second)
         assert [d for t, d in first if t == JOINTS] == [d for t, d in second if t == JOINTS]
         assert 'transient_local' in again.topics[CONFIG].qos_yaml
+
+
+def test_live_publishers_name_live_nodes_and_pass_replays(ros):
+    """A publisher of a node that is not a replay is live; ours, rosbag2's and /rosout not."""
+    from sensor_msgs.msg import JointState
+    from cspr_dynamic_traj.bag.replay import live_publishers, watch_for_live_publishers
+    import rclpy
+    live = ros.add(rclpy.create_node('trajectory_generator', namespace='/cspr',
+                                     context=ros.context))
+    live.create_publisher(JointState, 'cable_setpoints', 10)
+    ours = ros.node('cspr_bag_replay_4242')
+    ours.create_publisher(JointState, JOINTS, 10)
+    ros.node('rosbag2_player').create_publisher(JointState, POINT, 10)
+    checker = ros.node('cspr_bag_replay_1')
+    checker.create_publisher(JointState, JOINTS, 10)  # its own publisher does not count
+    topics = [JOINTS, POINT, '/rosout', '/cspr/nobody']
+    ros.spin_until(lambda: len(checker.get_publishers_info_by_topic(JOINTS)) == 3
+                   and checker.get_publishers_info_by_topic(POINT))
+    assert live_publishers(checker, topics) == [(JOINTS, '/cspr/trajectory_generator')]
+    assert watch_for_live_publishers(checker, topics, min_s=0.1, quiet_s=0.1) == \
+        [(JOINTS, '/cspr/trajectory_generator')]
+    assert watch_for_live_publishers(checker, [POINT, '/rosout'], min_s=0.1, quiet_s=0.1) == []
+
+
+def test_watch_stops_at_once_on_a_stop_request(ros):
+    import threading
+    from cspr_dynamic_traj.bag.replay import watch_for_live_publishers
+    stop = threading.Event()
+    stop.set()
+    start = time.monotonic()
+    assert watch_for_live_publishers(ros.node('checker'), [JOINTS], stop) == []
+    assert time.monotonic() - start < 0.5
+
+
+def test_replay_under_a_remap_prefix(ros, tmp_path):
+    """Every topic, /clock included, goes under the prefix; nothing on the original names."""
+    from rclpy.qos import ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from cspr_dynamic_traj.bag.replay import Replayer
+    sent = _write_timing_bag(tmp_path / 'remap', 20, (1.0, 2.0))
+    under = _raw_subscriber(ros, JointState, f'/replay{JOINTS}', _keep_all(), 'under')
+    original = _raw_subscriber(ros, JointState, JOINTS, _keep_all(), 'original')
+    clocks = []
+    ros.node('clock_listener').create_subscription(
+        Clock, '/replay/clock', clocks.append, _keep_all(ReliabilityPolicy.BEST_EFFORT))
+    replayer = Replayer(ros.node('replayer'), tmp_path / 'remap', remap_prefix='replay/',
+                        clock=True)
+    assert replayer.publishers[JOINTS].topic_name == f'/replay{JOINTS}'
+    assert replayer._clock_pub.topic_name == '/replay/clock'
+    ros.spin_until(lambda: replayer.wait_for_subscribers(0.0))
+    assert replayer.play() == len(sent)
+    ros.spin_until(lambda: len(under) == len(sent) and clocks)
+    assert [d for _, d in under] == [d for _, d in sent] and original == []
+
+
+def test_topics_to_publish_and_bad_prefixes(tmp_path):
+    from cspr_dynamic_traj.bag.reader import open_bag
+    from cspr_dynamic_traj.bag.replay import is_replay_node, normalize_prefix
+    from cspr_dynamic_traj.bag.replay import replay_node_name, topics_to_publish
+    _write_timing_bag(tmp_path / 'names', 2, (1.0, 2.0), latched=True)
+    with open_bag(tmp_path / 'names') as bag:
+        assert sorted(topics_to_publish(bag, None)) == sorted([CONFIG, JOINTS])
+        assert topics_to_publish(bag, [JOINTS], '/r', clock=True) == ['/r' + JOINTS, '/r/clock']
+    assert is_replay_node(replay_node_name()) and is_replay_node('rosbag2_player')
+    assert not is_replay_node('trajectory_generator')
+    assert not is_replay_node('cspr_bag_replayer_x') and not is_replay_node('my_cspr_bag_replay')
+    assert normalize_prefix('/a/b_2/') == '/a/b_2'
+    for bad in ('/', '9x', 'a-b', 'a//b', '~x'):
+        with pytest.raises(BagError, match=r'^--remap-prefix: got .*; accepted: a namespace'):
+            normalize_prefix(bad)
