@@ -16,7 +16,7 @@ import argparse
 import math
 import sys
 import time
-from typing import Callable, Optional, Sequence, Tuple
+from typing import Any, Callable, Optional, Sequence, Tuple
 
 ARRAY_KEYS = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'normal': 3,
               'major_axis': 3}
@@ -102,7 +102,8 @@ class GeneratorClient:
         self._status_sub = self.node.create_subscription(
             String, f'{self.base}/status', self._on_status, latched)
 
-    def _on_status(self, msg) -> None:
+    def _on_status(self, msg: Any) -> None:
+        """Keep the last status that parses as a YAML mapping."""
         import yaml
         try:
             status = yaml.safe_load(msg.data)

@@ -56,6 +56,7 @@ class StatusWatch:
         return None not in (self.status, self.generator_health, self.simulator)
 
     def _on_status(self, msg: Any) -> None:
+        """Keep the last status that parses as a YAML mapping."""
         import yaml
         try:
             status = yaml.safe_load(msg.data)
@@ -65,6 +66,7 @@ class StatusWatch:
             self.status = status
 
     def _on_diagnostics(self, msg: Any) -> None:
+        """Keep the last status of the generator and of this namespace's simulator."""
         for status in msg.status:
             if status.hardware_id == self.generator:
                 self.generator_health = _health(status)
@@ -211,12 +213,14 @@ def _segment_text(segment: dict) -> str:
 
 
 def _num(value: Any, unit: str, digits: int = 3) -> str:
+    """Format a number with its unit ('?' if missing)."""
     if value is None:
         return '?'
     return f'{float(value):.{digits}f} {unit}'
 
 
 def _mm(value: Any) -> str:
+    """Format a length in metres as millimetres ('?' if not a number)."""
     try:
         return f'{float(value) * 1e3:.3g} mm'
     except (TypeError, ValueError):
@@ -271,23 +275,27 @@ def _watch(args: argparse.Namespace, namespace: str, stop: Any) -> int:
     try:
         watch = StatusWatch(node, namespace)
         _first_view(watch, executor, args.timeout, stop)
-        if stop.is_set():
-            return 0
-        render = _json_text if args.json else to_text
-        shown = render(watch.view())
-        _print(shown, args.json)
-        while args.follow and not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-            # Compared as printed: a figure the text does not show reprints only the JSON.
-            text = render(watch.view())
-            if text != shown:
-                shown = text
-                _print(text, args.json)
+        if not stop.is_set():
+            _show(watch, executor, args, stop)
         return 0 if watch.status is not None else EXIT_NO_GENERATOR
     finally:
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _show(watch: StatusWatch, executor: Any, args: argparse.Namespace, stop: Any) -> None:
+    """Print the view; with --follow again on every change, until a stop request."""
+    render = _json_text if args.json else to_text
+    shown = render(watch.view())
+    _print(shown, args.json)
+    while args.follow and not stop.is_set():
+        executor.spin_once(timeout_sec=0.1)
+        # Compared as printed: a figure the text does not show reprints only the JSON.
+        text = render(watch.view())
+        if text != shown:
+            shown = text
+            _print(text, args.json)
 
 
 def _first_view(watch: StatusWatch, executor: Any, timeout: float, stop: Any) -> None:
