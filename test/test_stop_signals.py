@@ -132,7 +132,7 @@ def test_stop_signals_set_the_flag_and_absorb_a_second_signal():
         os.kill(os.getpid(), signal.SIGTERM)
         assert stop.requested.wait(5.0)
         os.kill(os.getpid(), signal.SIGINT)  # absorbed while stopping: no KeyboardInterrupt
-        time.sleep(0)
+        assert stop.requested.is_set()  # the handler has run: signals are taken between lines
     assert calls == [1]
     assert signal.getsignal(signal.SIGINT) is before
 
@@ -142,4 +142,4 @@ def test_stop_signals_interrupt_mode_raises_keyboard_interrupt():
     with pytest.raises(KeyboardInterrupt):
         with StopSignals(interrupt=True):
             os.kill(os.getpid(), signal.SIGTERM)
-            time.sleep(5.0)  # interrupted at once by the handler's exception
+            pytest.fail('SIGTERM did not interrupt')  # the handler raises before this line
