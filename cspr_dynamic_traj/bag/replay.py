@@ -45,9 +45,11 @@ REPLAY_NODE_PATTERN = re.compile(rf'^({REPLAY_NODE_PREFIX}(_\w*)?|rosbag2_player
 GRAPH_TOPICS = ('/rosout', '/parameter_events')
 # The graph a new participant sees fills in over discovery: watch it at least this long,
 # until it stayed unchanged for GRAPH_QUIET_S, but no longer than GRAPH_WAIT_MAX_S.
-GRAPH_WAIT_MIN_S = 1.0
-GRAPH_QUIET_S = 0.5
-GRAPH_WAIT_MAX_S = 5.0
+# On a loaded machine (load average 6 on 2 cores) a new participant saw no other node at
+# all for its first 1.5 s: a live graph may look empty that long.
+GRAPH_WAIT_MIN_S = 2.5
+GRAPH_QUIET_S = 1.0
+GRAPH_WAIT_MAX_S = 8.0
 EXIT_REFUSED = 3
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'  # rmw's name for an endpoint of a node not yet known
 DEFAULT_CLOCK_RATE_HZ = 40.0
