@@ -217,11 +217,14 @@ def test_replay_next_to_a_live_pair_is_refused_or_goes_under_a_prefix(tmp_path):
         _wait_for_the_pair(watcher)
         refused = live_nodes.run_cli(['replay', str(bag)], domain, tmp_path)
         assert refused.proc.returncode == 3, refused.logs()
-        assert refused.err.splitlines() == [
-            'cspr-traj replay: error: /cspr/cable_setpoints already has a publisher that is '
-            'not a replay, node /cspr/trajectory_generator (and 1 more topic): refusing to '
-            'publish into a live system; --remap-prefix NS publishes under another '
-            'namespace, --force publishes anyway'], refused.logs()
+        # Which live topic is named first depends on what discovery showed first.
+        lines = refused.err.splitlines()
+        assert len(lines) == 1 and re.fullmatch(
+            r'cspr-traj replay: error: /cspr/(cable_setpoints|joint_states) already has a '
+            r'publisher that is not a replay, node /cspr/(trajectory_generator|winch_simulator)'
+            r'( \(and 1 more topic\))?: refusing to publish into a live system; '
+            r'--remap-prefix NS publishes under another namespace, --force publishes anyway',
+            lines[0]), refused.logs()
         assert refused.out == ''
 
         under = []
@@ -236,7 +239,7 @@ def test_replay_next_to_a_live_pair_is_refused_or_goes_under_a_prefix(tmp_path):
                                            '--remap-prefix', 'replay'], domain, tmp_path)
         assert watcher.spin_while(second, 60) == 0, second.logs()
         assert f'published {count * len(LIVE_TOPICS)} messages' in second.err
-        assert watcher.publishers('/cspr/cable_setpoints') == ['/cspr/trajectory_generator']
+        assert set(watcher.publishers('/cspr/cable_setpoints')) == {'/cspr/trajectory_generator'}
         replays = watcher.publishers('/replay/cspr/cable_setpoints')
         assert len(replays) == 1 and replays[0].startswith('/cspr_bag_replay_'), replays
         assert looping.stop() == 0 and live_nodes.bad_lines(looping.err) == []

@@ -50,6 +50,9 @@ GRAPH_TOPICS = ('/rosout', '/parameter_events')
 GRAPH_WAIT_MIN_S = 2.5
 GRAPH_QUIET_S = 1.0
 GRAPH_WAIT_MAX_S = 8.0
+# A graph with no other node is trusted only after this long: under load, discovery of a
+# live pair can take longer than the quiet period of a graph that has shown nothing yet.
+GRAPH_EMPTY_S = 5.0
 EXIT_REFUSED = 3
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'  # rmw's name for an endpoint of a node not yet known
 DEFAULT_CLOCK_RATE_HZ = 40.0
@@ -141,12 +144,14 @@ def watch_for_live_publishers(
         found = live_publishers(node, topics)
         now = time.monotonic()
         # An endpoint is often discovered before its node's name: that is a change too.
-        graph = (sorted(node.get_node_names_and_namespaces()), found)
+        nodes = sorted(node.get_node_names_and_namespaces())
+        graph = (nodes, found)
         if graph != seen:
             seen, changed = graph, now
         named = all(UNKNOWN_NODE not in who for _, who in found)
+        others = len(nodes) > 1 or now - start >= GRAPH_EMPTY_S
         if now - start >= max_s or (now - start >= min_s and now - changed >= quiet_s and
-                                    named):
+                                    named and others):
             break
         time.sleep(0.05)
     # Named nodes first, then by topic: the refusal names a node where it can.
