@@ -1,0 +1,213 @@
+"""
+Test hosts and discovery across them (issue 13): namespaces, the recipe, a first real run.
+
+The hosts are network namespaces joined by veth links (cspr_dynamic_traj/hosts.py); every
+DDS packet of these tests stays inside them. The discovery recipe of msg_docs/deployment.md
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, ``ROS_STATIC_PEERS`` = the other hosts,
+config/fastdds_hosts.xml) is what every process here runs with, and what is verified:
+unicast only (no multicast reaches any veth), and nothing found without the static peers.
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+from conftest import new_domain_id
+from cspr_dynamic_traj import hosts as nethosts
+from cspr_dynamic_traj.bag.reader import open_bag
+from nethosts import call, diag, hosts_or_skip, plan_end_s, REST, start_node, start_probe, \
+    start_recorder, stop_all
+import numpy as np
+import pytest
+
+SMALL = {'center': [0.0, 0.0, 1.5], 'amplitude': [0.3, 0.3, 0.1],
+         'phase': [0.0, math.pi / 2, 0.6], 'omega': 2.26}
+
+# A reliable talker or listener of std_msgs/String on /hosts_check; prints one JSON line.
+PAIR = r"""
+import json, sys, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+role, seconds = sys.argv[1], float(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node('hosts_' + role)
+qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+got, sent, matched = [], 0, None
+start = time.monotonic()
+if role == 'talk':
+    pub = node.create_publisher(String, '/hosts_check', qos)
+sub = node.create_subscription(String, '/hosts_check', lambda m: got.append(m.data), qos) \
+    if role == 'listen' else None
+while time.monotonic() - start < seconds:
+    rclpy.spin_once(node, timeout_sec=0.01)
+    if role == 'talk' and pub.get_subscription_count() > 0:
+        matched = matched or time.monotonic() - start
+        pub.publish(String(data=str(sent)))
+        sent += 1
+print(json.dumps({'sent': sent, 'received': len(got), 'matched_s': matched}), flush=True)
+"""
+
+
+@pytest.fixture
+def hosts():
+    """Three fresh test hosts; skipped where namespaces cannot be made."""
+    with hosts_or_skip() as made:
+        yield made
+
+
+def test_hosts_have_only_test_addresses_and_leave_nothing(hosts):
+    """Each host: its loopback and two veth ends on the test subnet, no route elsewhere."""
+    for host in nethosts.HOSTS:
+        addresses = json.loads(hosts.run(host, ['ip', '-j', 'addr', 'show']))
+        found = {a['ifname']: sorted(i['local'] for i in a['addr_info']) for a in addresses}
+        peers = [p for p in nethosts.HOSTS if p != host]
+        expected = {'lo': ['127.0.0.1']}
+        expected.update({nethosts.interface(p): [nethosts.address(host, p)] for p in peers})
+        assert found == expected, (host, found)
+        routes = json.loads(hosts.run(host, ['ip', '-j', 'route', 'show']))
+        assert sorted(r['dst'] for r in routes) == sorted(
+            f'{nethosts.address(host, p).rsplit(".", 1)[0]}.0/24' for p in peers), routes
+        assert 'default' not in hosts.run(host, ['ip', 'route', 'show', 'table', 'all'])
+    assert hosts.link_states() == {f'{a}>{b}': 'UP' for a in nethosts.HOSTS
+                                   for b in nethosts.HOSTS if a != b}
+    hosts.set_link('planner', 'drive', False)
+    hosts.wait_links_of('planner', 'drive', False)
+    states = hosts.link_states()
+    assert states['planner>drive'] == 'DOWN' and states['drive>logger'] == 'UP', states
+    print(f'\ntest hosts {hosts.prefix}: {nethosts.namespace_names()}; link states with '
+          f'planner-drive down: {states}')
+
+
+def test_sweep_removes_a_killed_runs_hosts_only():
+    """A namespace named after a dead process is swept; one of a live process is kept."""
+    ok, why = nethosts.namespaces_supported()
+    if not ok:
+        pytest.skip(f'test hosts need network namespaces: {why}')
+    dead = subprocess.Popen(['true'])
+    dead.wait()
+    stale = f'{nethosts.NAME_PREFIX}{dead.pid}-abc123-drive'
+    live = f'{nethosts.NAME_PREFIX}{os.getpid()}-abc123-drive'
+    for name in (stale, live):
+        subprocess.run(['ip', 'netns', 'add', name], check=True)
+    try:
+        swept = nethosts.sweep_leftovers()
+        names = nethosts.namespace_names()
+        assert stale in swept and stale not in names
+        assert live in names and live not in swept
+    finally:
+        for name in (stale, live):
+            subprocess.run(['ip', 'netns', 'del', name], capture_output=True)
+    assert not {stale, live} & set(nethosts.namespace_names())
+
+
+def _pair(hosts, env_of, seconds: float = 8.0) -> dict:
+    """Talker in planner, listener in drive, each with env_of(host); return both reports."""
+    procs = {}
+    for role, host in (('listen', 'drive'), ('talk', 'planner')):
+        procs[role] = hosts.popen(host, [sys.executable, '-c', PAIR, role, str(seconds)],
+                                  env_of(host), stdout=subprocess.PIPE, text=True)
+    return {role: json.loads(p.communicate(timeout=seconds + 60)[0].splitlines()[-1])
+            for role, p in procs.items()}
+
+
+def test_discovery_recipe_unicast_across_hosts_and_nothing_without_peers(hosts):
+    """
+    The recipe finds the peers by unicast only; without the peers nothing is found.
+
+    LOCALHOST + ROS_STATIC_PEERS + the UDP profile: matched and delivered over the veth,
+    never a multicast packet; LOCALHOST without the peers: no match, no packet at all.
+    """
+    domain = new_domain_id()
+    before = hosts.all_counters()
+    recipe = _pair(hosts, lambda host: hosts.env(host, domain))
+    after = hosts.all_counters()
+    crossed = {k: after[k]['tx_packets'] - before[k]['tx_packets'] for k in after}
+    multicast = {k: after[k]['rx_multicast'] - before[k]['rx_multicast'] for k in after}
+    data = after['drive>planner']['rx_bytes'] - before['drive>planner']['rx_bytes']
+
+    def no_peers(host: str) -> dict:
+        env = hosts.env(host, domain)
+        env.pop('ROS_STATIC_PEERS')
+        return env
+    before = hosts.all_counters()
+    alone = _pair(hosts, no_peers)
+    after = hosts.all_counters()
+    alone_crossed = {k: after[k]['tx_packets'] - before[k]['tx_packets'] for k in after}
+    print(f'\ndiscovery: LOCALHOST + static peers: {recipe}; packets sent per veth end '
+          f'{crossed}, {data} bytes into the drive; multicast received {multicast}. '
+          f'LOCALHOST without peers: {alone}; packets {alone_crossed}')
+    assert recipe['talk']['matched_s'] is not None and recipe['talk']['matched_s'] < 5.0
+    assert recipe['listen']['received'] > 0.5 * recipe['talk']['sent'] > 100
+    assert crossed['planner>drive'] > recipe['listen']['received']
+    assert not any(multicast.values()), multicast
+    assert alone['talk']['matched_s'] is None and alone['listen']['received'] == 0
+    assert not any(alone_crossed.values()), alone_crossed
+
+
+@pytest.mark.slow
+def test_small_ellipse_across_three_hosts(hosts, tmp_path):
+    """
+    Generator and operator in planner, wall-clock simulator in drive, recorder in logger.
+
+    Start the small ellipse, then stop: the simulator follows (no slack, tracking error
+    small), the logger's bag holds the stream, and the veth counters show it crossed.
+    """
+    domain = new_domain_id()
+    bag = tmp_path / 'bag'
+    procs = []
+    try:
+        rec = start_recorder(hosts, 'logger', domain, bag, tmp_path)
+        procs.append(rec)
+        probe = start_probe(hosts, 'drive', domain, tmp_path, '--drive', '--diag')
+        procs.append(probe)
+        procs.append(start_node(hosts, 'drive', 'simulator', domain, tmp_path))
+        gen = start_node(hosts, 'planner', 'generator', domain, tmp_path, *REST)
+        procs.append(gen)
+        probe.wait_for(lambda: diag(probe, 'winch_simulator',
+                                    lambda d: d['values'].get('state') == 'running'),
+                       60, 'a running simulator')
+        rec.wait_for(lambda: rec.log_text().count('subscribed to') >= 8, 30,
+                     'recorder subscriptions')
+        counters0, t0 = hosts.all_counters(), time.time_ns()
+        code, verdict = call(hosts, 'planner', domain, 'start', **SMALL)
+        assert code == 0, verdict
+        started_ns = time.time_ns()
+        moving_s = plan_end_s(verdict) + 3 * 2 * math.pi / SMALL['omega']
+        probe.wait_for(lambda: probe.of('bin')[-1]['t'] > started_ns + moving_s * 1e9,
+                       moving_s + 30, 'three periods of motion')
+        code, stopped = call(hosts, 'planner', domain, 'stop')
+        assert code == 0, stopped
+        stop_ns = time.time_ns() + plan_end_s(stopped) * 1e9
+        probe.wait_for(lambda: probe.of('bin')[-1]['t'] > stop_ns + 1e9, 60, 'rest')
+        counters1 = hosts.all_counters()
+        gen_diag = diag(probe, 'trajectory_generator')[-1]
+    finally:
+        stop_all(*reversed(procs))
+    bins = [b for b in probe.of('bin') if b['t'] >= t0]
+    track = max(b['track'] for b in bins)
+    tension = min(b['tension_min'] for b in bins if b['tension_min'] is not None)
+    path = np.array([b['p'] for b in bins if b['p'] is not None])
+    span = path.max(axis=0) - path.min(axis=0)
+    sim = diag(probe, 'winch_simulator')[-1]['values']
+    received = probe.of('exit')[0]['setpoints']
+    with open_bag(bag) as recorded:
+        counts = {t: i.count for t, i in recorded.topics.items()}
+    sent = {k: counters1[k]['tx_bytes'] - counters0[k]['tx_bytes'] for k in counters1}
+    print(f'\nacross hosts: small ellipse started and stopped; end-effector span {span.round(3)} '
+          f'm; max tracking error {1e3 * track:.2f} mm, min tension {tension:.2f} N, slack events '
+          f'{sim["slack events"]}, watchdog trips {sim["watchdog trips"]}, latency p50/p99 '
+          f'{sim["latency_p50_ms"]}/{sim["latency_p99_ms"]} ms; setpoints received in drive '
+          f'{received}, generator published {gen_diag["values"].get("setpoints_published")}; '
+          f'bag in logger: {counts}; bytes sent per veth end during the run: {sent}')
+    assert sim['slack events'] == '0' and tension > 0.5
+    assert track < 0.01
+    assert span[0] > 0.5 and span[1] > 0.5  # the ellipse was run: 2 x 0.3 m amplitudes
+    assert counts['/cspr/cable_setpoints'] > 0.9 * received > 5000
+    assert counts['/cspr/joint_states'] > 5000 and counts['/cspr/winch_simulator/end_effector']
+    # Setpoints (~130 B each at 500 Hz) into the drive and the logger, joint states out.
+    assert sent['planner>drive'] > 100 * received and sent['planner>logger'] > 100 * received
+    assert sent['drive>logger'] > 100 * counts['/cspr/joint_states']
