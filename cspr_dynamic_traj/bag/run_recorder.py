@@ -15,6 +15,7 @@ from typing import Any, Optional, Sequence
 from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.errors import BagError
+from cspr_dynamic_traj.bag.gaps import GapDetector
 from cspr_dynamic_traj.bag.reader import get_message_class
 from cspr_dynamic_traj.bag.recorder import default_output_dir
 from cspr_dynamic_traj.bag.recorder import NODE_NAME
@@ -29,6 +30,9 @@ DEFAULT_DISCOVERY_PERIOD_S = 0.25
 # rosbag2 subscribes keep-last 10; a Python callback can be held up for tens of
 # milliseconds (GIL, a loaded machine), so keep a deeper reader queue to lose nothing.
 SUBSCRIPTION_DEPTH = 1000
+GAP_CHECK_PERIOD_S = 0.25
+GAP_REPORT_PERIOD_S = 1.0
+GAPS_TYPE = 'std_msgs/msg/String'
 
 
 def _is_hidden(name: str) -> bool:
@@ -65,6 +69,7 @@ class RunRecorder(Node):
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._discover()
         self._discovery_timer = self.create_timer(discovery_period_s, self._on_timer)
+        self._init_gap_report()
         self.get_logger().info(f'recording to {self.recorder.directory}')
 
     # -- parameters ----------------------------------------------------------------------
@@ -104,6 +109,7 @@ class RunRecorder(Node):
         self.destroy_timer(self._discovery_timer)
         for subscription in self._bag_subscriptions.values():
             self.destroy_subscription(subscription)
+        self._finish_gap_report()
         self.recorder.close()
         self.get_logger().info(
             f'bag {self.recorder.directory} finished: {self.recorder.writer.message_count} '
@@ -168,10 +174,80 @@ class RunRecorder(Node):
             stamp = self.get_clock().now().nanoseconds
         source = int(info.get('source_timestamp', 0) or 0) if info else 0
         self.recorder.record(topic, data, stamp, source or stamp)
+        self._gap_arrival(topic, stamp)
 
     def _on_message_now(self, topic: str, data: bytes) -> None:
         stamp = self.get_clock().now().nanoseconds
         self.recorder.record(topic, data, stamp, stamp)
+        self._gap_arrival(topic, stamp)
+
+    # -- gaps (bag/gaps.py): log, /diagnostics and a topic of their own in the bag -------
+    def _init_gap_report(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        self._gaps = GapDetector()
+        self._gaps_topic = f'{self.get_fully_qualified_name()}/gaps'
+        self._gap_diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._gap_timer = self.create_timer(GAP_CHECK_PERIOD_S, self._check_gaps)
+        self._gap_reported_ns = 0
+
+    def _gap_arrival(self, topic: str, stamp_ns: int) -> None:
+        ended = self._gaps.arrival(topic, stamp_ns)
+        if ended is not None:
+            self.get_logger().warning(ended.text())
+            self._record_gap(ended)
+            self._publish_gap_status(stamp_ns)
+
+    def _check_gaps(self) -> None:
+        if self._finished:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        opened = self._gaps.check(now_ns)
+        for gap in opened:
+            self.get_logger().warning(gap.text(now_ns))
+        if opened or now_ns - self._gap_reported_ns >= GAP_REPORT_PERIOD_S * 1e9:
+            self._publish_gap_status(now_ns)
+
+    def _record_gap(self, gap: Any, now_ns: Optional[int] = None) -> None:
+        """Write one gap into the bag as YAML on the recorder's own gaps topic."""
+        from rclpy.serialization import serialize_message
+        from std_msgs.msg import String
+        import yaml
+        if not self.recorder.writer.has_topic(self._gaps_topic):
+            self.recorder.add_topic(self._gaps_topic, GAPS_TYPE)
+        stamp = gap.end_ns or now_ns or self.get_clock().now().nanoseconds
+        text = yaml.safe_dump(gap.to_dict(now_ns), sort_keys=False)
+        self.recorder.record(self._gaps_topic, serialize_message(String(data=text)), stamp)
+
+    def _publish_gap_status(self, now_ns: int) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        self._gap_reported_ns = now_ns
+        silent = self._gaps.open_gaps()
+        gaps = self._gaps.all_gaps()
+        values = {'bag': str(self.recorder.directory),
+                  'messages': str(self.recorder.writer.message_count),
+                  'topics watched for gaps': ', '.join(self._gaps.watched()) or 'none yet',
+                  'gaps': str(len(gaps)), 'silent now': ', '.join(g.topic for g in silent),
+                  'last gap': gaps[-1].text(now_ns) if gaps else 'none'}
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if silent else DiagnosticStatus.OK,
+            name=f'{self.get_fully_qualified_name()}: recording',
+            message=silent[0].text(now_ns) if silent else 'recording',
+            hardware_id='cspr_run_recorder',
+            values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._gap_diag_pub.publish(msg)
+
+    def _finish_gap_report(self) -> None:
+        """Record the gaps still open when the recording ends, and log the total."""
+        now_ns = self.get_clock().now().nanoseconds
+        for gap in self._gaps.open_gaps():
+            self._record_gap(gap, now_ns)
+        gaps = self._gaps.all_gaps()
+        if gaps:
+            self.get_logger().warning(
+                f'{len(gaps)} gap(s) in {self.recorder.directory}: ' +
+                '; '.join(g.text(now_ns) for g in gaps))
 
     def _warn_once(self, key: str, text: str) -> None:
         if key not in self._warned:
