@@ -26,6 +26,11 @@
     <transport_descriptor>
       <transport_id>cspr_udpv4</transport_id>
       <type>UDPv4</type>
+      <!-- 4 MiB (the kernel caps it at net.core.rmem_max / wmem_max): a busy receiver's
+           socket buffer fills in a stall, and a datagram dropped there can be repaired only
+           while the writer's history (depth 10: 20 ms at 500 Hz) still holds it. -->
+      <sendBufferSize>4194304</sendBufferSize>
+      <receiveBufferSize>4194304</receiveBufferSize>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="cspr_hosts" is_default_profile="true">

@@ -249,6 +249,14 @@ class Hosts:
                 'tx_packets': stats['tx']['packets'], 'tx_bytes': stats['tx']['bytes'],
                 'rx_multicast': stats['rx'].get('multicast', 0)}
 
+    def udp_errors(self, host: str) -> Dict[str, int]:
+        """Return ``host``'s UDP receive errors: datagrams dropped for a full socket buffer."""
+        lines = [line.split() for line in self.run(host, ['cat', '/proc/net/snmp']).splitlines()
+                 if line.startswith('Udp:')]
+        fields = dict(zip(lines[0][1:], (int(x) for x in lines[1][1:])))
+        return {'rcvbuf_errors': fields.get('RcvbufErrors', 0),
+                'in_errors': fields.get('InErrors', 0)}
+
     def all_counters(self) -> Dict[str, Dict[str, int]]:
         """Return the counters of both ends of every link, keyed 'a>b' (a's end)."""
         out = {}

@@ -10,7 +10,8 @@ An observer that runs inside one test host and prints what it sees as JSON lines
   "setpoints", "track", "tension_min", "p", "p_stamp"}``: setpoints received, the largest
   tracking error, the smallest measured tension, the last end-effector position), every
   break in the setpoint stamps longer than 1.5 control periods (``{"ev": "sp_gap", "last",
-  "next", "arrival"}``) and every slack-events message (``{"ev": "slack", "events"}``).
+  "next", "arrival"}``), the same for the joint states (``js_gap``) and every slack-events
+  message (``{"ev": "slack", "events"}``).
 
 Times are ``time.time_ns()``: the hosts share one kernel clock, so they compare directly with
 the test's. At SIGINT it prints ``{"ev": "exit", "setpoints", "sp_first", "sp_last"}``.
@@ -36,7 +37,7 @@ class DriveView:
     def __init__(self, period_ns: int) -> None:
         self.period_ns = period_ns
         self.count = 0
-        self.first = self.last = None
+        self.first = self.last = self.joints_last = None
         self._reset()
 
     def _reset(self) -> None:
@@ -53,6 +54,15 @@ class DriveView:
         self.last = stamp
         self.count += 1
         self.bin_count += 1
+
+    def joints(self, msg) -> None:
+        """Take one joint state: the smallest tension, and breaks in its stamps."""
+        stamp = _stamp(msg)
+        if self.joints_last is not None and stamp - self.joints_last > 1.5 * self.period_ns:
+            say(ev='js_gap', last=self.joints_last, next=stamp, arrival=time.time_ns())
+        self.joints_last = stamp
+        if len(msg.effort) == 3:
+            self.tension_min = min(self.tension_min, *msg.effort)
 
     def flush(self) -> None:
         """Print the bin and start the next."""
@@ -74,10 +84,6 @@ def _subscribe_drive(node, view: DriveView) -> None:
     import yaml
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
-    def on_joints(msg) -> None:
-        if len(msg.effort) == 3:
-            view.tension_min = min(view.tension_min, *msg.effort)
-
     def on_error(msg) -> None:
         if msg.data and msg.data[0] == msg.data[0]:
             view.track = max(view.track, float(msg.data[0]))
@@ -86,7 +92,7 @@ def _subscribe_drive(node, view: DriveView) -> None:
         view.p, view.p_stamp = [msg.point.x, msg.point.y, msg.point.z], _stamp(msg)
 
     node.create_subscription(JointState, '/cspr/cable_setpoints', view.setpoint, qos, raw=True)
-    node.create_subscription(JointState, '/cspr/joint_states', on_joints, qos)
+    node.create_subscription(JointState, '/cspr/joint_states', view.joints, qos)
     node.create_subscription(Float64MultiArray, '/cspr/winch_simulator/tracking_error',
                              on_error, qos)
     node.create_subscription(PointStamped, '/cspr/winch_simulator/end_effector', on_point, qos)

@@ -77,7 +77,8 @@ class HostProcess:
 
     def log_text(self) -> str:
         """Return the process's log so far."""
-        self._log.flush()
+        if not self._log.closed:
+            self._log.flush()
         return self.log_path.read_text(errors='replace')
 
     def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> None:

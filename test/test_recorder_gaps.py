@@ -1,10 +1,11 @@
 """
 Gap detection of the run recorder (issue 13): the rule on a fake clock, then a real node.
 
-The rule (cspr_dynamic_traj/bag/gaps.py): a topic that has shown a steady rate and falls
-silent for 10 of its periods, and at least 0.5 s, has a gap; event topics are never
-flagged. The node reports a gap in its log, on /diagnostics (WARN while silent) and in the
-bag, on a topic of its own (``<recorder>/gaps``, YAML strings).
+The rule (cspr_dynamic_traj/bag/gaps.py): a topic whose header stamps show a steady stream
+and whose messages stop arriving for 10 of its periods, and at least 0.5 s, has a gap;
+event topics (no header, or irregular stamps) are never flagged. The node reports a gap in
+its log, on /diagnostics (WARN while silent) and in the bag, on a topic of its own
+(``<recorder>/gaps``, YAML strings).
 """
 
 import time
@@ -20,12 +21,12 @@ ensure_ament_prefix_path()
 MS = 1_000_000
 
 
-def _feed(detector: GapDetector, topic: str, times_ns) -> list:
-    """Feed arrivals, checking at each; return (time, opened gaps) of every check."""
+def _feed(detector: GapDetector, topic: str, times_ns, stamps_ns=None) -> list:
+    """Feed arrivals (stamped as they arrive, or by ``stamps_ns``); return gaps opened."""
     opened = []
-    for t in times_ns:
+    for k, t in enumerate(times_ns):
         opened += [(t, g) for g in detector.check(t)]
-        detector.arrival(topic, t)
+        detector.arrival(topic, t, t if stamps_ns is None else stamps_ns[k])
     return opened
 
 
@@ -41,7 +42,7 @@ def test_steady_topic_silent_two_seconds_is_one_gap():
     assert [g.topic for g in opened] == ['/js'] and opened[0].end_ns is None
     assert detector.check(last + NS) == []  # reported once
     assert 'no message on /js for 1.00 s' in detector.open_gaps()[0].text(last + NS)
-    ended = detector.arrival('/js', last + 2 * NS)
+    ended = detector.arrival('/js', last + 2 * NS, last + 2 * NS)
     assert ended.start_ns == last and ended.end_ns == last + 2 * NS
     assert ended.duration_s() == 2.0 and ended.missing() == 999
     assert ended.to_dict()['open'] is False and not detector.open_gaps()
@@ -54,27 +55,30 @@ def test_jitter_and_stalls_below_the_floor_are_no_gap():
     """Taken in bursts (a busy recorder: 20 at once every 40 ms), 0.2 s stalls: no gap."""
     detector = GapDetector()
     times, t = [], 0
-    for k in range(3980):
+    for k in range(4000):
         t += 2000 if k % 20 else 40 * MS - 19 * 2000
         if k % 500 == 499:
             t += int(0.2 * NS)  # a stall: the callbacks ran 0.2 s late
         times.append(t)
-    assert _feed(detector, '/js', times) == [] and detector.all_gaps() == []
+    stamps = [k * 2 * MS for k in range(4000)]  # what the publisher stamped: its grid
+    assert _feed(detector, '/js', times, stamps) == [] and detector.all_gaps() == []
     assert detector.watched() == ['/js'] and 0.2 < GAP_MIN_S
-    rate = detector.topics['/js']
-    assert 1.5 * MS < rate.period < 3 * MS  # the mean, not the median (2 us)
+    assert detector.topics['/js'].period_ns() == 2 * MS  # the stamps' period, not arrivals'
+    # Judged by the same bursty arrivals, its period would be 2 us, its missing count x1000.
+    by_arrival = GapDetector()
+    _feed(by_arrival, '/js', times)
+    assert by_arrival.topics['/js'].period_ns() == 2000
 
 
 def test_event_topics_are_never_flagged():
-    """Bursts then long quiet (slack events, a latched status): not steady, never a gap."""
+    """A 30 Hz slack-event storm (no header) or irregular stamps, then quiet: never a gap."""
     detector = GapDetector()
-    times, t = [], 0
-    for burst in range(10):
-        for k in range(20):
-            times.append(t + k * MS)
-        t += (3 + burst) * NS
-    assert _feed(detector, '/slack', times) == []
-    assert detector.check(t + 100 * NS) == [] and detector.watched() == []
+    storm = [k * 33 * MS for k in range(300)]
+    for t in storm:
+        detector.arrival('/slack', t)  # std_msgs/String: no stamp
+    irregular = [k * 20 * MS + (k * 7919 % 7) * 9 * MS for k in range(300)]
+    _feed(detector, '/diagnostics', irregular)
+    assert detector.check(storm[-1] + 100 * NS) == [] and detector.watched() == []
 
 
 def test_slow_steady_topic_needs_ten_periods():
@@ -82,12 +86,11 @@ def test_slow_steady_topic_needs_ten_periods():
     detector = GapDetector()
     times = [k * NS // 2 for k in range(40)]
     _feed(detector, '/diag', times)
-    assert detector.arrival('/diag', times[-1] + 2 * NS) is None
+    assert detector.arrival('/diag', times[-1] + 2 * NS, times[-1] + 2 * NS) is None
     resumed = [times[-1] + 2 * NS + k * NS // 2 for k in range(1, 5)]
     _feed(detector, '/diag', resumed)
-    gap = detector.arrival('/diag', resumed[-1] + 6 * NS)
-    # The 2 s pause is part of the mean interval (0.53 s): 10 missing, not 11.
-    assert gap is not None and gap.duration_s() == 6.0 and gap.missing() == 10
+    gap = detector.arrival('/diag', resumed[-1] + 6 * NS, resumed[-1] + 6 * NS)
+    assert gap is not None and gap.duration_s() == 6.0 and gap.missing() == 11
 
 
 def test_run_recorder_reports_a_gap_in_log_diagnostics_and_bag(tmp_path):
@@ -103,6 +106,11 @@ def test_run_recorder_reports_a_gap_in_log_diagnostics_and_bag(tmp_path):
     executor = SingleThreadedExecutor(context=context)
     node = rclpy.create_node('gap_source', context=context)
     pub = node.create_publisher(JointState, '/cspr/joint_states', 10)
+
+    def publish() -> None:
+        msg = JointState(name=['cable_1'], position=[1.0])
+        msg.header.stamp = node.get_clock().now().to_msg()
+        pub.publish(msg)
     statuses = []
     node.create_subscription(DiagnosticArray, '/diagnostics',
                              lambda m: statuses.extend(m.status), 100)
@@ -112,15 +120,14 @@ def test_run_recorder_reports_a_gap_in_log_diagnostics_and_bag(tmp_path):
         executor.add_node(item)
     silent = {'from': None, 'to': None}
     node.create_timer(0.005, lambda: None if silent['from'] is not None and
-                      silent['from'] <= time.monotonic() < silent['to'] else
-                      pub.publish(JointState(name=['cable_1'], position=[1.0])))
+                      silent['from'] <= time.monotonic() < silent['to'] else publish())
 
     def spin(seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.005)
     try:
-        spin(3.5)  # discovery, then the 2 s a topic needs to be watched
+        spin(2.0)  # discovery, then 20 intervals to be watched
         silent.update({'from': time.monotonic(), 'to': time.monotonic() + 1.5})
         spin(1.5)
         warned = [s for s in statuses if s.name.endswith('run_recorder: recording') and

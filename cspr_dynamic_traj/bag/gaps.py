@@ -1,45 +1,57 @@
 """
-Gaps in a recording: a steady topic that falls silent (ROS-free; the run recorder feeds it).
+Gaps in a recording: a stamped stream that falls silent (ROS-free; the run recorder feeds it).
 
-Rule: a topic's period is the mean interval of its last ``WINDOW`` arrivals; its silence
-threshold is ``GAP_PERIODS`` periods, never less than ``GAP_MIN_S``. A topic is watched once
-it has gone ``LEARN_S`` without a silence past its threshold (at least ``LEARN_ARRIVALS``
-messages); a watched topic silent past its threshold has a gap, which ends with its next
-message (messages missing: duration / period - 1). After a gap the topic stays watched on
-the period it had.
+Rule: a topic is watched once its messages' header stamps show a steady stream: at least
+``LEARN_INTERVALS`` stamp intervals among its last ``WINDOW``, the 90th percentile no more
+than ``STEADY_RATIO`` times the median (a wall-clock simulator on a loaded machine skips a
+tick now and then: its stamps step by 2, 4, 6 ms with the median at 2). The median of the
+last steady window is its period. A watched topic whose messages stop arriving for
+``GAP_PERIODS`` periods, and at least ``GAP_MIN_S``, has a gap, opened by ``check`` while it
+lasts and closed by the next message; the messages missing are counted from the stamps on
+both sides (step / period - 1).
 
-Why the mean and the floor: arrival times are the recorder's callback times, and a Python
-process on a loaded machine takes its messages in bursts and stalls for 0.1-0.2 s now and
-then (the worst lateness seen here is 155 ms): the intervals of a 500 Hz stream are then
-mostly near zero with a few long ones, so neither their median nor their spread says what
-the rate is, while the mean does, and a stall delays messages without losing any.
-
-Why a learned rate and not one silence timeout for every topic: the recorder takes topics
-of 500 Hz and of once in a while (the latched status, slack events) alike. A fixed timeout
-short enough for the stream would flag every quiet event topic; one long enough for those
-would miss a 2 s outage of the stream. An event topic's quiet spells exceed ten of its
-mean intervals, so it never stays continuous long enough to be watched; the report lists
-which topics are.
+Why the publisher's stamps and not the arrival times: the arrival times are the recorder's
+callback times, and a Python process on a loaded machine takes its messages in bursts and
+stalls now and then, so a 500 Hz stream arrives as clumps with 20-200 ms between them (the
+worst lateness seen here is 155 ms); the stamps a timer-driven publisher puts on its
+messages stay on its grid. Why not one silence timeout for every topic: the recorder takes
+500 Hz streams and event topics alike (the latched status, slack events, /diagnostics from
+several nodes, each sent on events too). A slack-event storm arrives at 30 Hz for seconds
+and then stops for good: judged by arrivals it looks like a stream that broke. Event topics
+carry no header (String) or stamps from several publishers at irregular times, so they are
+never watched; the report lists which topics are. The floor keeps the recorder's own stalls
+(messages delayed, none lost) from counting as gaps.
 """
 
 from collections import deque
+import struct
 from typing import Deque, Dict, List, NamedTuple, Optional
 
 NS = 1_000_000_000
 GAP_MIN_S = 0.5
 GAP_PERIODS = 10
-LEARN_S = 2.0
-LEARN_ARRIVALS = 5
-WINDOW = 64
+LEARN_INTERVALS = 20
+WINDOW = 256
+STEADY_RATIO = 3.0
+
+
+def header_stamp(data: bytes) -> Optional[int]:
+    """Return the header stamp [ns] of a CDR message whose first field is a std_msgs/Header."""
+    if len(data) < 12:
+        return None
+    sec, nanosec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
+    return sec * NS + nanosec
 
 
 class Gap(NamedTuple):
     """A silence on one topic: from its last message to the next (None while open)."""
 
     topic: str
-    start_ns: int
-    end_ns: Optional[int]
-    period_ns: int  # the topic's period before the gap
+    start_ns: int  # arrival of the last message before the gap
+    end_ns: Optional[int]  # arrival of the first message after it
+    period_ns: int  # the topic's period (its stamps) before the gap
+    stamp_before: Optional[int] = None
+    stamp_after: Optional[int] = None
 
     def duration_s(self, now_ns: Optional[int] = None) -> float:
         """Return the gap's length [s] (so far, at ``now_ns``, while open)."""
@@ -47,8 +59,12 @@ class Gap(NamedTuple):
         return max(0, (end or self.start_ns) - self.start_ns) / NS
 
     def missing(self, now_ns: Optional[int] = None) -> int:
-        """Return the messages the topic's period says are missing."""
-        return max(0, int(round(self.duration_s(now_ns) * NS / self.period_ns)) - 1)
+        """Return the messages missing: by the stamps on both sides, else by the silence."""
+        if self.stamp_before is not None and self.stamp_after is not None:
+            step = (self.stamp_after - self.stamp_before) / NS
+        else:
+            step = self.duration_s(now_ns)
+        return max(0, int(round(step * NS / self.period_ns)) - 1)
 
     def to_dict(self, now_ns: Optional[int] = None) -> dict:
         """Return the gap as plain data (times in ns since the epoch, duration in s)."""
@@ -68,59 +84,56 @@ class Gap(NamedTuple):
 
 
 class TopicRate:
-    """One topic's recent arrivals, its period, whether it is watched, its open gap."""
+    """One topic's recent stamp intervals, its period once steady, its open gap."""
 
     def __init__(self, topic: str) -> None:
         self.topic = topic
-        self.last_ns: Optional[int] = None
-        self.recent: Deque[int] = deque(maxlen=WINDOW)
-        self.period: Optional[int] = None  # ns, the mean interval once learned
-        self.continuous_since: Optional[int] = None
-        self.watched = False
+        self.last_ns: Optional[int] = None  # arrival
+        self.last_stamp: Optional[int] = None
+        self.intervals: Deque[int] = deque(maxlen=WINDOW)
         self.open: Optional[Gap] = None
+        self.period: Optional[int] = None  # the last steady period: kept through a rough patch
 
-    def threshold_ns(self, period: Optional[int] = None) -> Optional[int]:
-        """Return the silence that makes a gap, or None before the period is known."""
-        period = period or self.period
+    def period_ns(self) -> Optional[int]:
+        """Return the median stamp interval if the stamps show a steady stream, else None."""
+        if len(self.intervals) < LEARN_INTERVALS:
+            return None
+        ordered = sorted(self.intervals)
+        median = ordered[len(ordered) // 2]
+        p90 = ordered[min(len(ordered) - 1, int(0.9 * len(ordered)))]
+        return median if 0 < median and p90 <= STEADY_RATIO * median else None
+
+    def threshold_ns(self) -> Optional[int]:
+        """Return the silence that makes a gap, or None for a topic not watched."""
+        period = self.period
         return None if period is None else max(int(GAP_MIN_S * NS), GAP_PERIODS * period)
 
-    def _estimate(self) -> Optional[int]:
-        if len(self.recent) < 2:
-            return None
-        return max(1, (self.recent[-1] - self.recent[0]) // (len(self.recent) - 1))
-
-    def arrival(self, t_ns: int) -> Optional[Gap]:
-        """Take one message received at ``t_ns``; return the gap it ends, if any."""
-        if self.last_ns is not None and t_ns < self.last_ns:
-            return None  # out of order: says nothing about silence
+    def arrival(self, t_ns: int, stamp_ns: Optional[int]) -> Optional[Gap]:
+        """Take one message received at ``t_ns`` stamped ``stamp_ns``; return a gap it ends."""
         ended = None
-        if self.last_ns is None:
-            self.continuous_since = t_ns
-        else:
-            threshold = self.threshold_ns(self.period or self._estimate())
-            if self.open is not None or (self.watched and t_ns - self.last_ns > threshold):
-                start = self.open.start_ns if self.open is not None else self.last_ns
-                ended = Gap(self.topic, start, t_ns, self.period)
-                self.open = None
-                self.recent.clear()  # the gap is the network's, not the topic's rate
-            elif threshold is not None and t_ns - self.last_ns > threshold:
-                self.continuous_since = t_ns  # a quiet spell: not a steady topic (yet)
-                self.recent.clear()
-        self.recent.append(t_ns)
-        self.last_ns = t_ns
-        if len(self.recent) >= LEARN_ARRIVALS:
-            self.period = self._estimate()
-            self.watched = self.watched or t_ns - self.continuous_since >= LEARN_S * NS
+        threshold = self.threshold_ns()
+        if self.last_ns is not None and (self.open is not None or (
+                threshold is not None and t_ns - self.last_ns > threshold)):
+            start = self.open.start_ns if self.open is not None else self.last_ns
+            ended = Gap(self.topic, start, t_ns, self.period, self.last_stamp, stamp_ns)
+            self.open = None
+        elif stamp_ns is not None and self.last_stamp is not None:
+            if stamp_ns > self.last_stamp:  # a step back is another publisher or a restart
+                self.intervals.append(stamp_ns - self.last_stamp)
+            else:
+                self.intervals.clear()
+        self.last_ns = t_ns if self.last_ns is None else max(self.last_ns, t_ns)
+        self.last_stamp = stamp_ns
+        self.period = self.period_ns() or self.period
         return ended
 
     def check(self, now_ns: int) -> Optional[Gap]:
         """Open a gap if the topic is watched and silent too long; return it when opened."""
-        if not self.watched or self.open is not None:
+        threshold = self.threshold_ns()
+        if threshold is None or self.open is not None or now_ns - self.last_ns <= threshold:
             return None
-        if now_ns - self.last_ns > self.threshold_ns():
-            self.open = Gap(self.topic, self.last_ns, None, self.period)
-            return self.open
-        return None
+        self.open = Gap(self.topic, self.last_ns, None, self.period, self.last_stamp, None)
+        return self.open
 
 
 class GapDetector:
@@ -130,12 +143,12 @@ class GapDetector:
         self.topics: Dict[str, TopicRate] = {}
         self.closed: List[Gap] = []
 
-    def arrival(self, topic: str, t_ns: int) -> Optional[Gap]:
-        """Take one message of ``topic`` received at ``t_ns``; return a gap it ends."""
+    def arrival(self, topic: str, t_ns: int, stamp_ns: Optional[int] = None) -> Optional[Gap]:
+        """Take one message of ``topic`` received at ``t_ns`` (header stamp, if it has one)."""
         rate = self.topics.get(topic)
         if rate is None:
             rate = self.topics[topic] = TopicRate(topic)
-        ended = rate.arrival(t_ns)
+        ended = rate.arrival(t_ns, stamp_ns)
         if ended is not None:
             self.closed.append(ended)
         return ended
@@ -150,7 +163,7 @@ class GapDetector:
 
     def watched(self) -> List[str]:
         """Return the topics steady enough to be watched for gaps."""
-        return sorted(t for t, r in self.topics.items() if r.watched)
+        return sorted(t for t, r in self.topics.items() if r.threshold_ns() is not None)
 
     def all_gaps(self) -> List[Gap]:
         """Return every gap, closed ones first, in the order they were found."""

@@ -16,6 +16,7 @@ from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.errors import BagError
 from cspr_dynamic_traj.bag.gaps import GapDetector
+from cspr_dynamic_traj.bag.gaps import header_stamp
 from cspr_dynamic_traj.bag.reader import get_message_class
 from cspr_dynamic_traj.bag.recorder import default_output_dir
 from cspr_dynamic_traj.bag.recorder import NODE_NAME
@@ -174,12 +175,12 @@ class RunRecorder(Node):
             stamp = self.get_clock().now().nanoseconds
         source = int(info.get('source_timestamp', 0) or 0) if info else 0
         self.recorder.record(topic, data, stamp, source or stamp)
-        self._gap_arrival(topic, stamp)
+        self._gap_arrival(topic, data, stamp)
 
     def _on_message_now(self, topic: str, data: bytes) -> None:
         stamp = self.get_clock().now().nanoseconds
         self.recorder.record(topic, data, stamp, stamp)
-        self._gap_arrival(topic, stamp)
+        self._gap_arrival(topic, data, stamp)
 
     # -- gaps (bag/gaps.py): log, /diagnostics and a topic of their own in the bag -------
     def _init_gap_report(self) -> None:
@@ -189,13 +190,27 @@ class RunRecorder(Node):
         self._gap_diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._gap_timer = self.create_timer(GAP_CHECK_PERIOD_S, self._check_gaps)
         self._gap_reported_ns = 0
+        self._stamped: dict[str, bool] = {}
 
-    def _gap_arrival(self, topic: str, stamp_ns: int) -> None:
-        ended = self._gaps.arrival(topic, stamp_ns)
+    def _gap_arrival(self, topic: str, data: bytes, arrival_ns: int) -> None:
+        stamped = self._stamped.get(topic)
+        if stamped is None:
+            stamped = self._stamped[topic] = self._has_header(topic)
+        ended = self._gaps.arrival(topic, arrival_ns, header_stamp(data) if stamped else None)
         if ended is not None:
             self.get_logger().warning(ended.text())
             self._record_gap(ended)
-            self._publish_gap_status(stamp_ns)
+            self._publish_gap_status(arrival_ns)
+
+    def _has_header(self, topic: str) -> bool:
+        """Whether the topic's type starts with a std_msgs/Header (its stamps show its rate)."""
+        type_name = self._wanted.get(topic) or {
+            n: t[0] for n, t in self.get_topic_names_and_types() if t}.get(topic)
+        try:
+            fields = get_message_class(type_name).get_fields_and_field_types()
+        except (BagError, AttributeError, TypeError):
+            return False
+        return next(iter(fields.values()), '') == 'std_msgs/Header'
 
     def _check_gaps(self) -> None:
         if self._finished:
