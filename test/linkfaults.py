@@ -98,8 +98,7 @@ class Rig:
         self.domain = new_domain_id()
         self.bag = tmp_path / 'bag'
         self.procs: List[HostProcess] = []
-        self._udp0 = {h: hosts.udp_errors(h)['rcvbuf_errors'] for h in nethosts.HOSTS}
-        self.udp_drops: Dict[str, int] = {}
+        self._udp0 = self.udp_drops()
         self.recorder = self._add(start_recorder(hosts, 'logger', self.domain, self.bag,
                                                  tmp_path))
         self.logger = self._add(start_probe(hosts, 'logger', self.domain, tmp_path, '--diag'))
@@ -165,11 +164,13 @@ class Rig:
         """Stop generator and simulator, then the observers, the recorder last (bag done)."""
         if not self.stopped:
             self.stopped = True
-            self.udp_drops = {h: self.hosts.udp_errors(h)['rcvbuf_errors'] - self._udp0[h]
-                              for h in nethosts.HOSTS}
             stop_all(*reversed(self.procs))
 
     # -------------------------------------------------------------------- figures
+
+    def udp_drops(self) -> Dict[str, int]:
+        """Return each host's UDP datagrams dropped for a full socket buffer so far."""
+        return {h: self.hosts.udp_errors(h)['rcvbuf_errors'] for h in nethosts.HOSTS}
 
     def slack_count(self, until_ns: Optional[int] = None) -> int:
         """Return the simulator's slack-event count in its last report (before until)."""
@@ -196,7 +197,7 @@ class Rig:
         return (found[0]['stamp'] - since_ns) / NS if found else None
 
     def bag_stamps(self, topic: str) -> List[int]:
-        """Return the header stamps of ``topic`` in the logger's bag, in bag order."""
+        """Return the header stamps of ``topic`` in the logger's bag (its complete chunks)."""
         with open_bag(self.bag) as bag:
             return [_stamp(m.data) for m in bag.messages([topic])]
 
@@ -213,5 +214,6 @@ class Rig:
         track = max([b['track'] for b in self.drive.of('bin') if b['t'] >= start_ns],
                     default=math.nan)
         end, distance, speed = self.end_state()
+        drops = {h: n - self._udp0[h] for h, n in self.udp_drops().items()}
         return FaultFigures(fault, self.slack_count() - slack_before, track, end, distance,
-                            speed, detect, lost, self.udp_drops)
+                            speed, detect, lost, drops)

@@ -90,7 +90,9 @@ def _outage_3s(rig: Rig, start_ns: int, fault: str) -> FaultFigures:
     rig.wait_until(up + 4 * NS)
     generator = _generator_after(rig, up + 2 * NS)
     detect = _drive_detection(rig, down)
-    figures = rig.figures(fault, down, {}, detect, slack0)
+    # The window ended 1 s ago: its chunks of the live bag are on disk (1 s flush).
+    lost = {SETPOINTS: rig.setpoints_lost(down - NS, up + 3 * NS)}
+    figures = rig.figures(fault, down, lost, detect, slack0)
     values = generator['values']
     report = f'{generator["message"]} {values}'.lower()
     print(f'\n{figures.text()}; when the link came back: {1e3 * at_up[2]:.1f} mm/s, '
