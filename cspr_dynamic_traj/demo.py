@@ -20,6 +20,7 @@ rejected or any cable went slack, 2 on bad input.
 """
 
 import argparse
+from contextlib import contextmanager
 import math
 import os
 from pathlib import Path
@@ -28,7 +29,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import List, Optional
+from typing import Iterator, List, Optional
 
 import numpy as np
 
@@ -49,6 +50,8 @@ TOPICS = [
     '/cspr/winch_simulator/slack_events:std_msgs/msg/String',
     '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
 ]
+# --hosts: where each process runs (this process, the client, is the operator in planner).
+HOST_OF = {'recorder': 'logger', 'simulator': 'drive', 'generator': 'planner'}
 DEMO_KEYS = {'robot', 'ellipse', 'omega_med', 'omega_sup', 'omega_inf', 'shift_center',
              'hold_periods'}
 
@@ -60,11 +63,16 @@ def register_cli(sub: argparse._SubParsersAction) -> None:
     parser.add_argument('--config', default=None, help='demo YAML (default config/lab_demo.yaml)')
     parser.add_argument('--short', action='store_true', help='hold half a period per step')
     parser.add_argument('--control-rate', type=float, default=500.0, help='setpoint rate [Hz]')
+    parser.add_argument('--hosts', action='store_true',
+                        help='run across three test hosts (network namespaces; root only)')
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo; return 0 when every step was accepted and no cable went slack."""
+    on_hosts = bool(getattr(args, 'hosts', False))
+    if on_hosts:
+        _check_hosts()
     out = _prepare_out(args.out)
     config = _load_config(args.config)
     _localhost_only()
@@ -85,23 +93,48 @@ def run(args: argparse.Namespace) -> int:
         ('move_center', {'center': list(config['shift_center'])}),
         ('stop', {}),
     ]
-    session = Session(config['robot_file'], out / 'bag', args.control_rate,
-                      list(ellipse.center), out)
-    try:
-        failures = session.run(steps, hold)
-    finally:
-        session.close()
+    with _test_hosts(on_hosts) as hosts:
+        session = Session(config['robot_file'], out / 'bag', args.control_rate,
+                          list(ellipse.center), out, hosts)
+        try:
+            failures = session.run(steps, hold)
+        finally:
+            session.close()
     return _report(session, out, failures)
+
+
+def _check_hosts() -> None:
+    """Raise InvalidInput (one line, exit 2) where network namespaces cannot be made."""
+    from .hosts import namespaces_supported
+    ok, why = namespaces_supported()
+    if not ok:
+        raise InvalidInput('--hosts', why, 'run as root on Linux (ip from iproute2)')
+
+
+@contextmanager
+def _test_hosts(wanted: bool) -> Iterator[Optional[object]]:
+    """Yield the three test hosts with this process on planner, or None (one machine)."""
+    if not wanted:
+        yield None
+        return
+    from .hosts import as_process_on, made_hosts
+    with made_hosts() as hosts, as_process_on(hosts, 'planner', int(os.environ['ROS_DOMAIN_ID'])):
+        print(f'demo: on test hosts {hosts.prefix}-*: generator and this client in planner, '
+              'simulator in drive, recorder in logger (network namespaces joined by veth '
+              'links; discovery LOCALHOST + ROS_STATIC_PEERS, config/fastdds_hosts.xml)',
+              flush=True)
+        yield hosts
 
 
 class Session:
     """The generator, simulator and recorder processes, and the demo's client node."""
 
     def __init__(self, robot_file: str, bag_dir: Path, rate: float, rest: List[float],
-                 log_dir: Path) -> None:
+                 log_dir: Path, hosts=None) -> None:
         import rclpy
 
         from .client import GeneratorClient
+        self.hosts = hosts
 
         common = ['--ros-args', '--params-file', robot_file, '-p', f'control_rate:={rate}']
         center = ', '.join(f'{float(x):.9f}' for x in rest)
@@ -124,8 +157,13 @@ class Session:
 
     def _launch(self, name: str, command: List[str]) -> None:
         log = open(self.log_dir / f'{name}.log', 'w', encoding='utf-8')
-        self.processes[name] = (subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
-                                                 env=dict(os.environ)), log)
+        prefix, env = [], dict(os.environ)
+        if self.hosts is not None:
+            host = HOST_OF[name]
+            prefix = self.hosts.exec_prefix(host)
+            env = self.hosts.env(host, int(os.environ['ROS_DOMAIN_ID']))
+        self.processes[name] = (subprocess.Popen(prefix + command, stdout=log,
+                                                 stderr=subprocess.STDOUT, env=env), log)
 
     def check_alive(self) -> None:
         """Raise if a node process has died, naming it and its log."""

@@ -42,6 +42,7 @@ NAME = re.compile(r'^cspr-h(\d+)-[0-9a-f]+-(planner|drive|logger)$')
 PACKAGE_PARENT = Path(__file__).resolve().parents[1]
 PROFILE_NAME = 'fastdds_hosts.xml'
 PR_SET_PDEATHSIG = 1
+CLONE_NEWNET = 0x40000000
 
 
 def hosts_profile() -> str:
@@ -229,6 +230,25 @@ class Hosts:
         self.procs.append(proc)
         return proc
 
+    @contextmanager
+    def entered(self, host: str) -> Iterator[None]:
+        """Run the calling thread inside ``host`` (threads it starts too); back at the end.
+
+        For a process that is itself on a host, as the demo's client is on the planner: call
+        it before rclpy creates its participant, whose threads then start inside.
+        """
+        setns = ctypes.CDLL(None, use_errno=True).setns
+        here = os.open('/proc/thread-self/ns/net', os.O_RDONLY)
+        there = os.open(f'/run/netns/{self.namespace(host)}', os.O_RDONLY)
+        try:
+            if setns(there, CLONE_NEWNET) != 0:
+                raise OSError(ctypes.get_errno(), f'setns into {self.namespace(host)} failed')
+            yield
+        finally:
+            setns(here, CLONE_NEWNET)
+            os.close(here)
+            os.close(there)
+
     def set_link(self, a: str, b: str, up: bool) -> int:
         """Take link a-b down or up at a's end (the peer loses carrier); return time_ns."""
         at_ns = time.time_ns()
@@ -301,3 +321,16 @@ def made_hosts() -> Iterator[Hosts]:
         left = hosts.remains()
         if left:
             raise RuntimeError(f'test hosts left behind: {left}')
+
+
+@contextmanager
+def as_process_on(hosts: Hosts, host: str, domain: int) -> Iterator[None]:
+    """Make this process one of ``host``'s: its namespace and ROS environment, until the end."""
+    saved = dict(os.environ)
+    os.environ.update(hosts.env(host, domain, saved))
+    try:
+        with hosts.entered(host):
+            yield
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)

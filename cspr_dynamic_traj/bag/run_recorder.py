@@ -258,11 +258,15 @@ class RunRecorder(Node):
         now_ns = self.get_clock().now().nanoseconds
         for gap in self._gaps.open_gaps():
             self._record_gap(gap, now_ns)
-        gaps = self._gaps.all_gaps()
-        if gaps:
-            self.get_logger().warning(
-                f'{len(gaps)} gap(s) in {self.recorder.directory}: ' +
-                '; '.join(g.text(now_ns) for g in gaps))
+        closed, silent = self._gaps.closed, self._gaps.open_gaps()
+        if closed:
+            self.get_logger().warning(f'{len(closed)} gap(s) in {self.recorder.directory}: ' +
+                                      '; '.join(g.text() for g in closed))
+        if silent:
+            # Usually the publishers stopped first; a link cut at the end looks the same.
+            self.get_logger().info(
+                'silent at the end of the recording: ' +
+                ', '.join(f'{g.topic} for {g.duration_s(now_ns):.2f} s' for g in silent))
 
     def _warn_once(self, key: str, text: str) -> None:
         if key not in self._warned:
