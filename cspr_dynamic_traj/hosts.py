@@ -232,7 +232,8 @@ class Hosts:
 
     @contextmanager
     def entered(self, host: str) -> Iterator[None]:
-        """Run the calling thread inside ``host`` (threads it starts too); back at the end.
+        """
+        Run the calling thread inside ``host`` (threads it starts too); back at the end.
 
         For a process that is itself on a host, as the demo's client is on the planner: call
         it before rclpy creates its participant, whose threads then start inside.
