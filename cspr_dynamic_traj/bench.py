@@ -798,6 +798,7 @@ SECTIONS: List[Tuple[str, Callable[[Context], dict]]] = [
     ('core', bench_core),
     ('transitions', bench_transitions),
     ('stream', bench_stream),
+    ('hosts', lambda ctx: __import__('cspr_dynamic_traj.bench_hosts').bench_hosts.run(ctx)),
 ]
 
 
