@@ -70,9 +70,9 @@ def interface(peer: str) -> str:
     return f'to-{peer}'
 
 
-def static_peers(host: str) -> str:
+def static_peers(host: str, peers: Optional[Sequence[str]] = None) -> str:
     """Return ROS_STATIC_PEERS for ``host``: its peers' addresses on the links to them."""
-    return ';'.join(address(peer, host) for peer in HOSTS if peer != host)
+    return ';'.join(address(peer, host) for peer in (peers or HOSTS) if peer != host)
 
 
 def namespaces_supported() -> Tuple[bool, str]:
@@ -208,12 +208,17 @@ class Hosts:
         """Return the command prefix that runs a command inside ``host``."""
         return ['ip', 'netns', 'exec', self.namespace(host)]
 
-    def env(self, host: str, domain: int, base: Optional[Dict[str, str]] = None
-            ) -> Dict[str, str]:
-        """Return the ROS environment of a process on ``host`` (the deployment recipe)."""
+    def env(self, host: str, domain: int, base: Optional[Dict[str, str]] = None,
+            peers: Optional[Sequence[str]] = None) -> Dict[str, str]:
+        """
+        Return the ROS environment of a process on ``host`` (the deployment recipe).
+
+        ``peers``: the hosts of the deployment (default all three); the static peers are the
+        others' addresses.
+        """
         env = dict(os.environ if base is None else base)
         env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-                   ROS_STATIC_PEERS=static_peers(host),
+                   ROS_STATIC_PEERS=static_peers(host, peers),
                    FASTRTPS_DEFAULT_PROFILES_FILE=hosts_profile(), SKIP_DEFAULT_XML_FILE='1',
                    PYTHONUNBUFFERED='1')
         env.pop('ROS_LOCALHOST_ONLY', None)
@@ -267,16 +272,24 @@ class Hosts:
         out = _ip('-n', self.namespace(a), '-s', '-j', 'link', 'show', 'dev', interface(b))
         stats = json.loads(out.stdout)[0]['stats64']
         return {'rx_packets': stats['rx']['packets'], 'rx_bytes': stats['rx']['bytes'],
-                'tx_packets': stats['tx']['packets'], 'tx_bytes': stats['tx']['bytes'],
-                'rx_multicast': stats['rx'].get('multicast', 0)}
+                'tx_packets': stats['tx']['packets'], 'tx_bytes': stats['tx']['bytes']}
+
+    def _proc_net(self, host: str, name: str, prefix: str) -> Dict[str, int]:
+        """Return one table of /proc/net/snmp or netstat inside ``host`` (per namespace)."""
+        lines = [line.split() for line in self.run(host, ['cat', f'/proc/net/{name}'])
+                 .splitlines() if line.startswith(prefix)]
+        return dict(zip(lines[0][1:], (int(x) for x in lines[1][1:])))
 
     def udp_errors(self, host: str) -> Dict[str, int]:
         """Return ``host``'s UDP receive errors: datagrams dropped for a full socket buffer."""
-        lines = [line.split() for line in self.run(host, ['cat', '/proc/net/snmp']).splitlines()
-                 if line.startswith('Udp:')]
-        fields = dict(zip(lines[0][1:], (int(x) for x in lines[1][1:])))
+        fields = self._proc_net(host, 'snmp', 'Udp:')
         return {'rcvbuf_errors': fields.get('RcvbufErrors', 0),
                 'in_errors': fields.get('InErrors', 0)}
+
+    def multicast(self, host: str) -> Dict[str, int]:
+        """Return ``host``'s IPv4 multicast packets in and out (the veths count none)."""
+        fields = self._proc_net(host, 'netstat', 'IpExt:')
+        return {'in': fields.get('InMcastPkts', 0), 'out': fields.get('OutMcastPkts', 0)}
 
     def all_counters(self) -> Dict[str, Dict[str, int]]:
         """Return the counters of both ends of every link, keyed 'a>b' (a's end)."""

@@ -111,42 +111,43 @@ class HostProcess:
 
 
 def start_node(hosts: nethosts.Hosts, host: str, kind: str, domain: int, log_dir: Path,
-               *ros_args: str) -> HostProcess:
+               *ros_args: str, peers=None) -> HostProcess:
     """Start ``generator`` or ``simulator`` from the lab robot file inside ``host``."""
     module = {'generator': 'trajectory_generator', 'simulator': 'winch_simulator'}[kind]
     args = [sys.executable, '-m', f'cspr_dynamic_traj.ros.{module}', '--ros-args',
             '--params-file', ROBOT_FILE, *ros_args]
-    return HostProcess(hosts, host, kind, args, hosts.env(host, domain), log_dir)
+    return HostProcess(hosts, host, kind, args, hosts.env(host, domain, peers=peers), log_dir)
 
 
 def start_recorder(hosts: nethosts.Hosts, host: str, domain: int, bag: Path,
-                   log_dir: Path) -> HostProcess:
+                   log_dir: Path, peers=None) -> HostProcess:
     """Start ``cspr-traj record`` of the demo's topics inside ``host``; wait until it records."""
     args = [sys.executable, '-m', 'cspr_dynamic_traj.cli', 'record', str(bag), '--topics',
             *TOPICS]
-    rec = HostProcess(hosts, host, 'recorder', args, hosts.env(host, domain), log_dir)
+    rec = HostProcess(hosts, host, 'recorder', args, hosts.env(host, domain, peers=peers),
+                      log_dir)
     rec.wait_for(lambda: 'recording to' in rec.log_text(), 60, 'recorder start-up')
     return rec
 
 
 def start_probe(hosts: nethosts.Hosts, host: str, domain: int, log_dir: Path,
-                *flags: str) -> HostProcess:
+                *flags: str, peers=None) -> HostProcess:
     """Start test/hostprobe.py inside ``host`` with ``flags`` (--diag, --status, --drive)."""
     probe = HostProcess(hosts, host, 'probe', [sys.executable, PROBE, *flags],
-                        hosts.env(host, domain), log_dir)
+                        hosts.env(host, domain, peers=peers), log_dir)
     probe.wait_for(lambda: probe.of('up'), 60, 'probe start-up')
     return probe
 
 
 def call(hosts: nethosts.Hosts, host: str, domain: int, service: str,
-         timeout: float = 60.0, **values) -> Tuple[int, str]:
+         timeout: float = 60.0, peers=None, **values) -> Tuple[int, str]:
     """Run the operator's ``cspr-traj call SERVICE ...`` inside ``host``: (exit code, output)."""
     args = [sys.executable, '-m', 'cspr_dynamic_traj.cli', 'call', service]
     for key, value in values.items():
         numbers = value if isinstance(value, (list, tuple)) else [value]
         args += [f'--{key.replace("_", "-")}', *(repr(float(x)) for x in numbers)]
-    proc = hosts.popen(host, args, hosts.env(host, domain), stdout=subprocess.PIPE,
-                       stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    proc = hosts.popen(host, args, hosts.env(host, domain, peers=peers),
+                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
     try:
         output, _ = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:

@@ -104,6 +104,14 @@ def test_sweep_removes_a_killed_runs_hosts_only():
     assert not {stale, live} & set(nethosts.namespace_names())
 
 
+def _multicast(hosts, before=None) -> dict:
+    """Return each host's IPv4 multicast packets in and out (less ``before``)."""
+    now = {h: hosts.multicast(h) for h in nethosts.HOSTS}
+    if before is None:
+        return now
+    return {h: {k: v - before[h][k] for k, v in c.items()} for h, c in now.items()}
+
+
 def _pair(hosts, env_of, seconds: float = 8.0) -> dict:
     """Talker in planner, listener in drive, each with env_of(host); return both reports."""
     procs = {}
@@ -119,14 +127,14 @@ def test_discovery_recipe_unicast_across_hosts_and_nothing_without_peers(hosts):
     The recipe finds the peers by unicast only; without the peers nothing is found.
 
     LOCALHOST + ROS_STATIC_PEERS + the UDP profile: matched and delivered over the veth,
-    never a multicast packet; LOCALHOST without the peers: no match, no packet at all.
+    never a multicast packet; LOCALHOST without the peers: no match, no packet at all;
+    SUBNET without peers: found by multicast, which reaches every link (the logger too).
     """
     domain = new_domain_id()
-    before = hosts.all_counters()
+    before, mc0 = hosts.all_counters(), _multicast(hosts)
     recipe = _pair(hosts, lambda host: hosts.env(host, domain))
-    after = hosts.all_counters()
+    after, multicast = hosts.all_counters(), _multicast(hosts, mc0)
     crossed = {k: after[k]['tx_packets'] - before[k]['tx_packets'] for k in after}
-    multicast = {k: after[k]['rx_multicast'] - before[k]['rx_multicast'] for k in after}
     data = after['drive>planner']['rx_bytes'] - before['drive>planner']['rx_bytes']
 
     def no_peers(host: str) -> dict:
@@ -137,35 +145,58 @@ def test_discovery_recipe_unicast_across_hosts_and_nothing_without_peers(hosts):
     alone = _pair(hosts, no_peers)
     after = hosts.all_counters()
     alone_crossed = {k: after[k]['tx_packets'] - before[k]['tx_packets'] for k in after}
+
+    def subnet(host: str) -> dict:
+        return dict(no_peers(host), ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
+    mc0, before = _multicast(hosts), hosts.all_counters()
+    multi = _pair(hosts, subnet)
+    multi_mc, after = _multicast(hosts, mc0), hosts.all_counters()
+    to_logger = {k: after[k]['tx_packets'] - before[k]['tx_packets'] for k in after
+                 if k.endswith('>logger')}
     print(f'\ndiscovery: LOCALHOST + static peers: {recipe}; packets sent per veth end '
           f'{crossed}, {data} bytes into the drive; multicast received {multicast}. '
-          f'LOCALHOST without peers: {alone}; packets {alone_crossed}')
+          f'LOCALHOST without peers: {alone}; packets {alone_crossed}. SUBNET without peers: '
+          f'{multi}; multicast packets {multi_mc}, packets sent towards the empty logger '
+          f'{to_logger}')
     assert recipe['talk']['matched_s'] is not None and recipe['talk']['matched_s'] < 5.0
     assert recipe['listen']['received'] > 0.5 * recipe['talk']['sent'] > 100
     assert crossed['planner>drive'] > recipe['listen']['received']
-    assert not any(multicast.values()), multicast
+    assert not any(n for c in multicast.values() for n in c.values()), multicast
     assert alone['talk']['matched_s'] is None and alone['listen']['received'] == 0
     assert not any(alone_crossed.values()), alone_crossed
+    # SUBNET finds the others by multicast on every link (what the recipe avoids).
+    assert multi['listen']['received'] > 100
+    assert multi_mc['planner']['out'] > 0 and multi_mc['drive']['out'] > 0
+    assert all(to_logger.values()), to_logger  # no peer there: only multicast goes there
 
 
 @pytest.mark.slow
-def test_small_ellipse_across_three_hosts(hosts, tmp_path):
+@pytest.mark.parametrize('machines', [3, 2])
+def test_small_ellipse_across_hosts(hosts, tmp_path, machines):
     """
     Generator and operator in planner, wall-clock simulator in drive, recorder in logger.
 
-    Start the small ellipse, then stop: the simulator follows (no slack, tracking error
-    small), the logger's bag holds the stream, and the veth counters show it crossed.
+    With two machines the recorder runs in planner (a workstation and the robot computer;
+    each one's static peer is the other). Start the small ellipse, then stop: the simulator
+    follows (no slack, tracking error small), the bag holds the stream, and the veth
+    counters show that it crossed, on the links of the deployment only.
     """
     domain = new_domain_id()
     bag = tmp_path / 'bag'
+    peers = None if machines == 3 else ['planner', 'drive']
+    where = 'logger' if machines == 3 else 'planner'
     procs = []
     try:
-        rec = start_recorder(hosts, 'logger', domain, bag, tmp_path)
+        rec = start_recorder(hosts, where, domain, bag, tmp_path, peers=peers)
         procs.append(rec)
-        probe = start_probe(hosts, 'drive', domain, tmp_path, '--drive', '--diag')
+        probe = start_probe(hosts, 'drive', domain, tmp_path, '--drive', '--diag', peers=peers)
         procs.append(probe)
-        procs.append(start_node(hosts, 'drive', 'simulator', domain, tmp_path))
-        gen = start_node(hosts, 'planner', 'generator', domain, tmp_path, *REST)
+        # A 1 s jitter buffer and catch-up: this test is about the network; a setpoint made
+        # late by a loaded 2-core machine (p99 0.7 s seen) is issue 10's fault, not the link's.
+        procs.append(start_node(hosts, 'drive', 'simulator', domain, tmp_path,
+                                '-p', 'stream_delay:=1.0', peers=peers))
+        gen = start_node(hosts, 'planner', 'generator', domain, tmp_path, *REST,
+                         '-p', 'catch_up:=1.0', peers=peers)
         procs.append(gen)
         probe.wait_for(lambda: diag(probe, 'winch_simulator',
                                     lambda d: d['values'].get('state') == 'running'),
@@ -173,16 +204,16 @@ def test_small_ellipse_across_three_hosts(hosts, tmp_path):
         rec.wait_for(lambda: rec.log_text().count('subscribed to') >= 8, 30,
                      'recorder subscriptions')
         counters0, t0 = hosts.all_counters(), time.time_ns()
-        code, verdict = call(hosts, 'planner', domain, 'start', **SMALL)
+        code, verdict = call(hosts, 'planner', domain, 'start', peers=peers, **SMALL)
         assert code == 0, verdict
         started_ns = time.time_ns()
         moving_s = plan_end_s(verdict) + 3 * 2 * math.pi / SMALL['omega']
         probe.wait_for(lambda: probe.of('bin')[-1]['t'] > started_ns + moving_s * 1e9,
                        moving_s + 30, 'three periods of motion')
-        code, stopped = call(hosts, 'planner', domain, 'stop')
+        code, stopped = call(hosts, 'planner', domain, 'stop', peers=peers)
         assert code == 0, stopped
         stop_ns = time.time_ns() + plan_end_s(stopped) * 1e9
-        probe.wait_for(lambda: probe.of('bin')[-1]['t'] > stop_ns + 1e9, 60, 'rest')
+        probe.wait_for(lambda: probe.of('bin')[-1]['t'] > stop_ns + 2e9, 60, 'rest')
         counters1 = hosts.all_counters()
         gen_diag = diag(probe, 'trajectory_generator')[-1]
     finally:
@@ -197,8 +228,8 @@ def test_small_ellipse_across_three_hosts(hosts, tmp_path):
     with open_bag(bag) as recorded:
         counts = {t: i.count for t, i in recorded.topics.items()}
     sent = {k: counters1[k]['tx_bytes'] - counters0[k]['tx_bytes'] for k in counters1}
-    print(f'\nacross hosts: small ellipse started and stopped; end-effector span {span.round(3)} '
-          f'm; max tracking error {1e3 * track:.2f} mm, min tension {tension:.2f} N, slack events '
+    print(f'\nacross {machines} hosts: small ellipse started and stopped; end-effector span '
+          f'{span.round(3)} m; max tracking error {1e3 * track:.2f} mm, min tension {tension:.2f} N, slack events '
           f'{sim["slack events"]}, watchdog trips {sim["watchdog trips"]}, latency p50/p99 '
           f'{sim["latency_p50_ms"]}/{sim["latency_p99_ms"]} ms; setpoints received in drive '
           f'{received}, generator published {gen_diag["values"].get("setpoints_published")}; '
@@ -208,6 +239,11 @@ def test_small_ellipse_across_three_hosts(hosts, tmp_path):
     assert span[0] > 0.5 and span[1] > 0.5  # the ellipse was run: 2 x 0.3 m amplitudes
     assert counts['/cspr/cable_setpoints'] > 0.9 * received > 5000
     assert counts['/cspr/joint_states'] > 5000 and counts['/cspr/winch_simulator/end_effector']
-    # Setpoints (~130 B each at 500 Hz) into the drive and the logger, joint states out.
-    assert sent['planner>drive'] > 100 * received and sent['planner>logger'] > 100 * received
-    assert sent['drive>logger'] > 100 * counts['/cspr/joint_states']
+    # Setpoints (~130 B each at 500 Hz) into the drive and the recorder, joint states out.
+    assert sent['planner>drive'] > 100 * received
+    assert sent['drive>planner'] > 100 * counts['/cspr/joint_states']
+    if machines == 3:
+        assert sent['planner>logger'] > 100 * received
+        assert sent['drive>logger'] > 100 * counts['/cspr/joint_states']
+    else:  # the logger is no peer of anybody: not one byte towards it
+        assert sent['planner>logger'] == 0 and sent['drive>logger'] == 0, sent
