@@ -229,11 +229,12 @@ def test_small_ellipse_across_hosts(hosts, tmp_path, machines):
         counts = {t: i.count for t, i in recorded.topics.items()}
     sent = {k: counters1[k]['tx_bytes'] - counters0[k]['tx_bytes'] for k in counters1}
     print(f'\nacross {machines} hosts: small ellipse started and stopped; end-effector span '
-          f'{span.round(3)} m; max tracking error {1e3 * track:.2f} mm, min tension {tension:.2f} N, slack events '
-          f'{sim["slack events"]}, watchdog trips {sim["watchdog trips"]}, latency p50/p99 '
-          f'{sim["latency_p50_ms"]}/{sim["latency_p99_ms"]} ms; setpoints received in drive '
-          f'{received}, generator published {gen_diag["values"].get("setpoints_published")}; '
-          f'bag in logger: {counts}; bytes sent per veth end during the run: {sent}')
+          f'{span.round(3)} m; max tracking error {1e3 * track:.2f} mm, min tension '
+          f'{tension:.2f} N, slack events {sim["slack events"]}, watchdog trips '
+          f'{sim["watchdog trips"]}, latency p50/p99 {sim["latency_p50_ms"]}/'
+          f'{sim["latency_p99_ms"]} ms; setpoints received in drive {received}, generator '
+          f'published {gen_diag["values"].get("setpoints_published")}; bag in {where}: '
+          f'{counts}; bytes sent per veth end during the run: {sent}')
     assert sim['slack events'] == '0' and tension > 0.5
     assert track < 0.01
     assert span[0] > 0.5 and span[1] > 0.5  # the ellipse was run: 2 x 0.3 m amplitudes
