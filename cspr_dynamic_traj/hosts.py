@@ -38,7 +38,7 @@ NUMBER = {'planner': 1, 'drive': 2, 'logger': 3}
 LINKS = (('planner', 'drive'), ('drive', 'logger'), ('planner', 'logger'))
 SUBNET = '10.213.0.0/16'
 NAME_PREFIX = 'cspr-h'
-NAME = re.compile(r'^cspr-h(\d+)-[0-9a-f]+-(planner|drive|logger)$')
+NAME = re.compile(r'^cspr-h(\d+)-[0-9a-f]+-(planner|drive|logger|probe)$')
 PACKAGE_PARENT = Path(__file__).resolve().parents[1]
 PROFILE_NAME = 'fastdds_hosts.xml'
 PR_SET_PDEATHSIG = 1
@@ -81,7 +81,7 @@ def namespaces_supported() -> Tuple[bool, str]:
         return False, 'the ip command (iproute2) is missing'
     if os.geteuid() != 0:
         return False, 'network namespaces need root (CAP_NET_ADMIN and CAP_SYS_ADMIN)'
-    probe = f'{NAME_PREFIX}{os.getpid()}-probe'
+    probe = f'{NAME_PREFIX}{os.getpid()}-0-probe'  # swept like the hosts if left behind
     made = _ip('netns', 'add', probe, check=False)
     if made.returncode != 0:
         return False, f'ip netns add failed: {made.stderr.strip()}'

@@ -83,13 +83,6 @@ def missing_between(stamps: Sequence[int], lo: int, hi: int) -> int:
     return int(np.clip(steps - 1, 0, None).sum())
 
 
-def breaks(stamps: Sequence[int], factor: float = 3.0) -> List[Tuple[int, int]]:
-    """Return (last, next) of every step between stamps longer than ``factor`` periods."""
-    s = np.asarray(stamps, dtype=np.int64)
-    at = np.nonzero(np.diff(s) > factor * PERIOD_NS)[0]
-    return [(int(s[k]), int(s[k + 1])) for k in at]
-
-
 class Rig:
     """The generator, simulator and recorder on the three test hosts, and their observers."""
 

@@ -12,7 +12,8 @@ merge.
 
 import math
 
-from linkfaults import FaultFigures, JOINTS, LAB, missing_between, NS, OMEGA, Rig, SETPOINTS
+from linkfaults import FaultFigures, JOINTS, LAB, missing_between, NS, OMEGA, PERIOD_NS, Rig, \
+    SETPOINTS
 from nethosts import diag, hosts_or_skip
 import pytest
 import yaml
@@ -148,7 +149,7 @@ def test_drive_logger_down_2s(rig):
     with_gaps = [yaml.safe_load(m) for m in _gap_texts(rig)]
     log = rig.recorder.log_text()
     lost = {JOINTS + ' inside': inside,
-            JOINTS + ' outside': sum(round((b - a) / (NS / 500)) - 1 for a, b in outside),
+            JOINTS + ' outside': sum(round((b - a) / PERIOD_NS) - 1 for a, b in outside),
             SETPOINTS: missing_between(setpoints, window[0], window[1]) -
             _drive_skipped(rig, window)}
     figures = rig.figures('drive-logger down 2 s', down, lost,
@@ -169,12 +170,12 @@ def test_drive_logger_down_2s(rig):
 
 def _steps(stamps) -> list:
     """Return (last, next) of every step between stamps longer than 1.5 periods."""
-    return [(a, b) for a, b in zip(stamps, stamps[1:]) if b - a > 1.5 * NS / 500]
+    return [(a, b) for a, b in zip(stamps, stamps[1:]) if b - a > 1.5 * PERIOD_NS]
 
 
 def _drive_skipped(rig: Rig, window) -> int:
     """Grid points the drive saw missing in the window too: the generator skipped them."""
-    return sum(max(0, round((g['next'] - g['last']) / (NS / 500)) - 1)
+    return sum(max(0, round((g['next'] - g['last']) / PERIOD_NS) - 1)
                for g in rig.drive.of('sp_gap') if window[0] <= g['last'] <= window[1])
 
 
