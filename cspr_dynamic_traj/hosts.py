@@ -36,7 +36,6 @@ from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 HOSTS = ('planner', 'drive', 'logger')
 NUMBER = {'planner': 1, 'drive': 2, 'logger': 3}
 LINKS = (('planner', 'drive'), ('drive', 'logger'), ('planner', 'logger'))
-SUBNET = '10.213.0.0/16'
 NAME_PREFIX = 'cspr-h'
 NAME = re.compile(r'^cspr-h(\d+)-[0-9a-f]+-(planner|drive|logger|probe)$')
 PACKAGE_PARENT = Path(__file__).resolve().parents[1]

@@ -194,12 +194,25 @@ class Rig:
         with open_bag(self.bag) as bag:
             return [_stamp(m.data) for m in bag.messages([topic])]
 
-    def setpoints_lost(self, lo: int, hi: int) -> int:
-        """Grid points the drive missed in [lo, hi], less those the generator skipped."""
+    def setpoints_lost(self, down: int, up: int, hi: int) -> Dict[str, int]:
+        """
+        Grid points the drive missed: in the break that spans the outage, and elsewhere.
+
+        Either count leaves out the points the generator itself skipped (missing in the
+        logger's bag too). Elsewhere, from a second before the cut to ``hi``, a loaded
+        machine loses some (a reader late to acknowledge outlasts the writer's 10 samples).
+        """
+        lo = down - NS
         gaps = [g for g in self.drive.of('sp_gap') if lo <= g['last'] and g['next'] <= hi]
-        drive_missing = sum(max(0, round((g['next'] - g['last']) / PERIOD_NS) - 1)
-                            for g in gaps)
-        return max(0, drive_missing - missing_between(self.bag_stamps(SETPOINTS), lo, hi))
+        bag = self.bag_stamps(SETPOINTS)
+
+        def missing(found) -> int:
+            drive = sum(max(0, round((g['next'] - g['last']) / PERIOD_NS) - 1) for g in found)
+            skipped = sum(missing_between(bag, g['last'], g['next']) for g in found)
+            return max(0, drive - skipped)
+        spans = [g for g in gaps if g['last'] <= up and g['next'] >= down]
+        return {f'{SETPOINTS} in the outage': missing(spans),
+                f'{SETPOINTS} elsewhere': missing([g for g in gaps if g not in spans])}
 
     def figures(self, fault: str, start_ns: int, lost: Dict[str, int],
                 detect: Dict[str, Optional[float]], slack_before: int) -> FaultFigures:

@@ -191,12 +191,12 @@ def test_small_ellipse_across_hosts(hosts, tmp_path, machines):
         procs.append(rec)
         probe = start_probe(hosts, 'drive', domain, tmp_path, '--drive', '--diag', peers=peers)
         procs.append(probe)
-        # A 1 s jitter buffer and catch-up: this test is about the network; a setpoint made
-        # late by a loaded 2-core machine (p99 0.7 s seen) is issue 10's fault, not the link's.
+        # A 1 s jitter buffer: this test is about the network; a setpoint made late by a
+        # loaded 2-core machine (p99 0.7 s seen) is issue 10's fault, not the link's. (The
+        # generator keeps skipping what is late: catching up on all of it, it fell behind.)
         procs.append(start_node(hosts, 'drive', 'simulator', domain, tmp_path,
                                 '-p', 'stream_delay:=1.0', peers=peers))
-        gen = start_node(hosts, 'planner', 'generator', domain, tmp_path, *REST,
-                         '-p', 'catch_up:=1.0', peers=peers)
+        gen = start_node(hosts, 'planner', 'generator', domain, tmp_path, *REST, peers=peers)
         procs.append(gen)
         probe.wait_for(lambda: diag(probe, 'winch_simulator',
                                     lambda d: d['values'].get('state') == 'running'),
@@ -236,7 +236,9 @@ def test_small_ellipse_across_hosts(hosts, tmp_path, machines):
           f'published {gen_diag["values"].get("setpoints_published")}; bag in {where}: '
           f'{counts}; bytes sent per veth end during the run: {sent}')
     assert sim['slack events'] == '0' and tension > 0.5
-    assert track < 0.01
+    # Followed: within 2 cm of the commanded lengths' point on a 0.6 m ellipse (up to 9 mm
+    # seen at load 7, where the generator skips late grid points and the drive bridges them).
+    assert track < 0.02
     assert span[0] > 0.5 and span[1] > 0.5  # the ellipse was run: 2 x 0.3 m amplitudes
     assert counts['/cspr/cable_setpoints'] > 0.9 * received > 5000
     assert counts['/cspr/joint_states'] > 5000 and counts['/cspr/winch_simulator/end_effector']

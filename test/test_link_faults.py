@@ -73,7 +73,7 @@ def test_planner_drive_down_300ms_mid_ellipse(rig):
     generator = _generator_after(rig, up + 2 * NS)
     detect = _drive_detection(rig, down)
     rig.stop()
-    lost = {SETPOINTS: rig.setpoints_lost(down - NS, up + 5 * NS)}
+    lost = rig.setpoints_lost(down, up, up + 5 * NS)
     figures = rig.figures('planner-drive down 0.3 s mid-ellipse', down, lost, detect, slack0)
     print(f'\n{figures.text()}; generator after: {generator["values"].get("phase")}')
     assert figures.slack_events == 0
@@ -92,7 +92,7 @@ def _outage_3s(rig: Rig, start_ns: int, fault: str) -> FaultFigures:
     generator = _generator_after(rig, up + 2 * NS)
     detect = _drive_detection(rig, down)
     # The window ended 1 s ago: its chunks of the live bag are on disk (1 s flush).
-    lost = {SETPOINTS: rig.setpoints_lost(down - NS, up + 3 * NS)}
+    lost = rig.setpoints_lost(down, up, up + 3 * NS)
     figures = rig.figures(fault, down, lost, detect, slack0)
     values = generator['values']
     report = f'{generator["message"]} {values}'.lower()
@@ -102,7 +102,9 @@ def _outage_3s(rig: Rig, start_ns: int, fault: str) -> FaultFigures:
     assert figures.slack_events == 0
     assert at_up[2] < 1e-3 and figures.end_speed_m_s < 1e-3  # at rest, on the tail
     assert figures.end_from_center_m < 0.01  # the tail ends at rest at the centre
-    assert values.get('phase') in ('REST', 'RAMP_DOWN') and 'laps' in report
+    # The generator knows: its plan is the stop, and it says why (the words are issue 10's).
+    assert values.get('phase') in ('REST', 'RAMP_DOWN')
+    assert any(word in report for word in ('laps', 'tail', 'stopped')), report
     rig.request('start', omega=OMEGA, **LAB)  # the operator starts again: accepted
     return figures
 
@@ -157,9 +159,16 @@ def test_drive_logger_down_2s(rig):
     print(f'\n{figures.text()}; joint states back in the bag {rematch_s:.3f} s (stamp scale) '
           f'after the link came up; gaps in the bag: {with_gaps}')
     assert warned is not None and warned < 2.0
-    # The last, open one is the simulator stopped before the recorder at the end.
+    # One gap spans the outage; any other is a hole the drive saw too (the simulator skipped
+    # ticks on this loaded machine); the last, open one is the simulator stopped first.
     joint_gaps = [g for g in with_gaps if g['topic'] == JOINTS and not g['open']]
-    assert len(joint_gaps) == 1 and 1.8 < joint_gaps[0]['duration_s'] < 2.0 + REMATCH_S
+    spanning = [g for g in joint_gaps if g['start_ns'] < up and g['end_ns'] > down]
+    assert len(spanning) == 1 and 1.8 < spanning[0]['duration_s'] < 2.0 + REMATCH_S
+    holes = [(a, b) for a, b in drive_missing]
+    for gap in joint_gaps:
+        if gap not in spanning:
+            assert any(a <= gap['stamp_before'] < b or a < gap['stamp_after'] <= b
+                       for a, b in holes), (gap, holes)
     assert f'gap on {JOINTS}' in log
     assert not outside, [((a - up) / NS, (b - a) / NS) for a, b in outside]
     assert inside > 0.8 * 2.0 * 500  # the outage really cut the stream

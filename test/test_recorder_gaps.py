@@ -70,6 +70,18 @@ def test_jitter_and_stalls_below_the_floor_are_no_gap():
     assert by_arrival.topics['/js'].period_ns() == 2000
 
 
+def test_a_silence_with_stamps_following_on_is_a_delay_not_a_gap():
+    """0.8 s without messages, then the next stamp follows on: reported live, then no gap."""
+    detector = GapDetector()
+    times = [k * 2 * MS for k in range(1500)]
+    _feed(detector, '/js', times)
+    late = times[-1] + int(0.8 * NS)
+    assert [g.topic for g in detector.check(late - MS)] == ['/js']  # silent: said so live
+    # The recorder stalled: the messages were queued, their stamps on the grid.
+    assert detector.arrival('/js', late, times[-1] + 2 * MS) is None
+    assert detector.delays() == 1 and not detector.all_gaps() and not detector.open_gaps()
+
+
 def test_event_topics_are_never_flagged():
     """A 30 Hz slack-event storm (no header) or irregular stamps, then quiet: never a gap."""
     detector = GapDetector()

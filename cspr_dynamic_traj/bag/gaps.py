@@ -6,9 +6,11 @@ Rule: a topic is watched once its messages' header stamps show a steady stream: 
 than ``STEADY_RATIO`` times the median (a wall-clock simulator on a loaded machine skips a
 tick now and then: its stamps step by 2, 4, 6 ms with the median at 2). The median of the
 last steady window is its period. A watched topic whose messages stop arriving for
-``GAP_PERIODS`` periods, and at least ``GAP_MIN_S``, has a gap, opened by ``check`` while it
-lasts and closed by the next message; the messages missing are counted from the stamps on
-both sides (step / period - 1).
+``GAP_PERIODS`` periods, and at least ``GAP_MIN_S``, is silent: ``check`` opens a gap while
+it lasts. The next message closes it, and its stamp decides: a step from the last stamp of
+more than 1.5 periods is a gap (messages missing: step / period - 1); a stamp that follows
+on was only late (the recorder or the network stalled, nothing was lost), and is counted as
+a delay instead.
 
 Why the publisher's stamps and not the arrival times: the arrival times are the recorder's
 callback times, and a Python process on a loaded machine takes its messages in bursts and
@@ -71,6 +73,7 @@ class Gap(NamedTuple):
         return {'topic': self.topic, 'start_ns': self.start_ns, 'end_ns': self.end_ns,
                 'duration_s': round(self.duration_s(now_ns), 6),
                 'period_s': self.period_ns / NS, 'missing': self.missing(now_ns),
+                'stamp_before': self.stamp_before, 'stamp_after': self.stamp_after,
                 'open': self.end_ns is None}
 
     def text(self, now_ns: Optional[int] = None) -> str:
@@ -93,6 +96,7 @@ class TopicRate:
         self.intervals: Deque[int] = deque(maxlen=WINDOW)
         self.open: Optional[Gap] = None
         self.period: Optional[int] = None  # the last steady period: kept through a rough patch
+        self.delays = 0  # silences after which the stamps followed on: nothing missing
 
     def period_ns(self) -> Optional[int]:
         """Return the median stamp interval if the stamps show a steady stream, else None."""
@@ -117,6 +121,9 @@ class TopicRate:
             start = self.open.start_ns if self.open is not None else self.last_ns
             ended = Gap(self.topic, start, t_ns, self.period, self.last_stamp, stamp_ns)
             self.open = None
+            if ended.stamp_before is not None and stamp_ns is not None and \
+                    stamp_ns - ended.stamp_before <= 1.5 * self.period:
+                ended, self.delays = None, self.delays + 1  # late, not lost
         elif stamp_ns is not None and self.last_stamp is not None:
             if stamp_ns > self.last_stamp:  # a step back is another publisher or a restart
                 self.intervals.append(stamp_ns - self.last_stamp)
@@ -156,6 +163,10 @@ class GapDetector:
     def check(self, now_ns: int) -> List[Gap]:
         """Return the gaps opened now: steady topics silent longer than their threshold."""
         return [g for g in (r.check(now_ns) for r in self.topics.values()) if g is not None]
+
+    def delays(self) -> int:
+        """Return how many silences ended with the stamps following on (nothing missing)."""
+        return sum(r.delays for r in self.topics.values())
 
     def open_gaps(self) -> List[Gap]:
         """Return the gaps still open (topics silent now)."""

@@ -242,6 +242,7 @@ class RunRecorder(Node):
                   'messages': str(self.recorder.writer.message_count),
                   'topics watched for gaps': ', '.join(self._gaps.watched()) or 'none yet',
                   'gaps': str(len(gaps)), 'silent now': ', '.join(g.topic for g in silent),
+                  'silences without loss': str(self._gaps.delays()),
                   'last gap': gaps[-1].text(now_ns) if gaps else 'none'}
         status = DiagnosticStatus(
             level=DiagnosticStatus.WARN if silent else DiagnosticStatus.OK,
