@@ -167,3 +167,11 @@ class Robot:
 
 def _sub(u: Vec, v: Vec) -> Vec:
     return (u[0] - v[0], u[1] - v[1], u[2] - v[2])
+
+
+def default_rest_position(anchors: Any) -> np.ndarray:
+    """Return the default rest [m]: 1 m below the lowest anchor, under the anchors' centroid."""
+    a = np.asarray(anchors, dtype=float)
+    point = a.mean(axis=0)
+    point[2] = a[:, 2].min() - 1.0
+    return point
