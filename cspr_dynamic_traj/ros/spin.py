@@ -1,7 +1,7 @@
 """Spin a node until shutdown, surviving an exception raised by one bad request."""
 
 import gc
-from typing import Optional
+from typing import Callable, Optional
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
@@ -24,20 +24,23 @@ def events_executor(node: Node) -> Executor:
     return EventsExecutor(context=node.context)
 
 
-def spin_until_shutdown(node: Node, executor: Optional[Executor] = None) -> None:
+def spin_until_shutdown(node: Node, executor: Optional[Executor] = None,
+                        stop: Optional[Callable[[], bool]] = None) -> None:
     """
     Spin like rclpy.spin, but log and go on when one callback raises.
 
     rclpy's own parameter service raises out of the executor on a malformed request (an
     unknown ParameterValue type): with rclpy.spin that one message would end the node,
-    and with it the cable stream. Ctrl-C and an external shutdown still end the loop.
+    and with it the cable stream. Ctrl-C and an external shutdown still end the loop, and
+    so does ``stop()`` turning true (checked between callbacks: a signal handler that sets
+    a flag ends the spin without interrupting a callback half-way).
     ``executor`` defaults to a SingleThreadedExecutor on the node's context.
     """
     if executor is None:
         executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     try:
-        while rclpy.ok(context=node.context):
+        while rclpy.ok(context=node.context) and not (stop is not None and stop()):
             try:
                 executor.spin_once(timeout_sec=0.1)
             except ExternalShutdownException:
@@ -54,7 +57,7 @@ def spin_until_shutdown(node: Node, executor: Optional[Executor] = None) -> None
         executor.shutdown(timeout_sec=1.0)
 
 
-def spin_events(node: Node) -> None:
+def spin_events(node: Node, stop: Optional[Callable[[], bool]] = None) -> None:
     """
     Spin the node on the EventsExecutor (``events_executor``) until shutdown.
 
@@ -67,4 +70,4 @@ def spin_events(node: Node) -> None:
     """
     gc.collect()
     gc.freeze()
-    spin_until_shutdown(node, events_executor(node))
+    spin_until_shutdown(node, events_executor(node), stop)
