@@ -1485,6 +1485,8 @@ class SimulatorRig:
             context=self.context,
             cli_args=['--ros-args', '--params-file', str(CONFIG / 'lab_robot.yaml')],
             parameter_overrides=[Parameter('lockstep', value=True),
+                                 Parameter('command_topic', value='cable_setpoints'),
+                                 Parameter('initial_position', value=REST.tolist()),
                                  Parameter('watchdog_periods', value=1e5)])
         self.sim.get_logger().set_level(LoggingSeverity.ERROR)  # hundreds of bad setpoints
         self.node = rclpy.create_node('fuzz_feeder', namespace='cspr', context=self.context,
@@ -1499,20 +1501,19 @@ class SimulatorRig:
             self.executor.spin_once(timeout_sec=0.01)
 
     def send(self, msg) -> None:
-        count = self.sim.setpoints_received + 1
+        count = self.sim.commands_received + 1
         self.pub.publish(msg)
         deadline = time.monotonic() + 5.0
-        while self.sim.setpoints_received < count:
+        while self.sim.commands_received < count:
             if time.monotonic() > deadline:
                 raise TimeoutError('the simulator did not take the setpoint')
             self.executor.spin_once(timeout_sec=0.01)
 
     def state(self) -> tuple:
         sim = self.sim
-        if sim.sim is None:
-            return (None,)
+        step = sim.lockstepper
         return (sim.sim.position.tolist(), sim.sim.velocity.tolist(), sim.sim.time,
-                sim._command, sim.setpoints_accepted, sim._gate.last_ns, sim._origin_ns)
+                step.command, sim.commands_accepted, step.gate.last_ns, sim.drive.origin_ns)
 
     def close(self) -> None:
         import rclpy
@@ -1620,8 +1621,8 @@ def test_simulator_bad_setpoints(simulator_rig):
         kind, label, msg = _bad_setpoint(rng, stamp + period, stamp, rho, tau, ea)
         label = f'#{i} {label}'
         t.tried += 1
-        before, bad_before = rig.state(), sim.bad_setpoints
-        kinds_before = dict(sim.bad_setpoint_kinds)
+        before, bad_before = rig.state(), sim.bad.count
+        kinds_before = dict(sim.bad.kinds)
         cls = SETPOINT_CLASSES[kind]
         try:
             rig.send(msg)
@@ -1629,9 +1630,9 @@ def test_simulator_bad_setpoints(simulator_rig):
             t.bad(label, f'{type(err).__name__}: {err}'[:300], crash=True, cls=cls)
             continue
         after = rig.state()
-        counted = {k: v - kinds_before.get(k, 0) for k, v in sim.bad_setpoint_kinds.items()
+        counted = {k: v - kinds_before.get(k, 0) for k, v in sim.bad.kinds.items()
                    if v != kinds_before.get(k, 0)}
-        if sim.bad_setpoints != bad_before + 1:
+        if sim.bad.count != bad_before + 1:
             t.bad(label, f'not counted as bad (accepted: {after[4] - before[4]})', cls=cls)
         elif counted != {kind: 1}:
             t.bad(label, f'counted as {counted}, expected {kind}', cls=cls)
@@ -1641,15 +1642,15 @@ def test_simulator_bad_setpoints(simulator_rig):
             t.ok(cls=cls)
             kinds[kind] = kinds.get(kind, 0) + 1
     # Alive and still following: more valid setpoints are accepted, the state is finite.
-    accepted = sim.setpoints_accepted
+    accepted = sim.commands_accepted
     for _ in range(20):
         stamp += period
         rig.send(_setpoint(stamp, rho, tau=tau))
-    assert sim.setpoints_accepted == accepted + 20
+    assert sim.commands_accepted == accepted + 20
     assert np.all(np.isfinite(sim.sim.position)) and np.all(np.isfinite(sim.sim.tensions))
     status = {kv.key: kv.value for kv in sim.diagnostic_status().values}
-    assert status['bad setpoints'] == str(sim.bad_setpoints)
-    print(f'\nbad setpoints by kind: {dict(sorted(sim.bad_setpoint_kinds.items()))}')
+    assert status['bad commands'] == str(sim.bad.count)
+    print(f'\nbad setpoints by kind: {dict(sorted(sim.bad.kinds.items()))}')
     t.check()
 
 

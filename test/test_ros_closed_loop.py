@@ -18,8 +18,10 @@ ROBOT = [Parameter('anchors', value=[1.6, 0.0, 3.0, -0.8, 1.4, 2.9, -0.8, -1.4, 
          Parameter('mass', value=2.0), Parameter('tension_min', value=2.0),
          Parameter('tension_max', value=200.0), Parameter('cable_speed_max', value=4.0),
          Parameter('control_rate', value=RATE)]
+# Lockstep follows cable_setpoints; the simulator rests where the generator starts.
 SIM = [Parameter('lockstep', value=True), Parameter('cable_ea', value=5.0e4),
-       Parameter('cable_damping', value=10.0)]
+       Parameter('cable_damping', value=10.0), Parameter('command_topic', value='cable_setpoints'),
+       Parameter('initial_position', value=[0.0, 0.0, 1.5])]
 ELLIPSE = {'center': [0.0, 0.0, 1.5], 'amplitude': [1.1, 0.9, 0.25],
            'phase': [0.0, 1.5707963267948966, 0.6]}
 
@@ -52,15 +54,15 @@ class Loop:
         """Publish the next grid points for `seconds` and let the simulator take each one."""
         for _ in range(int(round(seconds * RATE))):
             index = self.gen.last_index + 1
-            before = self.sim.setpoints_accepted
+            before = self.sim.commands_accepted
             self.gen.publish_at(index)
             t = index / RATE
             self.planned.append((self.gen.origin_ns + int(round(t * 1e9)),
                                  self.gen.core.sample(t).tau[0]))
             deadline = time.monotonic() + 5.0
-            while self.sim.setpoints_accepted == before and time.monotonic() < deadline:
+            while self.sim.commands_accepted == before and time.monotonic() < deadline:
                 self.executor.spin_once(timeout_sec=0.01)
-            assert self.sim.setpoints_accepted > before, 'the simulator took no setpoint'
+            assert self.sim.commands_accepted > before, 'the simulator took no setpoint'
 
     def tension_errors(self) -> list:
         """Return, per measured state, the worst relative error of its tensions to the plan."""

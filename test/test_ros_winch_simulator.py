@@ -45,6 +45,9 @@ REST = np.array([0.0, 0.0, 1.5])  # the lab ellipse centre, inside the static wo
 # watchdog trip would not change the physics, only add noise to the diagnostics.
 QUIET_WATCHDOG = Parameter('watchdog_periods', value=1e5)
 LOCKSTEP = Parameter('lockstep', value=True)
+# These tests are about the setpoint path; the node starts at rest where the streams start.
+SETPOINT_PATH = [Parameter('command_topic', value='cable_setpoints'),
+                 Parameter('initial_position', value=REST.tolist())]
 SPEEDUP = 1.5  # the too-fast stream: omega 2.6 -> 3.9 rad/s, omega_max 3.19 rad/s
 
 
@@ -76,7 +79,7 @@ class Harness:
         rclpy.init(context=self.context, domain_id=new_domain_id())
         self.sim = WinchSimulatorNode(context=self.context,
                                       cli_args=['--ros-args', '--params-file', LAB_PARAMS],
-                                      parameter_overrides=overrides)
+                                      parameter_overrides=SETPOINT_PATH + overrides)
         self.node = rclpy.create_node('winch_test', namespace='cspr', context=self.context,
                                       start_parameter_services=False)
         self.setpoints = self.node.create_publisher(JointState, 'cable_setpoints', STREAM_QOS)
@@ -135,9 +138,9 @@ class Harness:
 
     def send(self, msg: JointState) -> None:
         """Publish one setpoint and spin until the simulator has handled it."""
-        count = self.sim.setpoints_received + 1
+        count = self.sim.commands_received + 1
         self.setpoints.publish(msg)
-        assert self.spin_until(lambda: self.sim.setpoints_received >= count)
+        assert self.spin_until(lambda: self.sim.commands_received >= count)
 
     def feed(self, messages: List[JointState], refs: Optional[List[PointStamped]] = None,
              window: int = 5) -> tuple:
@@ -147,16 +150,16 @@ class Harness:
         At most ``window`` setpoints are in flight, well inside the depth-10 queue, so none
         is dropped and lockstep stays deterministic.
         """
-        start = self.sim.setpoints_received
+        start = self.sim.commands_received
         wall, cpu = time.monotonic(), time.process_time()
         for k, msg in enumerate(messages):
             if refs is not None:
                 self.references.publish(refs[k])
             self.setpoints.publish(msg)
             target = start + k + 1 - window
-            assert self.spin_until(lambda: self.sim.setpoints_received >= target, 10.0)
+            assert self.spin_until(lambda: self.sim.commands_received >= target, 10.0)
         total = start + len(messages)
-        assert self.spin_until(lambda: self.sim.setpoints_received >= total, 10.0)
+        assert self.spin_until(lambda: self.sim.commands_received >= total, 10.0)
         return time.monotonic() - wall, time.process_time() - cpu
 
     def close(self) -> None:
@@ -238,12 +241,19 @@ def test_lockstep_follows_a_feasible_ellipse_outside_the_static_workspace(make, 
     h = make(LOCKSTEP, QUIET_WATCHDOG)
     wall, cpu = h.feed(data['setpoints'], data['refs'])
     n = len(data['setpoints'])
-    assert h.spin_until(lambda: len(h.joints) >= n and len(h.errors) >= n)
-    assert h.sim.setpoints_accepted == n and h.sim.bad_setpoints == 0
+
+    # Before its first setpoint the node publishes its rest on the node clock (far from the
+    # stream's stamps, which start at 1000 s; its tracking errors there are 0).
+    def streamed() -> list:
+        return [j for j in h.joints if BASE_NS <= j[0] <= data['stamps'][-1]]
+
+    assert h.spin_until(lambda: len(streamed()) >= n and len(h.errors) >= n)
+    assert h.sim.commands_accepted == n and h.sim.bad.count == 0
     stats = h.sim.stats()
     # Lockstep at the control rate: one state per setpoint, stamped with its time.
-    assert [j[0] for j in h.joints] == data['stamps']
-    effort = np.array([j[3] for j in h.joints])
+    joints = streamed()
+    assert [j[0] for j in joints] == data['stamps']
+    effort = np.array([j[3] for j in joints])
     rel = np.abs(effort - data['tau']) / data['tau']
     position_errors = np.array([e[0] for e in h.errors])
     length_errors = np.array([e[1:] for e in h.errors])
@@ -266,7 +276,7 @@ def test_lockstep_follows_a_feasible_ellipse_outside_the_static_workspace(make, 
                         == f'{stats["sim_time"]:.6g}')
     level, message, values, _ = h.diagnostics[-1]
     assert level == DiagnosticStatus.OK and message == 'running'
-    assert values['slack events'] == '0' and values['bad setpoints'] == '0'
+    assert values['slack events'] == '0' and values['bad commands'] == '0'
 
 
 def test_a_stream_above_omega_max_makes_a_cable_go_slack(make, lab):
@@ -397,20 +407,20 @@ def test_bad_setpoints_are_ignored_counted_and_reported(make, lab):
            setpoint(BASE_NS, rho)]  # lockstep: a stamp going back
     for msg in bad:
         h.send(msg)
-    assert h.sim.bad_setpoints == 6
-    assert h.sim.bad_setpoint_kinds == {'names': 1, 'sizes': 2, 'non-finite': 1,
-                                        'lengths': 1, 'stamp': 1}
+    assert h.sim.bad.count == 6
+    assert h.sim.bad.kinds == {'names': 1, 'sizes': 2, 'non-finite': 1, 'lengths': 1,
+                               'stamp': 1}
     assert h.sim.sim_time_ns == t_sim
     assert np.array_equal(h.sim.sim.position, position)
-    assert h.spin_until(lambda: any(d[2].get('bad setpoints') == '6' for d in h.diagnostics),
+    assert h.spin_until(lambda: any(d[2].get('bad commands') == '6' for d in h.diagnostics),
                         3.0)
-    last = next(d for d in h.diagnostics if d[2].get('bad setpoints') == '6')
-    assert 'stamp went back' in last[2]['last bad setpoint']
-    assert any(d[0] == DiagnosticStatus.WARN and d[1].startswith('bad setpoint ignored')
+    last = next(d for d in h.diagnostics if d[2].get('bad commands') == '6')
+    assert 'stamp went back' in last[2]['last bad command']
+    assert any(d[0] == DiagnosticStatus.WARN and d[1].startswith('bad command ignored')
                for d in h.diagnostics)
     h.send(rest_setpoint(robot, stamp))
     assert h.sim.sim_time_ns == t_sim + period_ns
-    assert h.sim.stats()['setpoints'] == 4
+    assert h.sim.stats()['commands'] == 4
 
 
 def test_permuted_names_are_reordered(make, lab):
@@ -420,7 +430,7 @@ def test_permuted_names_are_reordered(make, lab):
     rho = cable_lengths(robot, REST)
     h.send(setpoint(BASE_NS, [rho[2], rho[0], rho[1]],
                     names=['cable_3', 'cable_1', 'cable_2']))
-    assert h.sim.running and h.sim.bad_setpoints == 0
+    assert h.sim.running and h.sim.bad.count == 0
     assert np.allclose(h.sim.sim.position, REST, atol=1e-9)
 
 
@@ -440,7 +450,7 @@ def test_without_cdr_templates_it_warns_and_publishes_the_objects(make, lab, mon
     rho, period_ns = cable_lengths(robot, REST), NS // 500
     h.send(rest_setpoint(robot, BASE_NS))
     h.send(rest_setpoint(robot, BASE_NS + period_ns))
-    assert h.sim.setpoints_accepted == 2
+    assert h.sim.commands_accepted == 2
     assert h.spin_until(lambda: h.joints and h.joints[-1][0] == BASE_NS + period_ns)
     assert np.allclose(h.joints[-1][1], rho, atol=1e-6)
 
@@ -454,29 +464,30 @@ def test_lockstep_stamp_jump_is_rejected_then_resynchronised(make, lab):
     h.send(rest_setpoint(robot, BASE_NS + period_ns))
     jump = BASE_NS + 5 * NS
     h.send(rest_setpoint(robot, jump))
-    assert h.sim.bad_setpoint_kinds == {'stamp': 1}
-    assert 'jumped by' in h.sim.last_bad_setpoint
+    assert h.sim.bad.kinds == {'stamp': 1}
+    assert 'jumped by' in h.sim.bad.last
     h.send(rest_setpoint(robot, jump + period_ns))
-    assert h.sim.setpoints_accepted == 3
+    assert h.sim.commands_accepted == 3
     assert h.sim.sim.time == pytest.approx(2 * period_ns / NS)
     # Simulated time stays on the stream's stamp scale across the skipped jump.
     assert h.sim.sim_time_ns == jump + period_ns
     assert h.spin_until(lambda: h.joints and h.joints[-1][0] == jump + period_ns)
 
 
-def test_initial_setpoint_outside_the_static_workspace_waits(make, lab):
-    """The first setpoint must be a rest the cables can hold; the node reports and waits."""
+def test_a_first_setpoint_away_from_the_rest_is_refused_and_the_node_waits(make, lab):
+    """The node rests at initial_position: a first setpoint elsewhere is a WARN, not a jump."""
     robot = lab[0]
     h = make(LOCKSTEP, QUIET_WATCHDOG)
     outside = np.array([2.5, 0.0, 1.5])
     assert not robot.in_static_workspace(outside)
     h.send(setpoint(BASE_NS, cable_lengths(robot, outside)))
-    assert not h.sim.running
-    assert h.spin_until(lambda: any(d[0] == DiagnosticStatus.WARN and 'outside the static '
-                                    'workspace' in d[1] for d in h.diagnostics))
-    assert h.diagnostics[-1][2]['state'] == 'waiting for a valid initial setpoint'
+    assert not h.sim.running and h.sim.bad.kinds == {'jump': 1}
+    assert h.spin_until(lambda: any(d[0] == DiagnosticStatus.WARN and d[1].startswith(
+        'initial command refused') and 'off the robot at rest' in d[1] for d in h.diagnostics))
+    assert h.diagnostics[-1][2]['state'] == 'at rest, waiting for a valid initial command'
+    assert np.allclose(h.sim.sim.position, REST, atol=1e-12)
     h.send(rest_setpoint(robot, BASE_NS + NS))
-    assert h.sim.running
+    assert h.sim.running and h.sim.sim_time_ns == BASE_NS + NS
     assert np.allclose(h.sim.stats()['start_position'], REST, atol=1e-9)
     assert np.allclose(h.sim.sim.tensions, robot.static_tensions(REST), rtol=1e-6)
 
