@@ -438,8 +438,7 @@ class WinchSimulatorNode(Node):
         behind = now_ns - drive.sim_time_ns
         if behind > MAX_TICK_S * NS:
             # Not simulated (a suspended process, a clock jump): keep stamps on the clock.
-            self.clock_jumps += 1
-            drive.skip(behind - self._period_ns)
+            self._skip(behind - self._period_ns)
         periods = max(1, int(CATCH_UP_S * self.control_rate))
         if drive.step_along(self.follower.sample, now_ns, periods):
             self._publish_state(self.follower.sample(drive.sim_time_ns).rho)
@@ -454,13 +453,20 @@ class WinchSimulatorNode(Node):
             return
         if (now_ns - last) * 1e-9 > MAX_TICK_S:
             # Not simulated (a suspended process, a clock jump): keep stamps on the clock.
-            self.clock_jumps += 1
-            self.drive.skip(now_ns - last)
+            self._skip(now_ns - last)
         target, before = now_ns - self._delay_ns, self.drive.sim_time_ns
         if target > before:
             self.scheduler.advance(target)
             if self.drive.sim_time_ns > before:
                 self._publish_state(self.scheduler.command_at(self.drive.sim_time_ns)[0])
+
+    def _skip(self, span_ns: int) -> None:
+        """Move the simulated time over a span it cannot simulate, and say so."""
+        self.clock_jumps += 1
+        self.drive.skip(span_ns)
+        self.get_logger().warning(f'physics {span_ns * 1e-9:.3f} s behind the clock (a '
+                                  'suspended or starved process, or a clock jump): not '
+                                  'simulated', throttle_duration_sec=1.0)
 
     def _tick_lockstep(self) -> None:
         """Lockstep: the watchdog; before the first setpoint, the robot at rest on the clock."""
