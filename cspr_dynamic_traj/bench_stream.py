@@ -287,9 +287,12 @@ def stream_run(params_file: str, priority: int, moving: bool, window_s: float,
     observer: Optional[Observer] = None
     with tempfile.TemporaryDirectory(prefix='cspr_bench_stream_') as log_dir:
         try:
+            # cable_setpoints: this section measures the setpoint stream; the simulator
+            # rests where the generator starts.
             procs.append(NodeProcess('simulator', 'cspr_dynamic_traj.ros.winch_simulator',
-                                     ['--params-file', params_file, '-p', common[0]], env,
-                                     log_dir))
+                                     ['--params-file', params_file, '-p', common[0],
+                                      '-p', 'command_topic:=cable_setpoints',
+                                      '-p', f'initial_position:=[{rest}]'], env, log_dir))
             procs.append(NodeProcess('generator', 'cspr_dynamic_traj.ros.trajectory_generator',
                                      ['--params-file', params_file, '-p', common[0],
                                       '-p', f'rest_position:=[{rest}]',
@@ -399,7 +402,7 @@ def _figures(g0: Snapshot, g1: Snapshot, s0: Snapshot, s1: Snapshot, priority: i
             'watchdog_trips': int(_number(sim, 'watchdog trips')
                                   - _number(s0.values, 'watchdog trips')),
             'slack_events': int(_number(sim, 'slack events')),
-            'bad_setpoints': int(_number(sim, 'bad setpoints')),
+            'bad_setpoints': int(_number(sim, 'bad commands')),
             'max_tracking_error_m': _number(sim, 'max tracking error [m]'),
             'level': s1.level, 'message': s1.message},
         'generator_level': g1.level, 'generator_message': g1.message,
@@ -478,6 +481,7 @@ def lockstep_rtf(params_file: str, setpoints: list, executor_kind: str, domain_i
         sim = WinchSimulatorNode(
             context=context, cli_args=['--ros-args', '--params-file', params_file],
             parameter_overrides=[Parameter('lockstep', value=True),
+                                 Parameter('initial_position', value=list(REST)),
                                  Parameter('watchdog_periods', value=1e5),
                                  Parameter('control_rate', value=RATE)])
         node = rclpy.create_node('cspr_bench_feeder', namespace='cspr', context=context,
@@ -501,21 +505,21 @@ def lockstep_rtf(params_file: str, setpoints: list, executor_kind: str, domain_i
 
         spin_until(lambda: sim.count_publishers('/cspr/cable_setpoints') >= 1 and
                    pub.get_subscription_count() >= 1, 10.0)
-        start = sim.setpoints_received
+        start = sim.commands_received
         wall, cpu = time.monotonic(), time.process_time()
         for k, msg in enumerate(setpoints):
             pub.publish(msg)
             target = start + k + 1 - window
-            if sim.setpoints_received < target:
-                spin_until(lambda: sim.setpoints_received >= target, 10.0)
-        spin_until(lambda: sim.setpoints_received >= start + len(setpoints), 10.0)
+            if sim.commands_received < target:
+                spin_until(lambda: sim.commands_received >= target, 10.0)
+        spin_until(lambda: sim.commands_received >= start + len(setpoints), 10.0)
         wall, cpu = time.monotonic() - wall, time.process_time() - cpu
         stats = sim.stats()
         return {'executor': executor_kind, 'sim_time_s': stats['sim_time'], 'wall_s': wall,
                 'cpu_s': cpu, 'rtf': stats['sim_time'] / wall,
                 'rtf_per_cpu_s': stats['sim_time'] / cpu if cpu > 0 else math.nan,
                 'physics_rtf': stats['physics_real_time_factor'],
-                'setpoints': stats['setpoints'],
+                'setpoints': stats['commands'],
                 'slack_events': stats['slack_event_count']}
     finally:
         if executor is not None:

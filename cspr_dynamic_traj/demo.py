@@ -111,8 +111,11 @@ class Session:
         # The recorder first, so it sees the latched status and the whole stream.
         self._launch('recorder', python + ['cspr_dynamic_traj.cli', 'record', str(bag_dir),
                                            '--topics', *TOPICS])
+        # The simulator rests where the generator starts from its first moment (lockstep
+        # follows cable_setpoints).
         self._launch('simulator', python + ['cspr_dynamic_traj.ros.winch_simulator', *common,
-                                            '-p', 'lockstep:=true'])
+                                            '-p', 'lockstep:=true',
+                                            '-p', f'initial_position:=[{center}]'])
         self._launch('generator', python + [
             'cspr_dynamic_traj.ros.trajectory_generator', *common,
             '-p', f'rest_position:=[{center}]', '-p', 'catch_up:=1.0'])
@@ -156,18 +159,32 @@ class Session:
         return failures
 
     def _wait_for_simulator(self) -> None:
-        """Wait until the simulator publishes joint_states (it started on a setpoint)."""
+        """Wait for the simulator's joint_states and for the generator to know the robot."""
+        from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
 
-        seen: list = []
-        sub = self.node.create_subscription(JointState, '/cspr/joint_states', seen.append, 10)
+        # The simulator publishes its rest from its first moment; the generator adopts it
+        # after a short dwell, and until then refuses to move.
+        seen, known = [], []
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            known.extend(s for s in msg.status if 'generator' in s.name and any(
+                v.key == 'robot_state' and v.value == 'known' for v in s.values))
+
+        subs = [self.node.create_subscription(JointState, '/cspr/joint_states', seen.append,
+                                              10),
+                self.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics,
+                                              10)]
         deadline = time.monotonic() + 30.0
-        while not seen and time.monotonic() < deadline:
+        while not (seen and known) and time.monotonic() < deadline:
             self.check_alive()
             self.client.executor.spin_once(timeout_sec=0.1)
-        self.node.destroy_subscription(sub)
+        for sub in subs:
+            self.node.destroy_subscription(sub)
         if not seen:
             raise RuntimeError('the winch simulator published no joint_states within 30 s')
+        if not known:
+            raise RuntimeError('the generator did not learn the robot state within 30 s')
 
     def close(self) -> None:
         """Stop the generator and simulator, then the recorder (it finishes the bag)."""

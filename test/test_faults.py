@@ -131,7 +131,7 @@ if kind == 'simulator':
     def final(node):
         seen = node._probe_seen
         return {'received': seen.count, 'first_stamp': seen.first, 'last_stamp': seen.last,
-                'accepted': node.setpoints_accepted, 'watchdog_trips': node.watchdog_trips}
+                'accepted': node.commands_accepted, 'watchdog_trips': node.watchdog_trips}
 else:
     from cspr_dynamic_traj.ros import trajectory_generator as module
     cls = module.TrajectoryGenerator
@@ -318,6 +318,10 @@ class NodeProcess:
 
 def _node(kind: str, domain: int, log_dir: Path, *ros_args: str,
           short_lease: bool = False) -> NodeProcess:
+    if kind == 'simulator':
+        # These faults are the setpoint stream's; the simulator rests where REST says.
+        ros_args = ('-p', 'command_topic:=cable_setpoints',
+                    '-p', 'initial_position:=[0.0, 0.0, 1.5]', *ros_args)
     args = [sys.executable, '-c', PROBE, kind, '--ros-args', '--params-file', ROBOT_FILE,
             *ros_args]
     proc = NodeProcess(kind, args, _env(domain, short_lease), log_dir)
