@@ -13,6 +13,7 @@ generator will.  Run with ``-s`` to see the figures.
 import os
 from pathlib import Path
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -412,3 +413,139 @@ def test_a_normal_start_beside_the_generator_logs_no_warning(tmp_path):
     print(f'\nfollowing {known:.2f} s after the start\n{text}{gen_log.read_text()}')
     assert 'robot state known' in gen_log.read_text()
     assert codes[0] == 0 and _noisy(text) == []
+
+
+# --------------------------------------------------------------------------- cost
+class _Feeder:
+    """One simulator process's domain: a publisher of its command topic, its diagnostics."""
+
+    def __init__(self, mode: str, domain: int) -> None:
+        self.mode = mode
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node('cost_feeder', namespace='cspr', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        kind, topic = (JointTrajectory, 'cable_trajectory') if mode == 'trajectory' else \
+            (JointState, 'cable_setpoints')
+        self.pub = self.node.create_publisher(kind, topic, 1000)
+        self.sim_time = None
+        # Depth 1: the newest joint_states only, whatever this loop has not taken yet.
+        self.node.create_subscription(JointState, 'joint_states', self._on_joints, 1)
+
+    def _on_joints(self, msg: JointState) -> None:
+        self.sim_time = to_ns(msg.header.stamp) / NS
+
+    def messages(self, robot, plan, seconds: float) -> List[tuple]:
+        """Return (plan time [ns], CDR bytes stamped from 0): 20 Hz trajectories or 1 kHz."""
+        from rclpy.serialization import serialize_message
+        if self.mode == 'trajectory':
+            return [(round(t * NS), message(robot, plan, round(t * NS), t))
+                    for t in np.arange(0.0, seconds, PERIOD_S)]
+        t = np.arange(0.0, seconds, 0.001)
+        v = plan_points(robot, plan, t)
+        out = []
+        for k in range(t.size):
+            msg = JointState(name=['cable_1', 'cable_2', 'cable_3'])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(round(t[k] * NS), NS)
+            msg.position, msg.velocity = v['rho'][k].tolist(), v['rate'][k].tolist()
+            msg.effort = np.maximum(v['tau'][k], 0.0).tolist()
+            out.append((round(t[k] * NS), serialize_message(msg)))
+        return out
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def _restamped(data: bytes, stamp_ns: int) -> bytes:
+    """Return CDR bytes whose header.stamp (the payload's first 8 bytes) is stamp_ns."""
+    sec, nsec = divmod(stamp_ns, NS)
+    return data[:4] + struct.pack('<iI', sec, nsec) + data[12:]
+
+
+def _cpu(pid: int) -> float:
+    """Return the user + system CPU seconds of a process."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+@pytest.mark.slow
+def test_following_the_trajectory_costs_no_more_than_following_setpoints(tmp_path, lab):
+    """
+    CPU of two 1 kHz simulator processes on one motion: 20 Hz trajectories vs 1 kHz setpoints.
+
+    Both run at once (each on its domain), so a loaded machine loads both alike; the same
+    physics (one ``step_hermite`` a control period).  CPU per simulated second (from the
+    stamps of their joint_states), so a starved process does not count as cheap.  Printed;
+    the trajectory path must not cost more than the setpoint path (10 % of slack for noise).
+    The setpoint path's slack lines, printed, come from this test's own 1 kHz Python feeder
+    on a loaded machine: the setpoint stream is not stall-safe.
+    """
+    robot, _ = lab
+    _, plan = lab_plan([{'start': {}}, {'hold': {'periods': 12}}, {'stop': {}}])
+    sims, feeders, logs = {}, {}, {}
+    try:
+        for mode in ('trajectory', 'setpoints'):
+            env = _environment()
+            topic = 'cable_trajectory' if mode == 'trajectory' else 'cable_setpoints'
+            logs[mode] = tmp_path / f'{mode}.log'
+            sims[mode] = _launch('cspr_dynamic_traj.ros.winch_simulator', logs[mode], env,
+                                 '-p', 'control_rate:=1000.0', '-p', f'command_topic:={topic}',
+                                 '-p', 'initial_position:=[0.0, 0.0, 1.5]')
+            feeders[mode] = _Feeder(mode, int(env['ROS_DOMAIN_ID']))
+        for mode in sims:
+            _wait_for(logs[mode], 'at rest at', sims[mode])
+        figures = _run_both(robot, plan, sims, feeders, 20.0)
+    finally:
+        for mode, sim in sims.items():
+            sim.send_signal(signal.SIGINT)
+            sim.wait(timeout=20)
+        for feeder in feeders.values():
+            feeder.close()
+    for mode, (cpu, simulated, wall) in figures.items():
+        print(f'\n{mode}: simulator {100 * cpu / wall:.1f} % of a core over {wall:.1f} s, '
+              f'{simulated / wall:.3f} simulated s a second, {1e3 * cpu / simulated:.0f} ms of '
+              f'CPU per simulated second; {logs[mode].read_text().count(" slack ")} slack lines')
+    per_sim = {mode: cpu / simulated for mode, (cpu, simulated, _) in figures.items()}
+    assert logs['trajectory'].read_text().count(' slack ') == 0
+    assert per_sim['trajectory'] <= 1.10 * per_sim['setpoints']
+
+
+def _run_both(robot, plan, sims: dict, feeders: dict, seconds: float) -> dict:
+    """Publish both streams on the wall clock; return (CPU s, simulated s, wall s) per mode."""
+    deadline = time.monotonic() + 30.0
+    while any(f.pub.get_subscription_count() < 1 or f.sim_time is None
+              for f in feeders.values()):
+        assert time.monotonic() < deadline and all(s.poll() is None for s in sims.values())
+        for feeder in feeders.values():
+            feeder.executor.spin_once(timeout_sec=0.02)
+    built = {mode: f.messages(robot, plan, seconds + 3.0) for mode, f in feeders.items()}
+    origin = time.time_ns() + round(0.3 * NS)
+    sends = sorted((origin + at, mode, _restamped(data, origin + at))
+                   for mode, items in built.items() for at, data in items)
+    first = next(i for i, s in enumerate(sends) if s[1] == 'trajectory')
+    sends[first] = (0, *sends[first][1:])  # the first trajectory ahead of its stamp
+    sends.sort(key=lambda s: s[0])
+    marks = [origin + 2 * NS, origin + round((2.0 + seconds) * NS)]
+    taken = []
+    for when, mode, data in sends:
+        while time.time_ns() < when:
+            for feeder in feeders.values():
+                feeder.executor.spin_once(timeout_sec=0.0)
+            if len(taken) < 2 and time.time_ns() >= marks[len(taken)]:
+                taken.append(_mark(sims, feeders))
+            time.sleep(min(max(when - time.time_ns(), 0) * 1e-9, 2e-4))
+        feeders[mode].pub.publish(data)
+    (w0, first_mark), (w1, last_mark) = taken
+    return {mode: (last_mark[mode][0] - first_mark[mode][0],
+                   last_mark[mode][1] - first_mark[mode][1], w1 - w0) for mode in sims}
+
+
+def _mark(sims: dict, feeders: dict) -> tuple:
+    """Return (monotonic s, {mode: (CPU s, simulated time s)}), the newest joint_states."""
+    for feeder in feeders.values():
+        for _ in range(5):
+            feeder.executor.spin_once(timeout_sec=0.0)
+    return time.monotonic(), {m: (_cpu(sims[m].pid), feeders[m].sim_time) for m in sims}

@@ -356,3 +356,35 @@ def test_a_single_point_ahead_is_reached_from_now_and_held():
     assert path[0, 3] == 0.0 and abs(path[-1, 3]) < 1e-12
     assert follower.sample(NOW + NS).rho == (2.00008, 2.0, 2.0)
     assert follower.state(NOW + NS) == fl.HOLDING
+
+
+# -------------------------------------------------------------------------- cost
+def test_the_cost_of_one_message(lab):
+    """Decode, validate and put in force one generator-sized message: printed, and bounded."""
+    import time
+    robot, plan = lab
+    starts = np.arange(0.0, 3.0, 0.05)
+    msgs = [_bytes(plan_points(robot, plan, message_times(t, 0.5, 1000.0, 0.02,
+                                                          plan.end_time)), NOW + round(t * NS))
+            for t in starts]
+    sizes = [trajectory_cdr.decode(m).time_from_start_ns.size for m in msgs]
+    costs = {'decode': [], 'validate': [], 'offer': []}
+    for _ in range(3):
+        follower = at_rest(robot, plan, NOW - NS)
+        for k, data in enumerate(msgs):
+            now = NOW + round(starts[k] * NS) + 3_000_000  # 3 ms after its stamp
+            t0 = time.perf_counter()
+            traj = trajectory_cdr.decode(data)
+            t1 = time.perf_counter()
+            pts = fl.validate(traj, now, NS, EA)
+            t2 = time.perf_counter()
+            assert follower.offer(pts, now, now - 1_000_000) is None
+            t3 = time.perf_counter()
+            for name, cost in zip(costs, (t1 - t0, t2 - t1, t3 - t2)):
+                costs[name].append(cost)
+    median = {name: 1e3 * float(np.median(c)) for name, c in costs.items()}
+    total = sum(median.values())
+    print(f'\none message of {min(sizes)}-{max(sizes)} points ({len(msgs[0]) // 1000} kB): '
+          + ', '.join(f'{name} {ms:.2f} ms' for name, ms in median.items())
+          + f'; {total:.2f} ms in all, {total / 50.0:.1%} of a core at 20 Hz')
+    assert total < 10.0  # a fifth of the 50 ms between messages, on a loaded machine
