@@ -8,6 +8,10 @@ import pytest
 
 @pytest.mark.parametrize('module', ['cspr_dynamic_traj.core', 'cspr_dynamic_traj.core.plan',
                                     'cspr_dynamic_traj.generator', 'cspr_dynamic_traj.sim',
+                                    'cspr_dynamic_traj.sim.follower',
+                                    'cspr_dynamic_traj.sim.drive',
+                                    'cspr_dynamic_traj.sim.setpoint_scheduler',
+                                    'cspr_dynamic_traj.sim.lockstep',
                                     'cspr_dynamic_traj.requests'])
 def test_importing_does_not_import_rclpy(module):
     """A fresh interpreter imports the module without pulling in rclpy or any rosidl code."""
