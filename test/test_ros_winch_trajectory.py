@@ -199,7 +199,9 @@ def test_a_stream_that_stops_mid_motion_leaves_the_robot_at_rest_taut(make, lab)
     assert stats['max_position_error'] < 1e-3
     assert np.linalg.norm(h.sim.sim.position - np.array(REST)) < 1e-4
     assert np.linalg.norm(h.sim.sim.velocity) < 1e-3
-    assert stats['follower'] == 'holding the last point' and stats['watchdog_trips'] == 1
+    # At least the trip after the last message (a loaded machine may delay this test's own
+    # 20 Hz loop past the 0.25 s timeout too).
+    assert stats['follower'] == 'holding the last point' and stats['watchdog_trips'] >= 1
     assert (DiagnosticStatus.ERROR, 'trajectory stream lost') in levels
     at_rest = (DiagnosticStatus.WARN, 'trajectory stream lost; at rest on the last point')
     assert at_rest in levels and levels.index(at_rest) > levels.index(

@@ -34,6 +34,13 @@ def _message(case: dict) -> JointTrajectory:
     return msg
 
 
+def _content_size(case: dict) -> int:
+    """Return the bytes of a JointTrajectory's CDR that are not alignment padding."""
+    joints, n = len(case['joint_names']), case['time_from_start_ns'].shape[0]
+    text = sum(4 + len(x.encode()) + 1 for x in (case['frame_id'], *case['joint_names']))
+    return 4 + 8 + text + 4 + 4 + n * (4 * (4 + 8 * joints) + 8)
+
+
 CASES = [(n, names, frame) for n in (0, 1, 2, 7, 300)
          for names in (['cable_1', 'cable_2', 'cable_3'], ['a'], ['joint_long_name', 'b'])
          for frame in ('', 'w', 'world', 'base_link_7')]
@@ -48,10 +55,11 @@ def test_encode_is_what_rclpy_serialises(n, names, frame_id):
     theirs = serialize_message(msg)
     assert len(ours) == len(theirs)
     assert deserialize_message(ours, JointTrajectory) == msg
-    # Every byte but rclpy's unwritten padding: zero ours where rclpy's differ, compare again.
+    # Every byte but rclpy's unwritten padding (it holds whatever its reused buffer held): the
+    # bytes that differ are zeros of ours, and no more of them than ours has padding bytes.
     diff = [k for k in range(len(ours)) if ours[k] != theirs[k]]
     assert all(ours[k] == 0 for k in diff)
-    assert len(diff) <= 4 * (4 * n + 1)
+    assert len(diff) <= len(ours) - _content_size(case)
 
 
 @pytest.mark.parametrize('n, names, frame_id', CASES)
