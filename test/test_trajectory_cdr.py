@@ -123,3 +123,19 @@ def test_encode_refuses_shapes_and_negative_times():
         cdr.encode(**{**case, 'effort': case['effort'][:2]})
     with pytest.raises(ValueError, match='>= 0'):
         cdr.encode(**{**case, 'time_from_start_ns': np.array([-1, 0, 1])})
+
+
+def test_header_stamp_is_read_from_the_first_bytes():
+    """A JointState's and a JointTrajectory's stamps, from their CDR bytes alone."""
+    from sensor_msgs.msg import JointState
+    for stamp_ns in (0, 1, 1000 * NS + 5, 2 ** 31 * NS - 1):
+        state = JointState(name=['cable_1'], position=[1.0])
+        state.header.stamp.sec, state.header.stamp.nanosec = divmod(stamp_ns, NS)
+        state.header.frame_id = 'world'
+        assert cdr.header_stamp_ns(serialize_message(state)) == stamp_ns
+        traj = JointTrajectory()
+        traj.header.stamp = state.header.stamp
+        assert cdr.header_stamp_ns(serialize_message(traj)) == stamp_ns
+    for junk in (b'', b'\x00\x01\x00\x00\x01', b'\x01\x01\x00\x00' + bytes(8)):
+        with pytest.raises(ValueError):
+            cdr.header_stamp_ns(junk)

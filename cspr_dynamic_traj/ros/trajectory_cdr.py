@@ -208,6 +208,20 @@ def decode(data: bytes, max_points: int = 1_000_000) -> Trajectory:
     return Trajectory(sec * NS + nsec, frame_id, names, times, *arrays)
 
 
+def header_stamp_ns(data: bytes) -> int:
+    """
+    Return ``header.stamp`` [ns] of CDR bytes whose message starts with a std_msgs/Header.
+
+    JointTrajectory and JointState do: the stamp is the payload's first 8 bytes, so a
+    command can be judged by its time before anything else is read.  ValueError if the
+    bytes are too short or not little-endian CDR.
+    """
+    if len(data) < 12 or data[:2] != ENCAPSULATION[:2]:
+        raise ValueError('not little-endian CDR with a header stamp')
+    sec = int.from_bytes(data[4:8], 'little', signed=True)
+    return sec * NS + int.from_bytes(data[8:12], 'little')
+
+
 def _fast_points(reader: _Reader, n: int, joints: int) -> Optional[tuple]:
     """Read n uniform points (all four fields of size joints) as one view; None otherwise."""
     if n == 0:
