@@ -248,7 +248,7 @@ def test_stale_off_clock_and_bad_trajectories_are_refused_and_reported(make, lab
              ('not at rest', message(robot, plan, h.now(), 0.5, tail_step=None)),
              ('jump', message(robot, plan, h.now(), 2.0)),
              ('names', encode(h.now(), early, ('cable_1', 'cable_2', 'winch_3'))),
-             ('decode', b'\x00\x01\x00\x00garbage')]
+             ('decode', message(robot, plan, h.now(), 0.0)[:12] + b'garbage')]
     for kind, data in cases:
         h.send(data)
         assert h.sim.bad.last and h.sim.bad.kinds.get(kind), (kind, h.sim.bad.kinds)

@@ -262,7 +262,8 @@ def _bad_cases(robot, plan) -> list:
     cases = [('names', _bytes(good, NOW, ('cable_1', 'cable_2', 'cable_4'))),
              ('names', _bytes(good, NOW, ('cable_1', 'cable_1', 'cable_2'))),
              ('decode', _bytes(good, NOW)[:-9]),
-             ('decode', b'\x00\x01\x00\x00' + b'\xff' * 40)]
+             ('decode', _bytes(good, NOW)[:12] + b'\xff' * 40),
+             ('decode', b'\x00\x01\x00')]
     two = {k: (v[:, :2] if k != 't' and v.ndim == 2 else v) for k, v in good.items()}
     cases.append(('sizes', _bytes(two, NOW, NAMES[:2])))
     empty = {k: v[:0] for k, v in good.items()}

@@ -21,7 +21,6 @@ Contract: msg_docs/interfaces.md.
 """
 
 import math
-import signal
 import time
 from typing import List, Optional, Tuple
 
@@ -33,15 +32,17 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, String
 from trajectory_msgs.msg import JointTrajectory
 import yaml
 
+from . import stop_signals
 from .messages import all_raw, FALLBACK_WARNING, packer
 from .params import declare, declare_robot_parameters
 from .spin import spin_events
+from .trajectory_cdr import header_stamp_ns
 from ..core.errors import InvalidInput
 from ..core.robot import default_rest_position, Robot
 from ..sim.commands import BadCommand, BadCommands, CABLE_NAMES, NS, off_clock
@@ -263,7 +264,7 @@ class WinchSimulatorNode(Node):
             qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
             self._command_sub = self.create_subscription(JointState, SETPOINTS,
-                                                         self._on_setpoint, qos)
+                                                         self._on_setpoint_bytes, qos, raw=True)
         self._joint_pub = self.create_publisher(JointState, 'joint_states', STREAM_QOS)
         self._point_pub = self.create_publisher(PointStamped, '~/end_effector', STREAM_QOS)
         self._error_pub = self.create_publisher(Float64MultiArray, '~/tracking_error',
@@ -350,9 +351,29 @@ class WinchSimulatorNode(Node):
             return
         self._accept(now_ns, taken)
 
+    def _on_setpoint_bytes(self, data: bytes) -> None:
+        """Refuse a setpoint off the clock by its stamp alone, else read it and take it."""
+        self.commands_received += 1
+        if not self.lockstep:
+            # A replay floods the topic with setpoints of another hour: judged by their
+            # first bytes, they cost no deserialisation (2000 a second starved the physics).
+            try:
+                bad = off_clock(header_stamp_ns(data), self.get_clock().now().nanoseconds,
+                                int(self.stamp_tolerance * NS))
+            except ValueError as err:
+                bad = BadCommand('decode', f'malformed JointState: {err}')
+            if bad is not None:
+                self._reject(bad)
+                return
+        try:
+            msg = deserialize_message(data, JointState)
+        except RuntimeError as err:  # rclpy's deserialisation error
+            self._reject(BadCommand('decode', f'malformed JointState: {err}'))
+            return
+        self._on_setpoint(msg)
+
     def _on_setpoint(self, msg: JointState) -> None:
         """Validate a cable_setpoints message and put it in force, queue it or step by it."""
-        self.commands_received += 1
         setpoint = parse_setpoint(msg, self.cable.ea)
         if isinstance(setpoint, BadCommand):
             self._reject(setpoint)
@@ -377,8 +398,8 @@ class WinchSimulatorNode(Node):
         Return the lockstep step (0 on the wall clock) a setpoint calls for, or why not.
 
         The first must agree with the robot at rest.  Lockstep goes by the stamps alone
-        (a stream may run faster than real time); on the wall clock a stamp off the node
-        clock, or not newer than the setpoint in force, is refused.
+        (a stream may run faster than real time); on the wall clock a stamp not newer than
+        the setpoint in force is refused (one off the clock was, before it was read).
         """
         if self.lockstep and self.running:
             admitted = self.lockstepper.admit(setpoint)
@@ -391,9 +412,7 @@ class WinchSimulatorNode(Node):
             return admitted[0]
         if self.lockstep:
             return self._agrees(setpoint.rho) or 0
-        bad = off_clock(setpoint.stamp_ns, now_ns, int(self.stamp_tolerance * NS))
-        if bad is None and not self.running:
-            bad = self._agrees(setpoint.rho)
+        bad = None if self.running else self._agrees(setpoint.rho)
         if bad is not None:
             return bad
         behind = self.scheduler.stale(setpoint)
@@ -560,17 +579,24 @@ class WinchSimulatorNode(Node):
             self._last_bad_report = now
             self.get_logger().warning(f'command ignored ({bad.kind}): {bad.text}',
                                       throttle_duration_sec=1.0)
+            # Commands refused by their stamps are what a second source looks like: name
+            # it now, not at the next 2 Hz report (a replay may be over by then).
+            self._look_at_publishers()
             self.publish_diagnostics()
 
     def _on_diagnostics_timer(self) -> None:
         """Look at the command topic's publishers, then publish the diagnostics."""
+        self._look_at_publishers()
+        self.publish_diagnostics()
+
+    def _look_at_publishers(self) -> None:
+        """Note who publishes the command topic; say so once when it becomes more than one."""
         infos = self.get_publishers_info_by_topic(self._command_sub.topic_name)
         names = tuple(sorted(_node_name(i.node_namespace, i.node_name) for i in infos))
         if names != self._command_publishers:
             self._command_publishers = names
             if len(names) > 1:
                 self.get_logger().warning(self._publishers_text())
-        self.publish_diagnostics()
 
     def _publishers_text(self) -> str:
         """Return '<n> publishers on <topic>: <names>', replays marked."""
@@ -592,6 +618,7 @@ class WinchSimulatorNode(Node):
                   'mode': 'lockstep' if self.lockstep else 'wall clock',
                   'command topic': self._command_sub.topic_name,
                   'command publishers': ', '.join(self._command_publishers) or 'none',
+                  'command publisher count': len(self._command_publishers),
                   'watchdog': self._watchdog.state, 'watchdog trips': self.watchdog_trips,
                   'commands accepted': self.commands_accepted,
                   'bad commands': self.bad.count, 'bad commands by kind': self.bad.by_kind(),
@@ -682,27 +709,24 @@ def _text(value: object) -> str:
 def main(args: Optional[List[str]] = None) -> int:
     """Run the node until Ctrl-C, SIGTERM or shutdown; return 1 if its parameters are refused."""
     # rclpy's own handlers shut the context down at once, under whatever callback runs,
-    # whose next clock read or publish then fails with a FATAL line; a Python exception
-    # raised by a handler would land in a callback the same way.  Here SIGINT and SIGTERM
-    # set a flag that the spin loop reads between callbacks, and the node is destroyed
-    # before the context goes.
-    signals: List[int] = []
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, frame: signals.append(signum))
-    try:
-        node = WinchSimulatorNode()
-    except InvalidInput as err:
-        rclpy.logging.get_logger('winch_simulator').fatal(f'refusing to start: {err}')
-        rclpy.try_shutdown()
-        return 1
-    try:
-        spin_events(node, stop=lambda: bool(signals))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # whose next clock read or publish then fails with a FATAL line: here the signals only
+    # ask the spin loop to stop between callbacks (ros/stop_signals.py), and the node is
+    # destroyed before the context goes.
+    stop_signals.init(args)
+    with stop_signals.StopSignals() as signals:
+        try:
+            node = WinchSimulatorNode()
+        except InvalidInput as err:
+            rclpy.logging.get_logger('winch_simulator').fatal(f'refusing to start: {err}')
+            rclpy.try_shutdown()
+            return 1
+        try:
+            spin_events(node, stop=signals.requested.is_set)
+        except ExternalShutdownException:
+            pass
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 

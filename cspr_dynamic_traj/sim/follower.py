@@ -129,6 +129,11 @@ def take(follower: 'Follower', data: bytes, now_ns: int, stamp_tolerance_ns: int
     a refused message changes nothing.
     """
     try:
+        # The stamp first, from the first bytes: a replay's flood of messages of another
+        # hour costs no decoding.
+        bad = off_clock(trajectory_cdr.header_stamp_ns(data), now_ns, stamp_tolerance_ns)
+        if bad is not None:
+            return bad
         traj = trajectory_cdr.decode(data, MAX_POINTS)
     except ValueError as err:
         return BadCommand('decode', f'malformed JointTrajectory: {err}')
