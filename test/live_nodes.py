@@ -120,8 +120,11 @@ def node(kind: str, domain: int, log_dir: Path, *ros_args: str) -> Proc:
 
 def start_pair(domain: int, log_dir: Path, *ros_args: str) -> List[Proc]:
     """Start the generator (resting at the small ellipse's centre) and the simulator."""
+    # The simulator follows this tree's generator stream (cable_setpoints), at rest where
+    # the generator rests.
     return [node('generator', domain, log_dir, *REST, *ros_args),
-            node('simulator', domain, log_dir, *ros_args)]
+            node('simulator', domain, log_dir, '-p', 'command_topic:=cable_setpoints',
+                 '-p', 'initial_position:=[0.0, 0.0, 1.5]', *ros_args)]
 
 
 def stop_all(procs: List[Optional[Proc]]) -> None:

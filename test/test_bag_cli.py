@@ -269,10 +269,6 @@ def _reports_second_publisher(status):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    'needs the winch_simulator change of issue 14 (other branch): ignore setpoints stamped '
-    'more than stamp_tolerance from its clock instead of restamping them, and report a '
-    'second publisher of its command topic in /diagnostics'))
 def test_forced_replay_leaves_the_robot_on_its_plan(tmp_path):
     """--force next to a running pair: 0 slack events, on the plan, second publisher seen."""
     import numpy as np
