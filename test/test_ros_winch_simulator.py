@@ -342,7 +342,14 @@ def test_wall_clock_bridges_holes_in_a_moving_stream(make, lab):
 
 # ------------------------------------------------------------------------ watchdog
 def test_watchdog_trips_when_the_stream_stops_and_clears_when_it_resumes(make, lab):
-    """Wall clock at 20 Hz: ERROR 'setpoint stream lost' ~5 periods after the last one."""
+    """
+    Wall clock at 20 Hz: ERROR 'setpoint stream lost' once the physics is 5 periods past it.
+
+    The watchdog of the wall-clock setpoint path runs on the physics' timeline, which is
+    stream_delay behind the clock (arrivals that jitter within the jitter buffer are not a
+    loss): it trips stream_delay + 5 periods (+ the physics' 2-period wait for a setpoint,
+    + a tick) after the last setpoint's stamp.
+    """
     robot = lab[0]
     rate, periods = 20.0, 5.0
     h = make(Parameter('control_rate', value=rate), Parameter('watchdog_periods',
@@ -373,9 +380,11 @@ def test_watchdog_trips_when_the_stream_stops_and_clears_when_it_resumes(make, l
     assert h.spin_until(lambda: any(d[0] == DiagnosticStatus.ERROR for d in h.diagnostics))
     level, message, values, when = next(d for d in h.diagnostics
                                         if d[0] == DiagnosticStatus.ERROR)
+    behind = h.sim.stream_delay * rate
     print(f'\nwatchdog tripped {latency:.2f} control periods after the last setpoint '
-          f'(threshold {periods:g}); ERROR received {(when - seen) * 1e3:.1f} ms later')
-    assert periods <= latency <= periods + 2.0
+          f'(threshold {periods:g} past it on the physics timeline, {behind:g} periods behind '
+          f'the clock); ERROR received {(when - seen) * 1e3:.1f} ms later')
+    assert periods + behind <= latency <= periods + behind + 2.0 + 2.0
     assert when - seen <= periods / rate
     assert message == 'setpoint stream lost' and values['watchdog'] == 'tripped'
     # The physics goes on with the held command: time passes, the mass stays at rest.

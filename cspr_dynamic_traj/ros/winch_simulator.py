@@ -239,6 +239,10 @@ class WinchSimulatorNode(Node):
         timeout_ns = int(round((self.trajectory_timeout if self.trajectory else
                                 self.watchdog_periods * self.period) * NS))
         self._watchdog = Watchdog(timeout_ns, defer_after_ns=2 * self._period_ns)
+        # Wall-clock setpoints: the watchdog runs on the physics' timeline, fed with stamps.
+        # Arrivals may jitter within stream_delay without harm (the jitter buffer's job);
+        # the stream is lost for the drive when the physics runs past the newest setpoint.
+        self._on_physics_time = not (self.trajectory or self.lockstep)
         self._lost = ''  # trajectory: '', 'moving' or 'at rest' while the stream is lost
         self.follower = Follower(self.drive.rest.rho, self.drive.rest.tau, now_ns,
                                  self.join_tolerance)
@@ -435,7 +439,7 @@ class WinchSimulatorNode(Node):
         """Count an accepted command, feed the watchdog; the first one starts the run."""
         self.commands_accepted += 1
         self.latency.add(now_ns - stamp_ns)
-        if self._watchdog.feed(now_ns):
+        if self._watchdog.feed(stamp_ns if self._on_physics_time else now_ns):
             self._on_watchdog_change(f'{self._stream_name} resumed')
         if not self.running:
             self.running = True
@@ -466,7 +470,6 @@ class WinchSimulatorNode(Node):
     def _tick_setpoints(self) -> None:
         """Wall clock: advance the physics to the node clock's now less ``stream_delay``."""
         now_ns = self.get_clock().now().nanoseconds
-        self._check_watchdog(now_ns)
         last, self._last_tick_ns = self._last_tick_ns, now_ns
         if last is None or now_ns <= last:
             return
@@ -478,6 +481,7 @@ class WinchSimulatorNode(Node):
             self.scheduler.advance(target)
             if self.drive.sim_time_ns > before:
                 self._publish_state(self.scheduler.command_at(self.drive.sim_time_ns)[0])
+        self._check_watchdog(self.drive.sim_time_ns)
 
     def _skip(self, span_ns: int) -> None:
         """Move the simulated time over a span it cannot simulate, and say so."""
@@ -513,6 +517,10 @@ class WinchSimulatorNode(Node):
         if not dog.tripped:
             self._lost = ''
             self.get_logger().info(what)
+        elif self._on_physics_time:
+            self.get_logger().error(
+                f'{what}: the physics ran {self.watchdog_periods:g} control periods past the '
+                'newest setpoint; holding the last command')
         elif not self.trajectory:
             self.get_logger().error(
                 f'{what}: no valid setpoint for {self.watchdog_periods:g} control periods; '
