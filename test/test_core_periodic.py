@@ -162,6 +162,24 @@ def test_plane_crossing_rejected():
     assert 'above the anchor plane' in check.reasons[0].message
 
 
+@pytest.mark.parametrize('gap, feasible', [(0.0, False), (1e-12, False), (1e-6, True)])
+def test_tangent_ellipse_is_infeasible(gap, feasible):
+    """A vertical circle touching the plane within 1e-9 of its reach: infeasible, say so."""
+    robot = Robot([[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], 1.0, G)
+    depth = 0.3
+    radius = depth * (1.0 - gap)
+    ellipse = Ellipse.from_geometric([-1, 1, -depth], [radius, radius], normal=[1, 0, 0])
+    check = check_periodic(robot, ellipse, 2.0)
+    batch = check_batch(robot, [ellipse.center], [ellipse.amplitude], [ellipse.phase])
+    assert check.below_plane is feasible and bool(batch.code[0] != 1) is feasible
+    assert check.plane_clearance == pytest.approx(depth * gap, abs=1e-15)
+    if not feasible:
+        reason = check.reasons[0]
+        assert reason.condition == 'plane' and not check.range_ok
+        assert 'touches the anchor plane' in reason.message and '1e-09' in reason.message
+        assert 'only omega_n' in reason.message
+
+
 def test_centre_outside_workspace_names_the_cable():
     """A centre projecting outside the triangle: infeasible, naming the cable and the margin."""
     robot = Robot([[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], 1.0, G)

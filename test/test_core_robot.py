@@ -5,6 +5,7 @@ import math
 
 from cspr_dynamic_traj.core import InvalidInput, Limits, Robot
 from cspr_dynamic_traj.core.dynamics import cable_rates, tensions, trilaterate, Trilaterator
+from cspr_dynamic_traj.core.robot import DEFAULT_ACCEL_MAX
 import numpy as np
 import pytest
 
@@ -83,10 +84,18 @@ def test_bad_mass_gravity(mass, gravity, field):
 
 
 def test_limits():
-    """Limits accept 0/None/inf for no limit and refuse nonsense."""
-    assert not Limits().active
+    """Limits take 0/None/inf for no limit and refuse nonsense; accel_max is finite by default."""
+    assert Limits().accel_max == DEFAULT_ACCEL_MAX == 50.0 and Limits().active
+    ideal = Limits(accel_max=None)
+    assert ideal.accel_max == math.inf and not ideal.active
     assert Limits(tension_max=0.0).tension_max == math.inf
-    assert Limits(2.0, 100.0, 3.0).active
+    assert Limits(accel_max=0.0).accel_max == math.inf
+    assert Limits(2.0, 100.0, 3.0).active and Limits(2.0, 100.0, 3.0).numerical
+    assert not Limits().numerical
+    for field, bad in (('tension_min', '2'), ('tension_max', '100'), ('accel_max', '5'),
+                       ('accel_max', -1.0), ('accel_max', True)):
+        with pytest.raises(InvalidInput, match=field):
+            Limits(**{field: bad})
     with pytest.raises(InvalidInput, match='tension_min'):
         Limits(-1.0)
     with pytest.raises(InvalidInput, match='tension_max'):

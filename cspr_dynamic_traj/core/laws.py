@@ -32,6 +32,10 @@ Poly = tuple[Fraction, ...]
 
 DEFAULT_BLEND = 0.25
 LSPB_NAME = 'lspb'
+# The one default of every planner, node and command: quintic for ramps, rescales and shifts,
+# and for frequency changes too (LSPB's jerk steps ring an elastic cable; see interfaces.md).
+DEFAULT_LAW = 'quintic'
+DEFAULT_FREQUENCY_LAW = 'quintic'
 
 # A polynomial root is taken as real below this imaginary part; keeping a spurious candidate only
 # costs one extra evaluation, missing a real one would understate a peak.

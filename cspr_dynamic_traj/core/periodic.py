@@ -21,6 +21,10 @@ from .robot import Robot
 # alpha_i below this fraction of |lambda_i|^2 |p_d|^2 is the degenerate case of eq. (28):
 # the ellipse lies in the plane through C, A_j and A_k.
 ALPHA_DEGENERATE = 1e-20
+# The plane condition (eq. 12) is strict and M is singular where the ellipse touches the
+# plane: a clearance below this fraction of the ellipse's reach below the plane (its centre's
+# depth plus its extent across the plane) counts as touching. Rounding leaves about 1e-16.
+PLANE_TOL = 1e-9
 
 # Reason codes of the batch check.
 OK, PLANE, WORKSPACE, EMPTY_RANGE, OMEGA_OUTSIDE = 0, 1, 2, 3, 4
@@ -127,15 +131,16 @@ def check_periodic(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None
     ev = co.vectors_from_sinusoid(ellipse.center, ellipse.amplitude, ellipse.phase,
                                   math.sin, math.cos)
     pl = co.plane(robot, ev)
-    clearance = -pl.q0 - math.hypot(pl.qs, pl.qc)
-    below = pl.q0 < 0.0 and clearance > 0.0
+    across = math.hypot(pl.qs, pl.qc)
+    clearance = -pl.q0 - across
+    below = pl.q0 < 0.0 and clearance > PLANE_TOL * (across - pl.q0)
     coefs = co.cables(robot, ev)
     lam_z = (coefs[0].lam[2], coefs[1].lam[2], coefs[2].lam[2])
     in_sew = pl.q0 < 0.0 and min(lam_z) > 0.0
     omega_n, stiffness = _natural(robot, pl.q0, lam_z)
     reasons: List[Reason] = []
     if not below:
-        reasons.append(_plane_reason(clearance, omega_n))
+        reasons.append(_plane_reason(clearance, across - pl.q0, omega_n))
     if not in_sew:
         reasons.extend(_workspace_reasons(robot, lam_z, pl.q0))
     ranges: Tuple[CableRange, ...] = ()
@@ -171,9 +176,14 @@ def _natural(robot: Robot, q0: float, lam_z: tuple) -> Tuple[Optional[float], Op
     return math.sqrt(sum(k) / robot.mass), k
 
 
-def _plane_reason(clearance: float, omega_n: Optional[float]) -> Reason:
-    text = (f'the ellipse reaches {-clearance:.6g} m above the anchor plane '
-            f'(eq. 12 requires it strictly below)')
+def _plane_reason(clearance: float, reach: float, omega_n: Optional[float]) -> Reason:
+    if clearance >= 0.0:
+        text = (f'the ellipse touches the anchor plane (clearance {clearance:.3g} m, within '
+                f'{PLANE_TOL:g} of its reach {reach:.6g} m below the plane; eq. 12 requires '
+                'it strictly below)')
+    else:
+        text = (f'the ellipse reaches {-clearance:.6g} m above the anchor plane '
+                f'(eq. 12 requires it strictly below)')
     if omega_n is not None:
         text += (f'; only omega_n = {omega_n:.6g} rad/s would keep finite tensions, '
                  'with zero margin')
@@ -287,7 +297,8 @@ def _batch_chunk(robot: Robot, center: np.ndarray, amplitude: np.ndarray, phase:
     ev = co.vectors_from_sinusoid(tuple(center.T), tuple(amplitude.T), tuple(phase.T),
                                   np.sin, np.cos)
     pl = co.plane(robot, ev)
-    below = (pl.q0 < 0.0) & (-pl.q0 > np.hypot(pl.qs, pl.qc))
+    across = np.hypot(pl.qs, pl.qc)
+    below = (pl.q0 < 0.0) & (-pl.q0 - across > PLANE_TOL * (across - pl.q0))
     coefs = co.cables(robot, ev)
     in_sew = (pl.q0 < 0.0) & np.all([c.lam[2] > 0.0 for c in coefs], axis=0)
     with np.errstate(divide='ignore', invalid='ignore'):

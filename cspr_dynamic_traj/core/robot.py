@@ -27,18 +27,29 @@ _VERTICAL_TOL = 1e-6
 # Beyond these m g overflows, or its products with lengths do (1e308 kg was 'feasible').
 MAX_MASS = 1e9  # kg
 MAX_GRAVITY = 1e6  # m/s^2
+# The end-effector acceleration limit every plan keeps unless a robot sets its own: 5 g is
+# far above what the paper's ellipses need (Fig. 2 at omega_max: 8.8 m/s^2) and far below the
+# near-impulsive transitions a planner with no limit finds (1500 m/s^2 in 1 ms).
+DEFAULT_ACCEL_MAX = 50.0  # m/s^2
 
 
 @dataclass(frozen=True)
 class Limits:
-    """Actuator limits beyond the paper; the defaults are the paper's ideal robot."""
+    """
+    Actuator limits beyond the paper.
+
+    The defaults are the paper's ideal robot (taut cables, no tension or speed limit) with
+    one exception: the end-effector acceleration |p_ddot| is bounded by DEFAULT_ACCEL_MAX, so
+    no plan asks the drive for a near-impulsive motion.
+    """
 
     tension_min: float = 0.0
     tension_max: float = math.inf
     cable_speed_max: float = math.inf
+    accel_max: float = DEFAULT_ACCEL_MAX
 
     def __post_init__(self) -> None:
-        """Validate: 0 <= tension_min < tension_max, cable_speed_max > 0."""
+        """Validate: 0 <= tension_min < tension_max, cable_speed_max > 0, accel_max > 0."""
         tmin = finite_float('tension_min', self.tension_min, 'a finite number >= 0 [N]')
         if tmin < 0.0:
             raise InvalidInput('tension_min', f'got {tmin}', 'a finite number >= 0 [N]')
@@ -47,13 +58,21 @@ class Limits:
             raise InvalidInput('tension_max', f'got {tmax} <= tension_min {tmin}',
                                'a number > tension_min [N], or inf / 0 for no limit')
         vmax = _limit('cable_speed_max', self.cable_speed_max)
+        amax = _limit('accel_max', self.accel_max)
         object.__setattr__(self, 'tension_min', tmin)
         object.__setattr__(self, 'tension_max', tmax)
         object.__setattr__(self, 'cable_speed_max', vmax)
+        object.__setattr__(self, 'accel_max', amax)
 
     @property
     def active(self) -> bool:
         """Whether any limit differs from the paper's ideal robot."""
+        return (self.tension_min > 0.0 or math.isfinite(self.tension_max)
+                or math.isfinite(self.cable_speed_max) or math.isfinite(self.accel_max))
+
+    @property
+    def numerical(self) -> bool:
+        """Whether a limit binds that has no closed form on an ellipse (tensions, speeds)."""
         return (self.tension_min > 0.0 or math.isfinite(self.tension_max)
                 or math.isfinite(self.cable_speed_max))
 
@@ -62,8 +81,8 @@ def _limit(field: str, value: Any) -> float:
     """Parse an upper limit: positive, with inf, None or 0 meaning no limit."""
     if value is None:
         return math.inf
-    if isinstance(value, bool):
-        raise InvalidInput(field, f'got {value!r}', 'a number > 0, or inf / 0 for no limit')
+    if isinstance(value, (bool, str, bytes)):
+        raise InvalidInput(field, f'got {value!r:.80}', 'a number > 0, or inf / 0 for no limit')
     try:
         number = float(value)
     except (TypeError, ValueError, OverflowError):
@@ -157,6 +176,7 @@ class Robot:
             'tension_max': None if math.isinf(limits.tension_max) else limits.tension_max,
             'cable_speed_max': (None if math.isinf(limits.cable_speed_max)
                                 else limits.cable_speed_max),
+            'accel_max': None if math.isinf(limits.accel_max) else limits.accel_max,
         }
 
     def __repr__(self) -> str:

@@ -11,12 +11,16 @@ from .errors import InvalidInput
 # the core's products of lengths (cross products, squared norms, 3x3 solves) stay far from
 # overflow and from the singular matrices of a point seen from 1e20 m away.
 MAX_LENGTH = 1e6
+# Frequencies [rad/s] beyond this are refused: 1e4 rad/s is 1.6 kHz, beyond the bandwidth of
+# any cable drive (a 1 mm ellipse would need 1e5 m/s^2), and tensions, which grow with
+# omega^2, lose every digit of their meaning long before omega overflows.
+MAX_OMEGA = 1e4
 
 
 def finite_float(field: str, value: Any, accepted: str = 'a finite number') -> float:
-    """Return value as a finite float or raise InvalidInput naming the field."""
-    if isinstance(value, (bool, np.bool_)) or value is None:
-        raise InvalidInput(field, f'got {value!r}', accepted)
+    """Return value as a finite float or raise InvalidInput naming the field (a string is not)."""
+    if isinstance(value, (bool, np.bool_, str, bytes)) or value is None:
+        raise InvalidInput(field, f'got {_short(value)}', accepted)
     try:
         number = float(value)
     except (TypeError, ValueError):
@@ -41,6 +45,16 @@ def optional_positive(field: str, value: Any, accepted: str) -> Optional[float]:
     return None if value is None else positive_float(field, value, accepted)
 
 
+def omega_value(field: str, value: Any, accepted: str = '') -> float:
+    """Return value as a frequency in (0, MAX_OMEGA] rad/s."""
+    accepted = accepted or f'a finite number in (0, {MAX_OMEGA:g}] [rad/s]'
+    number = positive_float(field, value, accepted)
+    if number > MAX_OMEGA:
+        raise InvalidInput(field, f'got {number:.6g} rad/s, above the physical bound '
+                           f'{MAX_OMEGA:g} rad/s', accepted)
+    return number
+
+
 def vector(field: str, value: Any, size: int = 3, limit: float = math.inf) -> np.ndarray:
     """Return value as a finite float array of shape (size,), each |x| <= limit."""
     accepted = f'a list of {size} finite numbers'
@@ -55,7 +69,7 @@ def array_of(field: str, value: Any, shape: tuple, accepted: str,
     """Return value as a finite float array of the given shape, each |x| <= limit."""
     if isinstance(value, (str, bytes, dict)) or value is None:
         raise InvalidInput(field, f'got {value!r}', accepted)
-    if _has_bool(value):  # numpy would take True as 1.0: a typo, not a number
+    if _has_non_number(value):  # numpy would take True as 1.0 and '2' as 2.0
         raise InvalidInput(field, f'got {_short(value)}', accepted)
     try:
         array = np.array(value, dtype=float)
@@ -70,13 +84,13 @@ def array_of(field: str, value: Any, shape: tuple, accepted: str,
     return array
 
 
-def _has_bool(value: Any, depth: int = 0) -> bool:
-    """Whether a (nested) list holds a bool; deeper than an array of ours is not looked at."""
-    if isinstance(value, (bool, np.bool_)):
+def _has_non_number(value: Any, depth: int = 0) -> bool:
+    """Whether a (nested) list holds a bool or a string; deeper than ours is not looked at."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
         return True
     if isinstance(value, (list, tuple)) and depth < 3:
-        return any(_has_bool(x, depth + 1) for x in value)
-    return isinstance(value, np.ndarray) and value.dtype == bool
+        return any(_has_non_number(x, depth + 1) for x in value)
+    return isinstance(value, np.ndarray) and value.dtype.kind not in 'iuf'
 
 
 def _short(value: Any) -> str:
