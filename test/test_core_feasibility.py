@@ -3,7 +3,7 @@
 import math
 
 from cspr_dynamic_traj.core import check_periodic, Ellipse, Limits, Robot
-from cspr_dynamic_traj.core.feasibility import full_check, limited_range
+from cspr_dynamic_traj.core.feasibility import full_check, hold_margin, limited_range
 import numpy as np
 import pytest
 from reference import omega_interval, random_center, random_robot, solve_tensions
@@ -84,3 +84,41 @@ def test_full_check_reports_limits():
     assert report['reasons'][0]['condition'] == 'limits'
     assert 'cable_speed_max' in report['reasons'][0]['message']
     assert report['limited']['omega_max'] < 2.6
+
+
+def test_accel_max_bounds_the_range():
+    """accel_max caps omega at sqrt(accel_max / A), A the largest |p_d| of a dense sampling."""
+    done = 0
+    for rng, robot, ellipse in _feasible_cases(4, 40):
+        check = check_periodic(robot, ellipse)
+        psi = np.linspace(0.0, 2 * np.pi, 40001)
+        reach = np.linalg.norm(ellipse.displacement(psi), axis=1).max()
+        cap = 0.8 * check.omega_max ** 2 * reach
+        limited = limited_range(robot.with_limits(Limits(accel_max=cap)), ellipse)
+        if check.omega_min ** 2 * reach >= cap:
+            assert limited.empty
+            continue
+        assert limited.binding_max == 'accel_max'
+        assert limited.omega_max == pytest.approx(math.sqrt(cap / reach), rel=1e-8)
+        assert limited.omega_min == pytest.approx(check.omega_min, abs=1e-9)
+        done += 1
+    assert done >= 30
+    # the default limit leaves the paper's Fig. 2 range as it is
+    robot = Robot([[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], 1.0, 9.81)
+    circle = Ellipse.from_geometric([-1, 1, -2], [1.2, 1.2], normal=[1, 2, -3])
+    assert limited_range(robot, circle).omega_max == pytest.approx(2.7130358, abs=1e-6)
+
+
+def test_hold_margin_matches_dense_solve():
+    """hold_margin: the lowest tension over a period minus tension_min, to 1e-5 m g."""
+    for rng, robot, ellipse in _feasible_cases(6, 30):
+        check = check_periodic(robot, ellipse)
+        omega = check.omega_min + float(rng.uniform(0.1, 0.9)) * (check.omega_max -
+                                                                  check.omega_min)
+        level = 0.02 * robot.mass * robot.gravity
+        limited = robot.with_limits(Limits(tension_min=level))
+        psi = np.linspace(0, 2 * np.pi, 40001)
+        tau = solve_tensions(robot.anchors, robot.mass, robot.gravity, ellipse.position(psi),
+                             -omega ** 2 * ellipse.displacement(psi))
+        got = hold_margin(limited, np.array(ellipse.center), ellipse.p_dc, ellipse.p_ds, omega)
+        assert got == pytest.approx(tau.min() - level, abs=1e-5 * robot.mass * robot.gravity)

@@ -241,9 +241,19 @@ FIG2_BAD = [
      'the ellipse scaled by 3 is infeasible: the ellipse reaches 0.151411 m above the anchor'),
     ([{'start': {}}, {'move_center': {'center': [5, 5, -2]}}], tr.Infeasible,
      'the ellipse about [5.0, 5.0, -2.0] is infeasible: the centre projects 4.9923 m outside'),
-    ([{'hold': {'periods': 1}}], tr.Infeasible, 'a start must come first'),
-    ([{'stop': {}}], tr.Infeasible, 'step 1 (stop): stop: the robot is at rest'),
-    ([{'start': {}}, {'start': {}}], tr.Infeasible, 'already moving'),
+    # malformed as a sequence: found before anything is planned
+    ([{'hold': {'periods': 1}}], InvalidInput,
+     'sequence[1].hold: the robot is at rest (accepted: a start first'),
+    ([{'stop': {}}], InvalidInput, 'sequence[1].stop: the robot is at rest'),
+    ([{'start': {}}, {'start': {}}], InvalidInput,
+     'sequence[2].start: the robot is already moving (since sequence[1])'),
+    ([{'start': {}}, {'stop': {}}, {'stop': {}}], InvalidInput,
+     'sequence[3].stop: the robot is at rest (since sequence[2])'),
+    ([{'start': {}}, {'move_center': {'center': [-0.8, 1.1, -2.1]}}, {'stop': {}},
+      {'start': {}}], InvalidInput,
+     'sequence[4].start: the robot rests at [-0.8, 1.1, -2.1] (since sequence[3])'),
+    ([{'start': {'omega': 1e200}}], InvalidInput,
+     'sequence[1].start.omega: got 1e+200 rad/s, above the physical bound 10000 rad/s'),
     ([{'start': {}}, {'rescale': {'factor': -1}}], InvalidInput,
      'sequence[2].rescale.factor: got -1.0'),
     ([{'start': {}}, {'rescale': {'factor': 0}}], InvalidInput,
@@ -280,15 +290,21 @@ def test_bad_steps_rejected_with_the_reason(steps, error, needle):
     assert needle in str(err.value)
 
 
-def test_no_overlap_and_no_intermediate_rejected():
-    """A 2.4 m circle from 1 m to 12 m deep: the ranges and the reason are in the message."""
+def test_long_shift_goes_through_a_chain():
+    """A 2.4 m circle from 1 m to 12 m deep: no one intermediate works, a chain does."""
     robot = Robot(FIG2_ANCHORS, 1.0, 9.81)
     wide = Ellipse.from_geometric([-1, 1, -1], [2.4, 2.4], normal=[0, 0, 1])
-    with pytest.raises(tr.Infeasible, match=r'step 2 \(move_center\): the ranges \[2\.60\d*, '
-                       r'3\.58\d*\] and \[0\.75\d*, 1\.03\d*\] rad/s of the two ellipses do not '
-                       'overlap and no intermediate centre between them overlaps both'):
-        plan_sequence(robot, wide, 3.0, [{'start': {}},
-                                         {'move_center': {'center': [-1, 1, -12], 'omega': 0.9}}])
+    plan = plan_sequence(robot, wide, 3.0, [{'start': {}},
+                                            {'move_center': {'center': [-1, 1, -12],
+                                                             'omega': 0.9}}, {'stop': {}}])
+    kinds = [s.kind for s in plan.segments]
+    assert kinds.count('move_center') >= 3 and kinds[-2:] == ['stop', 'rest'], kinds
+    _assert_c2(plan)
+    for segment in plan.segments[1:-1]:
+        level = segment.report.get('margin_required', 0.0) - 1e-8
+        assert _dense_min(robot, segment) >= level, segment.kind
+    np.testing.assert_allclose(plan.sample(plan.end_time + 1.0).p[0], [-1, 1, -12],
+                               atol=1e-12)
 
 
 def test_missing_omega_and_parse_step():
@@ -298,8 +314,14 @@ def test_missing_omega_and_parse_step():
         plan_sequence(robot, circle, None, [{'start': {}}])
     plan = plan_sequence(robot, circle, None, [{'start': {'omega': 2.0}}])
     assert plan.segments[1].omega1 == 2.0
-    kind, params = parse_step(4, {'move_center': {'center': [1, 2, 3], 'omega': '2.5'}})
+    kind, params = parse_step(4, {'move_center': {'center': [1, 2, 3], 'omega': 2.5}})
     assert kind == 'move_center' and params['omega'] == 2.5
+    with pytest.raises(InvalidInput, match=r"sequence\[4\]\.move_center\.omega: got '2\.5'"):
+        parse_step(4, {'move_center': {'center': [1, 2, 3], 'omega': '2.5'}})
+    with pytest.raises(InvalidInput, match=r'sequence\[2\]\.move_center\.center'):
+        parse_step(2, {'move_center': {'center': ['1', 2, 3]}})
+    with pytest.raises(InvalidInput, match=r'sequence: got a dict'):
+        plan_sequence(robot, circle, 2.0, {'start': {}})
     np.testing.assert_array_equal(params['center'], [1.0, 2.0, 3.0])
     assert parse_step(1, {'stop': None}) == ('stop', {})
 

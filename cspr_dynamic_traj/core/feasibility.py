@@ -1,24 +1,30 @@
 """
-Numerical feasibility beyond the paper: tension and cable-speed limits, minimum tension.
+Numerical feasibility beyond the paper: tension, cable-speed and acceleration limits.
 
 No closed form exists once tensions must stay above a preload ``tension_min > 0`` or below
 ``tension_max``, or cable speeds below ``cable_speed_max``. But at a fixed point of the
 ellipse the tensions are affine in ``w = omega^2`` (the acceleration is ``-w p_d``), so each
 limit bounds ``w`` on one side and the feasible set is one interval of ``w``: its ends are
-extrema over psi of smooth functions, found on a grid and refined by zooming.
+extrema over psi of smooth functions, found on a grid and refined by zooming. The
+acceleration limit has a closed form: ``|p_ddot| = w |p_d(psi)|`` is largest on the major
+semi-axis, so ``w <= accel_max / A``.
 """
 
 from dataclasses import dataclass
+import functools
 import math
 from typing import Callable, Optional, Tuple
 
 import numpy as np
 
-from .dynamics import cable_lengths, tensions
+from .dynamics import cable_lengths
 from .ellipse import Ellipse
 from .robot import Robot
 
 GRID = 512
+# The margin of a hold: samples per revolution, each extreme sharpened by a parabola (the
+# neglected term is of the order of (2 pi / HOLD_GRID)^4 of the tension's curvature).
+HOLD_GRID = 360
 ZOOM_POINTS = 33
 ZOOM_ROUNDS = 4
 TWO_PI = 2.0 * math.pi
@@ -45,26 +51,78 @@ class LimitedRange:
 
 
 def affine_tensions(robot: Robot, ellipse: Ellipse, psi: np.ndarray) -> Tuple[np.ndarray, ...]:
-    """Tensions as slope * omega^2 + offset at each psi, both from the direct solve."""
-    p = ellipse.position(psi)
-    slope = tensions(robot, p, -ellipse.displacement(psi)) - tensions(robot, p, 0.0 * p)
-    offset = tensions(robot, p, 0.0 * p)
+    """
+    Tensions [N] as slope * omega^2 + offset at each psi, shapes (n, 3).
+
+    Newton's law ``sum_i (tau_i / rho_i) w_i = m (p_ddot - g)`` with ``w_i = a_i - p`` (eqs.
+    6-7) solved by Cramer's rule: ``tau_i = m rho_i f . (w_j x w_k) / det W`` for cyclic
+    (i, j, k), with ``f = -p_d`` for the slope and ``f = (0, 0, g)`` for the offset.
+    """
+    d = ellipse.displacement(psi)
+    w = robot.anchors[None, :, :] - (np.array(ellipse.center) + d)[:, None, :]
+    nu = _cyclic_cross(w)
+    det = np.einsum('nj,nj->n', w[:, 0], nu[:, 0])
+    scale = robot.mass * np.sqrt(np.einsum('nij,nij->ni', w, w)) / det[:, None]
+    slope = -scale * np.einsum('nij,nj->ni', nu, d)
+    offset = scale * (robot.gravity * nu[:, :, 2])
     return slope, offset
+
+
+def major_semi_axis(ellipse: Ellipse) -> float:
+    """Return the largest |p_d(psi)| [m]: the root of the Gram matrix's larger eigenvalue."""
+    return semi_major(ellipse.p_dc, ellipse.p_ds)
+
+
+def semi_major(p_dc: np.ndarray, p_ds: np.ndarray) -> float:
+    """Largest |p_dc sin(psi) + p_ds cos(psi)| [m] over psi."""
+    aa, bb = float(np.dot(p_dc, p_dc)), float(np.dot(p_ds, p_ds))
+    ab = float(np.dot(p_dc, p_ds))
+    return math.sqrt(0.5 * (aa + bb) + math.hypot(0.5 * (aa - bb), ab))
 
 
 def refine_max(func: Callable[[np.ndarray], np.ndarray], lo: float = 0.0,
                hi: float = TWO_PI, grid: int = GRID) -> Tuple[float, float, int]:
     """Global max of func(x)[:, col] over x in [lo, hi]: (value, x, col), grid then zoom."""
+    values, where = refine_columns(func, lo, hi, grid)
+    col = int(np.argmax(values))
+    return float(values[col]), float(where[col]), col
+
+
+def refine_columns(func: Callable[[np.ndarray], np.ndarray], lo: float = 0.0,
+                   hi: float = TWO_PI, grid: int = GRID) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Per column, the max of func(x)[:, col] over x in [lo, hi] and where: grid, then zoom.
+
+    The best two separated grid maxima of every column are zoomed on together: each round
+    evaluates func once on all their local grids.
+    """
     x = np.linspace(lo, hi, grid)
     values = func(x)
-    best = (-math.inf, lo, 0)
-    step = (hi - lo) / (grid - 1)
+    cols, picks = [], []
     for col in range(values.shape[1]):
         for k in _local_maxima(values[:, col]):
-            candidate = _zoom(func, col, float(x[k]), step)
-            if candidate[0] > best[0]:
-                best = (candidate[0], candidate[1], col)
-    return best
+            cols.append(col)
+            picks.append(k)
+    cols_a, picks_a = np.array(cols, dtype=np.intp), np.array(picks, dtype=np.intp)
+    best_x, best_v = x[picks_a], values[picks_a, cols_a]
+    step = (hi - lo) / (grid - 1)
+    offsets = np.linspace(-1.0, 1.0, ZOOM_POINTS)
+    rows = np.arange(cols_a.size)
+    for _ in range(ZOOM_ROUNDS):
+        local = best_x[:, None] + step * offsets[None, :]
+        v = func(local.ravel()).reshape(cols_a.size, ZOOM_POINTS, -1)[rows, :, cols_a]
+        k = np.argmax(v, axis=1)
+        top = v[rows, k]
+        better = top >= best_v
+        best_x = np.where(better, local[rows, k], best_x)
+        best_v = np.where(better, top, best_v)
+        step = 2.0 * step / (ZOOM_POINTS - 1)
+    out_v = np.full(values.shape[1], -math.inf)
+    out_x = np.full(values.shape[1], lo)
+    for j in range(cols_a.size):
+        if best_v[j] > out_v[cols_a[j]]:
+            out_v[cols_a[j]], out_x[cols_a[j]] = best_v[j], best_x[j]
+    return out_v, out_x
 
 
 def _local_maxima(column: np.ndarray, keep: int = 2) -> list:
@@ -72,26 +130,11 @@ def _local_maxima(column: np.ndarray, keep: int = 2) -> list:
     order = np.argsort(column)[::-1]
     chosen: list = []
     for k in order[:8 * keep]:
-        if not np.isfinite(column[k]) and column[k] < 0:
-            break
         if all(abs(int(k) - c) > 2 for c in chosen):
             chosen.append(int(k))
         if len(chosen) == keep:
             break
     return chosen
-
-
-def _zoom(func: Callable, col: int, x0: float, step: float) -> Tuple[float, float]:
-    """Refine a grid maximum by repeated local grids around the best point."""
-    best_x, best_v = x0, float(func(np.array([x0]))[0, col])
-    for _ in range(ZOOM_ROUNDS):
-        x = np.linspace(best_x - step, best_x + step, ZOOM_POINTS)
-        v = func(x)[:, col]
-        k = int(np.argmax(v))
-        if v[k] >= best_v:
-            best_x, best_v = float(x[k]), float(v[k])
-        step = 2.0 * step / (ZOOM_POINTS - 1)
-    return best_v, best_x
 
 
 def min_tension(robot: Robot, ellipse: Ellipse, omega: float) -> Tuple[float, int, float]:
@@ -104,6 +147,61 @@ def min_tension(robot: Robot, ellipse: Ellipse, omega: float) -> Tuple[float, in
 
     value, psi, col = refine_max(negative)
     return -value, col + 1, psi % TWO_PI
+
+
+def hold_margin(robot: Robot, center: np.ndarray, p_dc: np.ndarray, p_ds: np.ndarray,
+                omega: float) -> float:
+    """
+    Lowest tension minus tension_min [N] over a period of periodic motion at omega [rad/s].
+
+    The ellipse is ``center + p_dc sin(psi) + p_ds cos(psi)`` [m]; tensions by Cramer's rule
+    at HOLD_GRID phases, each extreme sharpened by a parabola. Memoised: a stream asks for
+    the same hold at every phase (its stop tail).
+    """
+    key = (robot.a, robot.mass, robot.gravity, robot.limits.tension_min,
+           tuple(float(x) for x in center), tuple(float(x) for x in p_dc),
+           tuple(float(x) for x in p_ds), float(omega))
+    return _hold_margin(key)
+
+
+def clear_hold_margins() -> None:
+    """Forget the memoised hold margins."""
+    _hold_margin.cache_clear()
+
+
+@functools.lru_cache(maxsize=256)
+def _hold_margin(key: tuple) -> float:
+    anchors, mass, gravity, level, center, p_dc, p_ds, omega = key
+    psi = np.linspace(0.0, TWO_PI, HOLD_GRID + 1)
+    d = np.outer(np.sin(psi), p_dc) + np.outer(np.cos(psi), p_ds)
+    w = np.asarray(anchors)[None, :, :] - (np.asarray(center) + d)[:, None, :]
+    nu = _cyclic_cross(w)
+    det = np.einsum('nj,nj->n', w[:, 0], nu[:, 0])
+    force = -(omega * omega) * d
+    force[:, 2] += gravity
+    tau = (mass * np.sqrt(np.einsum('nij,nij->ni', w, w)) / det[:, None]) \
+        * np.einsum('nij,nj->ni', nu, force)
+    return -_parabolic_peak(-tau) - level
+
+
+def _cyclic_cross(w: np.ndarray) -> np.ndarray:
+    """nu_i = w_j x w_k for cyclic (i, j, k), for w of shape (n, 3, 3) (anchors on axis 1)."""
+    u, v = w[:, [1, 2, 0]], w[:, [2, 0, 1]]
+    nu = np.empty_like(w)
+    nu[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
+    nu[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
+    nu[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    return nu
+
+
+def _parabolic_peak(values: np.ndarray) -> float:
+    """Max over samples (rows) and columns, each interior maximum sharpened by a parabola."""
+    left, mid, right = values[:-2], values[1:-1], values[2:]
+    curve = left - 2.0 * mid + right
+    with np.errstate(divide='ignore', invalid='ignore'):
+        vertex = mid - (right - left) ** 2 / (8.0 * curve)
+    interior = (mid >= left) & (mid >= right) & (curve < 0.0)
+    return float(max(values.max(), np.where(interior, vertex, -np.inf).max()))
 
 
 def max_tension(robot: Robot, ellipse: Ellipse, omega: float) -> Tuple[float, int, float]:
@@ -119,17 +217,55 @@ def _affine_at(robot: Robot, ellipse: Ellipse, psi: np.ndarray, w: float) -> np.
 
 
 def limited_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
-    """Return the omega interval keeping every tension and cable speed within the limits."""
+    """Return the omega interval keeping every tension, speed and acceleration within limits."""
     lim = robot.limits
-    lows = [('tension_min', _bound(robot, ellipse, lim.tension_min, lower=True, at_min=True))]
-    highs = [('tension_min', _bound(robot, ellipse, lim.tension_min, lower=False, at_min=True))]
+    if lim.numerical:
+        found = _numerical_range(robot, ellipse)
+    else:
+        found = _paper_range(robot, ellipse)
+    if found.empty or not math.isfinite(lim.accel_max):
+        return found
+    omega_accel = math.sqrt(lim.accel_max / major_semi_axis(ellipse))
+    if omega_accel >= found.omega_max:
+        return found
+    if omega_accel < found.omega_min:
+        return LimitedRange(None, None, found.binding_min, 'accel_max')
+    return LimitedRange(found.omega_min, omega_accel, found.binding_min, 'accel_max')
+
+
+def _paper_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
+    """Return the closed-form range of eq. (27): taut cables, what tension_min = 0 asks."""
+    from .periodic import check_periodic
+
+    check = check_periodic(robot, ellipse)
+    if not check.range_ok:
+        return LimitedRange(None, None, 'tension_min', 'tension_min')
+    low = max(check.cables, key=lambda r: r.omega_min)
+    high = min(check.cables, key=lambda r: r.omega_max)
+    return LimitedRange(check.omega_min, check.omega_max, f'tension_min (cable {low.cable})',
+                        f'tension_min (cable {high.cable})')
+
+
+def _numerical_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
+    """Return the range meeting tension_min, tension_max and cable_speed_max, numerically."""
+    lim = robot.limits
+    levels = [('tension_min', lim.tension_min, True)]
     if math.isfinite(lim.tension_max):
-        lows.append(('tension_max', _bound(robot, ellipse, lim.tension_max, True, False)))
-        highs.append(('tension_max', _bound(robot, ellipse, lim.tension_max, False, False)))
-    w_lo, why_lo = max(((v, f'{name} (cable {c})') for name, (v, c) in lows),
-                       key=lambda item: item[0])
-    w_hi, why_hi = min(((v, f'{name} (cable {c})') for name, (v, c) in highs),
-                       key=lambda item: item[0])
+        levels.append(('tension_max', lim.tension_max, False))
+
+    def columns(psi: np.ndarray) -> np.ndarray:
+        slope, offset = affine_tensions(robot, ellipse, psi)
+        parts = [_bounds_on_w(slope, offset, level, at_min) for _, level, at_min in levels]
+        return np.concatenate([c for pair in parts for c in pair], axis=1)
+
+    values, _ = refine_columns(columns)
+    lows, highs = [], []
+    for n, (name, _, _) in enumerate(levels):
+        low, high = values[6 * n:6 * n + 3], -values[6 * n + 3:6 * n + 6]
+        lows.append((float(low.max()), f'{name} (cable {int(np.argmax(low)) + 1})'))
+        highs.append((float(high.min()), f'{name} (cable {int(np.argmin(high)) + 1})'))
+    w_lo, why_lo = max(lows, key=lambda item: item[0])
+    w_hi, why_hi = min(highs, key=lambda item: item[0])
     if math.isfinite(lim.cable_speed_max):
         omega_speed, cable = _speed_bound(robot, ellipse, lim.cable_speed_max)
         if omega_speed * omega_speed < w_hi:
@@ -140,25 +276,25 @@ def limited_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
     return LimitedRange(math.sqrt(w_lo), math.sqrt(w_hi), why_lo, why_hi)
 
 
-def _bound(robot: Robot, ellipse: Ellipse, level: float, lower: bool,
-           at_min: bool) -> Tuple[float, int]:
-    """Tightest bound on w from slope w + offset >= level (at_min) or <= level (tension_max)."""
-    # A lower bound on w comes from points with slope > 0 for tension_min, slope < 0 for max.
-    want_positive = lower == at_min
+def _bounds_on_w(slope: np.ndarray, offset: np.ndarray, level: float,
+                 at_min: bool) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Per psi and cable: the lower bound on w, and minus the upper bound, from one limit.
 
-    def bounds(psi: np.ndarray) -> np.ndarray:
-        slope, offset = affine_tensions(robot, ellipse, psi)
-        with np.errstate(divide='ignore', invalid='ignore'):
-            ratio = (level - offset) / slope
-        ok = slope > 0.0 if want_positive else slope < 0.0
-        # Where the slope vanishes the limit holds for every w, or for none.
-        flat = slope == 0.0
-        violated = (offset < level) if at_min else (offset > level)
+    ``slope w + offset >= level`` (at_min, tension_min) or ``<= level`` (tension_max) bounds
+    w from below where the slope has one sign and from above where it has the other; where
+    the slope vanishes the limit holds for every w, or for none.
+    """
+    with np.errstate(divide='ignore', invalid='ignore'):
+        ratio = (level - offset) / slope
+    flat = slope == 0.0
+    violated = (offset < level) if at_min else (offset > level)
+    out = []
+    for lower in (True, False):
+        ok = slope > 0.0 if lower == at_min else slope < 0.0
         signed = np.where(ok, ratio if lower else -ratio, -np.inf)
-        return np.where(flat & violated, np.inf, signed)
-
-    value, _, col = refine_max(bounds)
-    return (value if lower else -value), col + 1
+        out.append(np.where(flat & violated, np.inf, signed))
+    return out[0], out[1]
 
 
 def _speed_bound(robot: Robot, ellipse: Ellipse, speed_max: float) -> Tuple[float, int]:

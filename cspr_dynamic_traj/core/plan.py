@@ -180,7 +180,7 @@ def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
     if kind == 'change_frequency':
         return [tr.plan_frequency(robot, state, params['omega'], options, duration)]
     if kind == 'rescale':
-        return [tr.plan_rescale(robot, state, params['factor'], options, duration)]
+        return tr.rescale_segments(robot, state, params['factor'], options, duration)
     if kind == 'move_center':
         return _move_center(robot, state, np.asarray(params['center'], dtype=float),
                             params.get('omega'), options, duration)
@@ -191,7 +191,12 @@ def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
 
 def _move_center(robot: Robot, state: tr.State, center: np.ndarray, omega: Optional[float],
                  options: tr.Options, duration: Optional[float]) -> List[Segment]:
-    """Plan a direct shift when omega suits both ellipses, else the three-step connection."""
+    """
+    Plan a direct shift when omega suits both ellipses, else the connection of tr.connect.
+
+    A direct shift without a safe duration (and without a given one) is replaced by the
+    connection too: three steps, or a chain of intermediate ellipses.
+    """
     target = state.omega if omega is None else omega
     if target == state.omega:
         ev_f = state.ellipse_vectors(center)
@@ -201,7 +206,15 @@ def _move_center(robot: Robot, state: tr.State, center: np.ndarray, omega: Optio
             raise tr.Infeasible(f'move_center: the ellipse about {center.tolist()} is '
                                 f'infeasible: {why}')
         if max(lo_s, lo_f) <= state.omega <= min(hi_s, hi_f):
-            return [tr.plan_shift(robot, state, center, options, duration)]
+            if duration is not None:
+                return [tr.plan_shift(robot, state, center, options, duration)]
+            try:
+                return [tr.plan_shift(robot, state, center, options)]
+            except tr.Infeasible as err:
+                try:
+                    return tr.connect(robot, state, center, target, options)
+                except tr.Infeasible:
+                    raise err from None
     if duration is not None:
         raise InvalidInput('move_center.duration', 'given for a three-step connection',
                            'no duration: omega is outside the overlap of the two ranges, so '
@@ -213,7 +226,11 @@ def plan_sequence(robot: Robot, ellipse: Any, omega: Optional[float], steps: lis
                   options: tr.Options = tr.Options()) -> Plan:
     """Plan a whole request sequence from rest at the ellipse centre; all or nothing."""
     # Every step is validated before any is planned: malformed input is reported as such.
+    if not isinstance(steps, list):
+        raise InvalidInput('sequence', f'got a {type(steps).__name__}',
+                           'a list of steps, e.g. [{start: {}}, {stop: {}}]')
     parsed = [parse_step(number, step) for number, step in enumerate(steps, 1)]
+    check_order(parsed, ellipse.center)
     plan = Plan(robot, ellipse.center, options)
     for number, (kind, params) in enumerate(parsed, 1):
         try:
@@ -228,6 +245,38 @@ def plan_sequence(robot: Robot, ellipse: Any, omega: Optional[float], steps: lis
     if plan.segments[-1].kind != 'rest' or len(plan.segments) == 1:
         plan.append([], open_end=True)
     return plan
+
+
+def check_order(parsed: list, home: Any) -> None:
+    """
+    Validate the sequence as a sequence: a start only at rest at home, the rest only moving.
+
+    The robot starts at rest at the ellipse centre (home); a stop leaves it at rest at the
+    centre it then has. Raises InvalidInput naming the step.
+    """
+    home = np.asarray(home, dtype=float)
+    center, moving, since = home, False, 0
+    for number, (kind, params) in enumerate(parsed, 1):
+        where = f'sequence[{number}].{kind}'
+        if kind == 'start':
+            if moving:
+                raise InvalidInput(where, f'the robot is already moving (since sequence[{since}])',
+                                   'a stop before the next start')
+            if np.any(np.abs(center - home) > 1e-9):
+                raise InvalidInput(where, f'the robot rests at {np.round(center, 6).tolist()} '
+                                   f'(since sequence[{since}]), not at the ellipse centre '
+                                   f'{home.tolist()}',
+                                   'a start only at rest at the ellipse centre')
+            moving, since = True, number
+            continue
+        if not moving:
+            since_text = f' (since sequence[{since}])' if since else ''
+            raise InvalidInput(where, f'the robot is at rest{since_text}',
+                               'a start first: every step but start needs the robot moving')
+        if kind == 'move_center':
+            center = np.asarray(params['center'], dtype=float)
+        if kind == 'stop':
+            moving, since = False, number
 
 
 def parse_step(number: int, step: Any) -> tuple:
@@ -249,11 +298,14 @@ def parse_step(number: int, step: Any) -> tuple:
 
 
 def _step_values(where: str, kind: str, params: dict) -> dict:
-    from .validate import finite_float, MAX_LENGTH, vector
+    from .validate import finite_float, MAX_LENGTH, omega_value, vector
     out = {}
     for key, value in params.items():
         if key == 'center':
             out[key] = vector(f'{where}.center', value, limit=MAX_LENGTH)
+            continue
+        if key == 'omega':
+            out[key] = omega_value(f'{where}.omega', value)
             continue
         number = finite_float(f'{where}.{key}', value, 'a finite number > 0')
         if number <= 0.0:

@@ -15,9 +15,11 @@ from typing import Any, List, NamedTuple, Optional
 
 import numpy as np
 
-from .dynamics import cable_rates, tensions
-from .laws import get_frequency_law, get_law
+from .errors import InvalidInput
+from .laws import DEFAULT_FREQUENCY_LAW, DEFAULT_LAW, FREQUENCY_LAW_NAMES, get_frequency_law
+from .laws import get_law, LAWS, UnknownLawError
 from .robot import Robot
+from .validate import array_of, finite_float
 
 KINDS = ('rest', 'start', 'hold', 'change_frequency', 'rescale', 'move_center', 'stop')
 PHASES = {'rest': 'REST', 'start': 'RAMP_UP', 'hold': 'PERIODIC',
@@ -33,6 +35,14 @@ MAX_SAMPLES = 4000
 ZOOM_POINTS = 33
 ZOOM_ROUNDS = 2
 MAX_CANDIDATES = 64
+# Columns of a dense solve: -tau_1..3, tau_1..3, |rho_dot_1..3| and |p_ddot| (three times, so
+# every limit is a group of three columns that the zoom treats alike).
+COLUMNS = 12
+# margins_at refines an upper limit's extreme only where the samples come this close to it.
+NEAR_LIMIT = 0.05
+# The keys of Segment.to_dict that rebuild the segment; every other key is its report.
+SHAPE_KEYS = ('kind', 't_start', 'duration', 'omega', 'scale', 'center', 'psi0', 'p_dc', 'p_ds',
+              'law', 'frequency_law', 'phase')
 
 
 class Kinematics(NamedTuple):
@@ -61,8 +71,8 @@ class Segment:
     omega0: float
     omega1: float
     psi0: float
-    law: str = 'quintic'
-    frequency_law: str = 'lspb'
+    law: str = DEFAULT_LAW
+    frequency_law: str = DEFAULT_FREQUENCY_LAW
     report: dict = field(default_factory=dict, compare=False)
 
     @property
@@ -105,12 +115,69 @@ class Segment:
         return float(self.local(np.array([self.duration])).psi[0])
 
     def to_dict(self) -> dict:
-        """Plain-data form for reports."""
-        return {'kind': self.kind, 't_start': self.t_start,
-                'duration': self.duration if math.isfinite(self.duration) else None,
-                'omega': [self.omega0, self.omega1], 'scale': [self.scale0, self.scale1],
-                'center': [self.center0.tolist(), self.center1.tolist()],
-                'psi0': self.psi0, **self.report}
+        """
+        Plain data: what rebuilds the segment (SHAPE_KEYS, laws included), then its report.
+
+        The one serialisation of a segment: the generator's status, ``cspr-traj plan --json``
+        and the plots all use it, and ``from_dict`` inverts it exactly.
+        """
+        shape = {'kind': self.kind, 't_start': float(self.t_start),
+                 'duration': float(self.duration) if math.isfinite(self.duration) else None,
+                 'omega': [float(self.omega0), float(self.omega1)],
+                 'scale': [float(self.scale0), float(self.scale1)],
+                 'center': [self.center0.tolist(), self.center1.tolist()],
+                 'psi0': float(self.psi0), 'p_dc': np.asarray(self.p_dc, float).tolist(),
+                 'p_ds': np.asarray(self.p_ds, float).tolist(), 'law': self.law,
+                 'frequency_law': self.frequency_law, 'phase': self.phase}
+        return {**shape, **{k: _plain(v) for k, v in self.report.items() if k not in shape}}
+
+    @classmethod
+    def from_dict(cls, data: Any) -> 'Segment':
+        """Rebuild a segment from ``to_dict`` output; InvalidInput names a bad or missing key."""
+        if not isinstance(data, dict):
+            raise InvalidInput('segment', f'got {type(data).__name__}', 'a mapping (to_dict)')
+        missing = [key for key in SHAPE_KEYS if key not in data and key != 'phase']
+        if missing:
+            raise InvalidInput(f'segment.{missing[0]}', 'missing',
+                               f'every key of {", ".join(SHAPE_KEYS)}')
+        kind = data['kind']
+        if kind not in KINDS:
+            raise InvalidInput('segment.kind', f'got {kind!r}', ', '.join(KINDS))
+        _check_law('segment.law', data['law'], tuple(LAWS), get_law)
+        _check_law('segment.frequency_law', data['frequency_law'], FREQUENCY_LAW_NAMES,
+                   get_frequency_law)
+        duration = data['duration']
+        duration = math.inf if duration is None else finite_float(
+            'segment.duration', duration, 'a number >= 0 [s], or null for an open end')
+        pairs = array_of('segment.omega', data['omega'], (2,), '[omega0, omega1] [rad/s]')
+        scales = array_of('segment.scale', data['scale'], (2,), '[scale0, scale1]')
+        centers = array_of('segment.center', data['center'], (2, 3), '[[x, y, z], [x, y, z]]')
+        report = {k: v for k, v in data.items() if k not in SHAPE_KEYS}
+        return cls(kind, finite_float('segment.t_start', data['t_start']), duration,
+                   array_of('segment.p_dc', data['p_dc'], (3,), '[x, y, z] [m]'),
+                   array_of('segment.p_ds', data['p_ds'], (3,), '[x, y, z] [m]'),
+                   centers[0], centers[1], float(scales[0]), float(scales[1]),
+                   float(pairs[0]), float(pairs[1]), finite_float('segment.psi0', data['psi0']),
+                   data['law'], data['frequency_law'], report)
+
+
+def _plain(value: Any) -> Any:
+    """Plain Python data: numpy scalars and arrays, and tuples, as floats and lists."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _check_law(field_name: str, name: Any, names: tuple, lookup: Any) -> None:
+    """Raise InvalidInput unless name is a registered law."""
+    try:
+        lookup(name)
+    except (UnknownLawError, TypeError):
+        raise InvalidInput(field_name, f'got {name!r}', ', '.join(names)) from None
 
 
 def kinematics(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) -> Kinematics:
@@ -186,12 +253,14 @@ class Margins(NamedTuple):
     tension_min_cable: int
     tension_max: float
     speed_max: float
+    accel_max: float
 
-    def feasible(self, robot: Robot) -> bool:
-        """Whether every limit of the robot holds."""
+    def feasible(self, robot: Robot, margin: float = 0.0) -> bool:
+        """Whether every limit of the robot holds, tensions at least margin [N] above the floor."""
         lim = robot.limits
-        return (self.tension_min >= lim.tension_min and self.tension_max <= lim.tension_max
-                and self.speed_max <= lim.cable_speed_max)
+        return (self.tension_min >= lim.tension_min + margin
+                and self.tension_max <= lim.tension_max
+                and self.speed_max <= lim.cable_speed_max and self.accel_max <= lim.accel_max)
 
 
 def sample_count(segment: Segment, duration: Optional[float] = None) -> int:
@@ -203,13 +272,19 @@ def sample_count(segment: Segment, duration: Optional[float] = None) -> int:
 
 def _columns(robot: Robot, segment: Segment, tau: np.ndarray, big_t: Any = None,
              speeds: bool = True) -> np.ndarray:
-    """Per sample: -tau_1..3, tau_1..3 and |rho_dot_1..3| (everything is maximised)."""
+    """Per sample the COLUMNS maximised: -tau_1..3, tau_1..3, |rho_dot_1..3|, |p_ddot| x 3."""
     big_t = segment.duration if big_t is None else big_t
-    kin = kinematics(segment, tau, np.minimum(np.maximum(tau / big_t, 0.0), 1.0), big_t)
-    out = np.empty((tau.shape[0], 9))
-    out[:, 3:6] = tensions(robot, kin.p, kin.a)
+    xi = np.minimum(np.maximum(tau / big_t, 0.0), 1.0)
+    p, v, a, _, _ = _motion(segment, tau, xi, big_t, True)
+    solver = Cramer(robot)
+    p = p - solver.origin[:, None]
+    force, rho = solver.tensions(p, a)
+    out = np.empty((tau.shape[0], COLUMNS))
+    out[:, 3:6] = force.T
     out[:, 0:3] = -out[:, 3:6]
-    out[:, 6:9] = np.abs(cable_rates(robot, kin.p, kin.v)) if speeds else 0.0
+    out[:, 6:9] = np.abs(np.einsum('jn,jn->n', p, v) - solver.anchors @ v).T / rho.T \
+        if speeds else 0.0
+    out[:, 9:12] = np.sqrt(np.einsum('jn,jn->n', a, a))[:, None]
     return out
 
 
@@ -242,32 +317,37 @@ def margins_at(robot: Robot, segment: Segment, durations: Any,
     lim = robot.limits
     counts = [samples or sample_count(segment, big_t) for big_t in durations]
     taus = [np.linspace(0.0, big_t, n) for big_t, n in zip(durations, counts)]
-    values = _columns(robot, segment, np.concatenate(taus), np.repeat(durations, counts))
-    groups = [0] + [3] * math.isfinite(lim.tension_max) + [6] * math.isfinite(lim.cable_speed_max)
+    values = _columns(robot, segment, np.concatenate(taus), np.repeat(durations, counts),
+                      math.isfinite(lim.cable_speed_max))
+    limits = {3: lim.tension_max, 6: lim.cable_speed_max, 9: lim.accel_max}
     bounds = np.cumsum([0] + counts)
-    coarse, zoom = [], _Zoom()
+    coarse, zoom, pairs = [], _Zoom(), []
     for k, tau in enumerate(taus):
         own = values[bounds[k]:bounds[k + 1]]
         coarse.append(_summary(own, tau))
-        for g in groups:
+        # the low tension is always refined (it is reported with its cable and time); an
+        # upper limit only where its sampled extreme comes within NEAR_LIMIT of it
+        near = [g for g, limit in limits.items()
+                if math.isfinite(limit) and coarse[k][2 + g // 3] >= (1.0 - NEAR_LIMIT) * limit]
+        for g in [0] + near:
             zoom.add(own, tau, durations[k], g)
-    best = zoom.run(robot, segment, 6 in groups)
+            pairs.append((k, g))
+    found = dict(zip(pairs, zoom.run(robot, segment, math.isfinite(lim.cable_speed_max))))
     out = []
     for k, big_t in enumerate(durations):
-        found = dict(zip(groups, best[k * len(groups):(k + 1) * len(groups)]))
-        low_v, low_t, low_cable = found[0]
-        high = found[3][0] if 3 in found else coarse[k][3]
-        speed = found[6][0] if 6 in found else coarse[k][4]
-        out.append(Margins(-low_v, segment.t_start + low_t, low_cable, high, speed))
+        low_v, low_t, low_cable = found[(k, 0)]
+        high, speed, accel = (found[(k, g)][0] if (k, g) in found else coarse[k][2 + g // 3]
+                              for g in (3, 6, 9))
+        out.append(Margins(-low_v, segment.t_start + low_t, low_cable, high, speed, accel))
     return out
 
 
-def sample_counts(segment: Segment, durations: np.ndarray) -> np.ndarray:
-    """Return sample_count of the segment at each duration, vectorised."""
+def sample_counts(segment: Segment, durations: np.ndarray, density: float = 1.0) -> np.ndarray:
+    """Return sample_count of the segment at each duration (times density), vectorised."""
     revolutions = 0.5 * (abs(segment.omega0) + abs(segment.omega1)) * durations / (2 * math.pi)
     n = np.minimum(MAX_SAMPLES, np.maximum(MIN_SAMPLES, SAMPLES_PER_REV * revolutions
                                            + MIN_SAMPLES))
-    return n.astype(np.intp)
+    return np.maximum(density * n, 3).astype(np.intp)
 
 
 class Sweep:
@@ -275,14 +355,68 @@ class Sweep:
     The slack of margins(early_exit=True) of one segment at many durations, batched.
 
     The slack is the signed distance to the nearest limit (mixed units): >= 0 iff every
-    limit holds at the samples. All durations are solved in one pass over their concatenated
-    sample grids (the grids of margins), which costs little more than one duration: the
-    searches for the exact minimum call this, and verify their result with margins.
+    limit holds at the samples, and ``parts`` gives the tension floor's share apart, so one
+    solve answers for several tension margins. All durations are solved in one pass over
+    their concatenated sample grids (the grids of margins, ``density`` times denser), which
+    costs little more than one duration: the duration searches call this, and verify their
+    result with margins.
     """
 
-    def __init__(self, robot: Robot, segment: Segment) -> None:
-        """Precompute the anchor terms of Cramer's rule for Newton's law (eqs. 6-7)."""
-        self.robot, self.segment = robot, segment
+    def __init__(self, robot: Robot, segment: Segment, density: float = 1.0) -> None:
+        """Keep the robot's Cramer solver, the segment and the sampling density."""
+        self.robot, self.segment, self.density = robot, segment, density
+        self.solver = Cramer(robot)
+
+    def __call__(self, durations: Any, margin: float = 0.0) -> np.ndarray:
+        """Return the slack at each duration (a 1-D array), tensions margin [N] above the floor."""
+        low, other = self.parts(durations)
+        return np.minimum(low - margin, other)
+
+    def parts(self, durations: Any) -> tuple:
+        """Return per duration the lowest tension minus tension_min [N], and the other slack."""
+        durations = np.asarray(durations, dtype=float)
+        counts = sample_counts(self.segment, durations, self.density)
+        starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+        big_t = np.repeat(durations, counts)
+        index = np.arange(big_t.size) - np.repeat(starts, counts)
+        # as np.linspace: i * step, and the last sample exactly at the duration
+        tau = index * np.repeat(durations / (counts - 1), counts)
+        tau[starts + counts - 1] = durations
+        lim = self.robot.limits
+        speeds = math.isfinite(lim.cable_speed_max)
+        p, v, a, _, _ = _motion(self.segment, tau, np.minimum(tau / big_t, 1.0), big_t, speeds)
+        p = p - self.solver.origin[:, None]
+        force, rho = self.solver.tensions(p, a)
+        low = -_sampled_max(-force, starts) - lim.tension_min
+        # every other limit as value - limit, maximised in one pass; samples that all stay
+        # NEAR_LIMIT below their limits need no parabola to tell the slack's sign
+        rows, limits = [], []
+        if math.isfinite(lim.tension_max):
+            rows.append(force - lim.tension_max)
+            limits.append(lim.tension_max)
+        if speeds:
+            # rho_dot_i = (p - a_i) . v / rho_i
+            speed = np.abs(np.einsum('jn,jn->n', p, v) - self.solver.anchors @ v) / rho
+            rows.append(speed - lim.cable_speed_max)
+            limits.append(lim.cable_speed_max)
+        if math.isfinite(lim.accel_max):
+            rows.append(np.sqrt(np.einsum('jn,jn->n', a, a))[None, :] - lim.accel_max)
+            limits.append(lim.accel_max)
+        if not rows:
+            return low, np.full(durations.shape, np.inf)
+        stacked = np.concatenate(rows)
+        plain = np.maximum.reduceat(stacked.max(axis=0), starts)
+        if np.any(plain >= -NEAR_LIMIT * min(limits)):
+            plain = _sampled_max(stacked, starts)
+        return low, -plain
+
+
+class Cramer:
+    """Newton's law (eqs. 6-7) solved by Cramer's rule for one robot, anchor terms precomputed."""
+
+    def __init__(self, robot: Robot) -> None:
+        """Precompute the anchor terms, about the anchors' centroid (nothing large cancels)."""
+        self.robot = robot
         self.origin = robot.anchors.mean(axis=0)
         a = robot.anchors - self.origin
         a_j, a_k = a[[1, 2, 0]], a[[2, 0, 1]]
@@ -296,32 +430,8 @@ class Sweep:
         self.anchors = a
         self.anchor_norm2 = np.einsum('ij,ij->i', a, a)
 
-    def __call__(self, durations: Any) -> np.ndarray:
-        """Return the slack at each duration (a 1-D array)."""
-        durations = np.asarray(durations, dtype=float)
-        counts = sample_counts(self.segment, durations)
-        starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
-        big_t = np.repeat(durations, counts)
-        index = np.arange(big_t.size) - np.repeat(starts, counts)
-        # as np.linspace: i * step, and the last sample exactly at the duration
-        tau = index * np.repeat(durations / (counts - 1), counts)
-        tau[starts + counts - 1] = durations
-        lim = self.robot.limits
-        speeds = math.isfinite(lim.cable_speed_max)
-        p, v, a, _, _ = _motion(self.segment, tau, np.minimum(tau / big_t, 1.0), big_t, speeds)
-        p = p - self.origin[:, None]
-        force, rho = self._tensions(p, a)
-        slack = -_sampled_max(-force, starts) - lim.tension_min
-        if math.isfinite(lim.tension_max):
-            slack = np.minimum(slack, lim.tension_max - _sampled_max(force, starts))
-        if speeds:
-            # rho_dot_i = (p - a_i) . v / rho_i
-            speed = np.abs(np.einsum('jn,jn->n', p, v) - self.anchors @ v) / rho
-            slack = np.minimum(slack, lim.cable_speed_max - _sampled_max(speed, starts))
-        return slack
-
-    def _tensions(self, p: np.ndarray, acc: np.ndarray) -> tuple:
-        """Tensions (3, n) by Cramer's rule at p (3, n, from the anchor centroid), and rho."""
+    def tensions(self, p: np.ndarray, acc: np.ndarray) -> tuple:
+        """Tensions [N] (3, n) at p [m] (3, n, from the anchor centroid), and rho [m] (3, n)."""
         robot = self.robot
         fp = np.empty((6, p.shape[1]))
         f = fp[:3]
@@ -331,7 +441,6 @@ class Sweep:
         fp[4] = f[2] * p[0] - f[0] * p[2]
         fp[5] = f[0] * p[1] - f[1] * p[0]
         det = self.det_p @ p + self.det0
-        # |p - a_i|^2 expanded: the anchors are centred, so nothing large cancels
         rho = np.sqrt(np.einsum('jn,jn->n', p, p) - 2.0 * (self.anchors @ p)
                       + self.anchor_norm2[:, None])
         return (self.numerator.T @ fp) * (rho / det), rho
@@ -364,7 +473,7 @@ def _summary(values: np.ndarray, tau: np.ndarray) -> tuple:
     cable = int(np.argmax(peak[:3]))
     k = int(np.argmax(values[:, cable]))
     return (-float(peak[cable]), float(tau[k]), cable + 1, float(peak[3:6].max()),
-            float(peak[6:9].max()))
+            float(peak[6:9].max()), float(peak[9:12].max()))
 
 
 def _parabolic_max(values: np.ndarray) -> np.ndarray:
@@ -429,20 +538,20 @@ class _Zoom:
         big_t = np.repeat([part[4] for part in self.parts], sizes)
         group = np.repeat([part[5] for part in self.parts], sizes)
         # each candidate sees only its group's three columns
-        hidden = np.abs(np.arange(9)[None, :] - 1 - group[:, None]) > 1
+        hidden = np.abs(np.arange(COLUMNS)[None, :] - 1 - group[:, None]) > 1
         offsets = np.linspace(-1.0, 1.0, ZOOM_POINTS)
         rows = np.arange(centers.size)
         for _ in range(ZOOM_ROUNDS):
             grid = np.minimum(np.maximum(centers[:, None] + h[:, None] * offsets, 0.0),
                               big_t[:, None])
             vals = _columns(robot, segment, grid.ravel(), np.repeat(big_t, ZOOM_POINTS),
-                            speeds).reshape(centers.size, ZOOM_POINTS, 9)
+                            speeds).reshape(centers.size, ZOOM_POINTS, COLUMNS)
             vals[np.broadcast_to(hidden[:, None, :], vals.shape)] = -np.inf
             flat = vals.reshape(centers.size, -1)
             idx = flat.argmax(axis=1)
             top = flat[rows, idx]
             better = top >= best_v
-            point, col = np.divmod(idx, 9)
+            point, col = np.divmod(idx, COLUMNS)
             centers = np.where(better, grid[rows, point], centers)
             best_col = np.where(better, col - group, best_col)
             best_v = np.where(better, top, best_v)

@@ -1,36 +1,56 @@
 """
-Transitions of Secs. 5-6 with the paper's sufficient bounds and the exact minimum durations.
+The planners of Secs. 5-6: frequency change, ramps, rescale, centre shift, chains and stop.
 
 Each planner takes the exact state at the end of the previous segment and returns the new
-segments with a report: ``bound``, the paper's certificate (eqs. 31, 43, 52; no sampling,
-extended here to certify a preload ``tension_min`` too), ``exact``, the smallest duration for
-which a dense direct tension solve keeps every limit of the robot, and ``duration``, the one
-used: ``exact * (1 + margin)`` (mode ``exact``), the bound (mode ``bound``) or the user's, each
-verified by the same dense solve before it is accepted.
+segments, each with a report: ``bound``, the paper's certificate (``bounds``: no sampling,
+extended to certify the preload ``tension_min``), ``exact``, the smallest duration for which
+a dense direct tension solve keeps every limit of the robot (``search``), and the duration
+used. In mode ``exact`` that is the robust choice: the smallest T keeping every tension
+``margin_required`` above ``tension_min`` for every duration in ``[T, T (1 + tolerance)]``.
+``margin_required`` is the option's ``tension_margin``, or half the margin that the motion
+the transition starts from or ends in keeps, when that is less: a transition cannot keep
+more than the periodic motion (or rest) it joins, and half keeps it clear of that motion's
+own knife edge. No transition is shorter than one control period.
+
+Near an end of the admissible range a ramp-down or rescale may have no safe duration (the
+paper's bound diverges there, Sec. 6.1); as the paper says, a frequency change to mid-range
+comes first. A centre shift whose ranges do not overlap goes through a chain of intermediate
+ellipses (Sec. 6.2, end).
 """
 
 from dataclasses import dataclass
+import functools
 import math
-from typing import Callable, List, Optional
+from typing import Callable, List, Optional, Tuple
 
 import numpy as np
 
 from . import coefficients as co
-from .feasibility import limited_range
-from .laws import get_frequency_law, get_law
+from .bounds import frequency_bound, psi_ddot_max, ramp_bound, shift_bound
+from .ellipse import Ellipse
+from .errors import InvalidInput
+from .feasibility import clear_hold_margins, hold_margin, limited_range
+from .laws import DEFAULT_FREQUENCY_LAW, DEFAULT_LAW, get_frequency_law, get_law
 from .periodic import check_periodic
 from .robot import Limits, Robot
-from .segments import margins, margins_at, Segment, Sweep
+from .search import BISECT_REL, exact_minimum, MAX_DURATION, robust_minimum, verified_exact
+from .search import window_check
+from .segments import Margins, margins_at, Segment
+from .validate import finite_float
 
 MODES = ('exact', 'bound')
-SCAN_RATIO = 1.3
-SCAN_SPAN = 32.0
-BISECT_REL = 5e-3
-# Each narrowing step solves SECTIONS - 1 durations at once and keeps 1 / SECTIONS.
-SECTIONS = 8
-FEASIBLE_BATCH = 4
-GOLDEN_STEPS = 24
-MAX_DURATION = 600.0
+# Defaults of the node and of every offline command (msg_docs/interfaces.md).
+DEFAULT_TENSION_MARGIN = 0.5  # N
+DEFAULT_DURATION_TOLERANCE = 0.1
+DEFAULT_CONTROL_RATE = 500.0  # Hz
+MAX_TENSION_MARGIN = 1e9  # N
+# A chain of centre shifts: at most MAX_HOPS steps, each ending where the two ranges still
+# overlap by HOP_OVERLAP of the narrower one (a common omega with room on both sides).
+MAX_HOPS = 16
+HOP_OVERLAP = 0.25
+HOP_BISECTIONS = 12
+HOP_RETRIES = 3
+SAME_OMEGA = 1e-12
 
 
 class Infeasible(Exception):
@@ -61,377 +81,250 @@ class State:
 
 @dataclass(frozen=True)
 class Options:
-    """How durations are chosen: mode, safety margin and motion laws."""
+    """
+    How durations are chosen.
+
+    Attributes
+    ----------
+    mode : str
+        ``exact`` (the robust choice above the exact minimum) or ``bound`` (the paper's).
+    tension_margin : float
+        How far above tension_min every tension stays during a transition [N].
+    duration_tolerance : float
+        The relative slow-down every chosen duration tolerates: [T, T (1 + tolerance)] is safe.
+    law, frequency_law : str
+        The motion laws of ramps, rescales and shifts, and of frequency changes.
+    control_period : float
+        One period of the node's stream [s]: no transition is shorter.
+    """
 
     mode: str = 'exact'
-    margin: float = 0.10
-    law: str = 'quintic'
-    frequency_law: str = 'lspb'
+    tension_margin: float = DEFAULT_TENSION_MARGIN
+    duration_tolerance: float = DEFAULT_DURATION_TOLERANCE
+    law: str = DEFAULT_LAW
+    frequency_law: str = DEFAULT_FREQUENCY_LAW
+    control_period: float = 1.0 / DEFAULT_CONTROL_RATE
 
     def __post_init__(self) -> None:
-        """Validate the mode, margin and laws."""
-        from .errors import InvalidInput
+        """Validate every field; InvalidInput names the request key."""
         if self.mode not in MODES:
             raise InvalidInput('duration_mode', f'got {self.mode!r}', 'exact, bound')
-        if not (math.isfinite(self.margin) and 0.0 <= self.margin <= 10.0):
-            raise InvalidInput('safety_margin', f'got {self.margin!r}', 'a number in [0, 10]')
-        get_law(self.law)
-        get_frequency_law(self.frequency_law)
+        margin = finite_float('tension_margin', self.tension_margin,
+                              f'a number in [0, {MAX_TENSION_MARGIN:g}] [N]')
+        if not 0.0 <= margin <= MAX_TENSION_MARGIN:
+            raise InvalidInput('tension_margin', f'got {margin!r}',
+                               f'a number in [0, {MAX_TENSION_MARGIN:g}] [N]')
+        tolerance = finite_float('duration_tolerance', self.duration_tolerance,
+                                 'a number in [0, 1]')
+        if not 0.0 <= tolerance <= 1.0:
+            raise InvalidInput('duration_tolerance', f'got {tolerance!r}', 'a number in [0, 1]')
+        period = finite_float('control_rate', self.control_period, 'a rate in [1, 5000] Hz')
+        if not 1.0 / 5000.0 * (1.0 - 1e-12) <= period <= 1.0:
+            raise InvalidInput('control_rate', f'got {1.0 / period:g} Hz' if period > 0.0
+                               else f'period {period!r} s', 'a rate in [1, 5000] Hz')
+        for name, value, lookup in (('motion_law', self.law, get_law),
+                                    ('frequency_law', self.frequency_law, get_frequency_law)):
+            try:
+                lookup(value)
+            except (ValueError, TypeError) as err:
+                raise InvalidInput(name, f'got {value!r:.80}', str(err).split('accepted: ')[-1]) \
+                    from None
+        object.__setattr__(self, 'tension_margin', margin)
+        object.__setattr__(self, 'duration_tolerance', tolerance)
+        object.__setattr__(self, 'control_period', period)
+
+    def to_dict(self) -> dict:
+        """Return the options as request keys (msg_docs/requests.md)."""
+        return {'duration_mode': self.mode, 'tension_margin': self.tension_margin,
+                'duration_tolerance': self.duration_tolerance, 'motion_law': self.law,
+                'frequency_law': self.frequency_law, 'control_rate': 1.0 / self.control_period}
 
 
-# ---------------------------------------------------------------------------- the bounds
-
-def preload_factor(robot: Robot, ev: co.EllipseVectors, s_max: float, i: int,
-                   centers: tuple) -> float:
-    """Upper bound H_i of |D(p)| / (m rho_i) over the motion: tau_i >= t iff mu_i >= t h_i."""
-    if robot.limits.tension_min == 0.0:
-        return 0.0
-    reach = s_max * math.sqrt(co.dot(ev.p_dc, ev.p_dc) + co.dot(ev.p_ds, ev.p_ds))
-    depth = max(-co.plane(robot, co.EllipseVectors(tuple(c), ev.p_dc, ev.p_ds)).q0
-                for c in centers)
-    pl = co.plane(robot, ev)
-    depth += s_max * math.hypot(pl.qs, pl.qc)
-    distance = _point_segment_distance(np.array(robot.a[i]), centers[0], centers[-1]) - reach
-    if distance <= 0.0:
-        return math.inf
-    return robot.normal_norm * depth / (robot.mass * distance)
+def clear_caches() -> None:
+    """Forget the memoised ranges and hold margins (for timing a cold request)."""
+    _periodic_range.cache_clear()
+    clear_hold_margins()
 
 
-def _point_segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    ab = b - a
-    length2 = float(ab @ ab)
-    t = 0.0 if length2 == 0.0 else min(max(float((point - a) @ ab) / length2, 0.0), 1.0)
-    return float(np.linalg.norm(point - (a + t * ab)))
+# ------------------------------------------------------------------ choosing a duration
+
+def held_margin(robot: Robot, state: State) -> float:
+    """Lowest tension minus tension_min [N] of the motion a state is on: its hold, or rest."""
+    if state.moving:
+        return hold_margin(robot, state.center, state.p_dc, state.p_ds, state.omega)
+    return float(np.min(robot.static_tensions(state.center))) - robot.limits.tension_min
 
 
-def ramp_bound(robot: Robot, ev: co.EllipseVectors, omega: float, s0: float, s1: float,
-               law_name: str) -> float:
-    """Sufficient duration for a scale change s0 -> s1 at constant omega (eqs. 34-43)."""
-    law = get_law(law_name)
-    delta, s_max = abs(s1 - s0), max(s0, s1)
-    to_rest = s0 == 0.0 or s1 == 0.0
-    uv = law.uv_e * delta * delta if to_rest else s_max * delta * law.v_e
-    w = omega * omega
-    worst = 0.0
-    for i, c in enumerate(co.cables(robot, ev)):
-        phi = math.hypot(c.c_a, c.d_a)
-        q_uv = 2.0 * omega * c.e_a
-        h = preload_factor(robot, ev, s_max, i, (np.array(ev.center),))
-        mu_t2 = c.e_c - s_max * math.hypot(c.c_v * w + c.c_c, c.d_v * w + c.d_c) \
-            - robot.limits.tension_min * h
-        mu_c = -delta * phi * law.w_e
-        mu_t = -delta * 2.0 * omega * phi * law.v_e
-        if q_uv * (s1 - s0) < 0.0:
-            mu_t -= abs(q_uv) * uv
-        if not mu_t2 > 0.0:
-            return math.inf
-        worst = max(worst, (-mu_t + math.sqrt(mu_t * mu_t - 4.0 * mu_t2 * mu_c)) / (2 * mu_t2))
-    return worst
-
-
-def shift_bound(robot: Robot, ev_s: co.EllipseVectors, center_f: np.ndarray, omega: float,
-                law_name: str) -> float:
-    """Sufficient duration for a centre shift at constant omega (eqs. 44-52)."""
-    law = get_law(law_name)
-    c_s = np.array(ev_s.center)
-    delta = tuple(center_f - c_s)
-    ev_f = co.EllipseVectors(tuple(center_f), ev_s.p_dc, ev_s.p_ds)
-    w, s = omega * omega, robot.sigma
-    worst = 0.0
-    for i, (cs, cf) in enumerate(zip(co.cables(robot, ev_s), co.cables(robot, ev_f))):
-        b = robot.b[i]
-        c_sf = s * co.dot(co.cross(b, ev_s.p_ds), delta)
-        d_sf = s * co.dot(co.cross(b, ev_s.p_dc), delta)
-        e_sf = co.dot(cs.lam, delta)
-        radius = math.hypot(c_sf, d_sf)
-        mu_c = min(law.w_min * (e_sf + radius), law.w_max * (e_sf - radius), 0.0)
-        mu2 = [c.e_c - math.hypot(c.c_v * w + c.c_c, c.d_v * w + c.d_c) for c in (cs, cf)]
-        h = preload_factor(robot, ev_s, 1.0, i, (c_s, np.asarray(center_f)))
-        mu_t2 = min(mu2) - robot.limits.tension_min * h
-        if not mu_t2 > 0.0:
-            return math.inf
-        worst = max(worst, math.sqrt(-mu_c / mu_t2))
-    return worst
-
-
-def psi_ddot_max(robot: Robot, ev: co.EllipseVectors, omega_i: float, omega_f: float) -> float:
-    """eq. (31): the largest |psi_ddot| keeping both corners of R_psi inside every Omega_i."""
-    best = math.inf
-    for i, c in enumerate(co.cables(robot, ev)):
-        h = preload_factor(robot, ev, 1.0, i, (np.array(ev.center),))
-        e_c = c.e_c - robot.limits.tension_min * h
-        if not e_c > 0.0:
-            return 0.0
-        if c.e_a != 0.0:
-            best = min(best, e_c / abs(c.e_a))
-        for omega in (omega_i, omega_f):
-            best = min(best, _corner_limit(c, e_c, omega * omega))
-    return best
-
-
-def _corner_limit(c: co.CableCoefficients, e_c: float, w: float) -> float:
-    """Half-width in psi_ddot of Omega_i at w: E^2 - C^2 - D^2 > 0, affine in psi_ddot."""
-    c0, d0 = c.c_v * w + c.c_c, c.d_v * w + c.d_c
-    a2 = c.e_a * c.e_a - c.c_a * c.c_a - c.d_a * c.d_a
-    a1 = 2.0 * (c.e_a * e_c - c.c_a * c0 - c.d_a * d0)
-    a0 = e_c * e_c - c0 * c0 - d0 * d0
-    if not a0 > 0.0:
-        return 0.0
-    if a2 >= 0.0:
-        if a2 == 0.0 and a1 != 0.0:
-            return abs(a0 / a1)
-        disc = a1 * a1 - 4.0 * a2 * a0
-        if a2 == 0.0 or disc < 0.0:
-            return math.inf
-        roots = [(-a1 - math.sqrt(disc)) / (2 * a2), (-a1 + math.sqrt(disc)) / (2 * a2)]
-        return min(abs(r) for r in roots)
-    disc = math.sqrt(a1 * a1 - 4.0 * a2 * a0)
-    return min(abs((-a1 - disc) / (2 * a2)), abs((-a1 + disc) / (2 * a2)))
-
-
-def frequency_bound(robot: Robot, ev: co.EllipseVectors, omega_i: float, omega_f: float,
-                    law_name: str) -> float:
-    """Sufficient duration for omega_i -> omega_f: |delta omega| V_e / psi_ddot_max (Sec. 5)."""
-    limit = psi_ddot_max(robot, ev, omega_i, omega_f)
-    if not limit > 0.0:
-        return math.inf
-    return abs(omega_f - omega_i) * get_frequency_law(law_name).v_e / limit
-
-
-# ------------------------------------------------------------------ exact minimum duration
-
-def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
-                  hint: float) -> float:
+def required_margin(options: Options, held: Tuple[float, float]) -> Tuple[float, str]:
     """
-    Return the smallest duration whose dense direct solve keeps every limit.
+    Return the margin [N] a transition keeps, and why it is less than tension_margin ('').
 
-    inf if none is found up to the bound (when it verifies) or MAX_DURATION. build must
-    change only the duration of the segment it returns.
+    held is the margin of the motion at the start and at the end of the transition.
     """
-    return _exact_and_margins(robot, build, bound, hint, lambda big_t: None)[0]
-
-
-def _exact_and_margins(robot: Robot, build: Callable[[float], Segment], bound: float,
-                       hint: float, then: Callable[[float], Optional[float]]) -> tuple:
-    """
-    Return exact_minimum and the refined margins at then(exact) (None if it says None).
-
-    The verification of the exact minimum and the check of the duration that follows from
-    it are one refined solve.
-    """
-    hi = _search(robot, build, bound, hint)
-    if not math.isfinite(hi):
-        return hi, None
-    while True:
-        after = then(hi)
-        checks = margins_at(robot, build(hi), [hi] + ([] if after is None else [after]))
-        if checks[0].feasible(robot) or hi >= MAX_DURATION:
-            return hi, (None if after is None else checks[1])
-        # The search samples coarsely: step up to a duration the refined solve accepts.
-        hi *= 1.0 + BISECT_REL
-
-
-def _search(robot: Robot, build: Callable[[float], Segment], bound: float,
-            hint: float) -> float:
-    """
-    Return the first duration the early-exit solve accepts (inf if none), not yet verified.
-
-    Feasibility need not be monotone in the duration, so the search scans upward from far
-    below both the certified (or first found) feasible duration and the hint (a period: the
-    bound may be orders of magnitude loose), searches every local peak of the scanned slack
-    for a feasible window narrower than a scan step, and narrows the first crossing. Each
-    stage solves all its durations in one batch (Sweep); the answer is verified by margins.
-    """
-    sweep = Sweep(robot, build(hint))
-    scan = None
-    if 0.0 < bound < math.inf:
-        times = _scan_grid(min(bound, hint) / SCAN_SPAN, bound)
-        values = sweep(times)
-        if values[-1] >= 0.0:
-            scan = times, values
-    if scan is None:
-        # No certificate, or one that does not hold (tension_max or speed limits bind, or
-        # rounding left an astronomic bound at a range end): look up to MAX_DURATION.
-        upper = _first_feasible(sweep, hint)
-        if not math.isfinite(upper):
-            return math.inf
-        times = _scan_grid(min(upper, hint) / SCAN_SPAN, upper)
-        scan = times, sweep(times)
-    times, values = scan
-    if values[0] >= 0.0:
-        # Feasible far below: halve down to an infeasible start or the floor, and rescan.
-        low = times[0]
-        while low > 1e-3:
-            low *= 0.5
-            if sweep([low])[0] < 0.0:
-                break
-        times = _scan_grid(low, times[-1])
-        values = sweep(times)
-    lo, hi = _first_window(lambda t: float(sweep([t])[0]), times, values)
-    while hi - lo > BISECT_REL * hi:
-        lo, hi = _narrow(sweep, lo, hi)
-    return hi
-
-
-def _scan_grid(low: float, upper: float) -> list:
-    """Return low, low r, low r^2, ... (r = SCAN_RATIO), the last one clipped to upper."""
-    times, t = [low], low
-    while t < upper:
-        t = min(t * SCAN_RATIO, upper)
-        times.append(t)
-    return times
-
-
-def _narrow(sweep: Sweep, lo: float, hi: float) -> tuple:
-    """Split (infeasible lo, feasible hi) in SECTIONS; keep the first crossing of the grid."""
-    points = lo + (hi - lo) * np.arange(1, SECTIONS) / SECTIONS
-    feasible = np.flatnonzero(sweep(points) >= 0.0)
-    if feasible.size == 0:
-        return float(points[-1]), hi
-    k = int(feasible[0])
-    return (float(points[k - 1]) if k else lo), float(points[k])
-
-
-def _first_window(slack: Callable[[float], float], times: list, values: np.ndarray) -> tuple:
-    """
-    Return (infeasible, feasible) durations around the first feasible window of a scan.
-
-    times is the scan grid, ending at a feasible duration, and values its slack.
-    """
-    if values[0] >= 0.0:
-        return times[0], times[0]
-    for j in range(1, len(times)):
-        if values[j] >= 0.0:
-            return times[j - 1], times[j]
-        if j >= 2 and values[j - 1] > max(values[j - 2], values[j]):
-            inside = _golden_peak(slack, times[j - 2], times[j])
-            if inside is not None:
-                return times[j - 2], inside
-    return times[-1], times[-1]
-
-
-def _golden_peak(slack: Callable[[float], float], a: float, b: float) -> Optional[float]:
-    """Golden-section search for a feasible duration at a local peak of the slack in (a, b)."""
-    ratio = 0.5 * (math.sqrt(5.0) - 1.0)
-    x1, x2 = b - ratio * (b - a), a + ratio * (b - a)
-    f1, f2 = slack(x1), slack(x2)
-    for _ in range(GOLDEN_STEPS):
-        if f1 >= 0.0 or f2 >= 0.0:
-            return x1 if f1 >= 0.0 else x2
-        if f1 > f2:
-            b, x2, f2 = x2, x1, f1
-            x1 = b - ratio * (b - a)
-            f1 = slack(x1)
-        else:
-            a, x1, f1 = x1, x2, f2
-            x2 = a + ratio * (b - a)
-            f2 = slack(x2)
-    return None
-
-
-def _first_feasible(sweep: Sweep, start: float) -> float:
-    """Return the first feasible of start, 1.5 start, ... up to MAX_DURATION (or inf)."""
-    t = max(start, 1e-2)
-    while True:
-        times = [min(t * 1.5 ** k, MAX_DURATION) for k in range(FEASIBLE_BATCH)]
-        feasible = np.flatnonzero(sweep(times) >= 0.0)
-        if feasible.size:
-            return times[int(feasible[0])]
-        if times[-1] >= MAX_DURATION:
-            return math.inf
-        t = times[-1] * 1.5
+    low = min(held)
+    if 0.5 * low >= options.tension_margin:
+        return options.tension_margin, ''
+    which = 'start' if held[0] <= held[1] else 'end'
+    return max(0.5 * low, 0.0), (f'half the {low:.4g} N above tension_min that the motion at '
+                                 f'its {which} keeps (tension_margin {options.tension_margin:g}'
+                                 ' N)')
 
 
 def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: float,
                     hint: float, options: Options, duration: Optional[float],
-                    label: str, paper_bound: Optional[float] = None) -> Segment:
+                    label: str, paper_bound: Optional[float] = None,
+                    held: Tuple[float, float] = (math.inf, math.inf)) -> Segment:
     """
-    Pick and verify the duration; attach bound/exact/duration and margins to the report.
+    Pick and verify the duration; attach bound, exact, window and margins to the report.
 
-    ``bound`` certifies the robot's tension_min; ``paper_bound``, the paper's own bound,
-    certifies only tau > 0 (the same number when tension_min is 0).
+    Parameters
+    ----------
+    robot : Robot
+    build : callable
+        duration [s] -> the segment; it must change only the duration.
+    bound : float
+        The certificate for tension_min [s] (inf if none).
+    hint : float
+        A natural time scale [s] for the searches (a period).
+    options : Options
+    duration : float or None
+        The user's duration [s], verified against the limits as given.
+    label : str
+        The request kind, for messages.
+    paper_bound : float, optional
+        The paper's own bound (tau > 0); the same as bound when tension_min is 0.
+    held : (float, float)
+        The margin [N] of the motion at the start and at the end (``held_margin``).
+
+    Raises
+    ------
+    Infeasible
+        With the reason and the numbers, when no duration (or not the given one) is safe.
     """
-    def planned(exact: float) -> Optional[float]:
-        """Return the duration checked below, when it can be solved with the exact one."""
-        if duration is not None:
-            big_t = duration
-        elif options.mode == 'bound':
-            big_t = bound
-        else:
-            big_t = exact * (1.0 + options.margin)
-        return big_t if _samplable(big_t) and big_t <= MAX_DURATION else None
-
-    exact, checked = _exact_and_margins(robot, build, bound, hint, planned)
+    floor = options.control_period
+    margin, note = required_margin(options, held)
     paper = bound if paper_bound is None else paper_bound
     report = {'bound': bound if math.isfinite(bound) else None,
-              'bound_paper': paper if math.isfinite(paper) else None,
-              'exact': exact if math.isfinite(exact) else None, 'mode': options.mode}
+              'bound_paper': paper if math.isfinite(paper) else None, 'mode': options.mode}
     if duration is not None:
-        chosen = duration
         report['mode'] = 'given'
+        if duration < floor:
+            raise Infeasible(f'{label}: duration {duration:.4g} s is shorter than one control '
+                             f'period ({floor:.4g} s)', report)
+    found = exact_minimum(robot, build, bound, hint, floor)
+    if duration is not None:
+        chosen, window = duration, None
     elif options.mode == 'bound':
         if not bound <= MAX_DURATION:
+            _set_exact(report, verified_exact(robot, build, found), floor)
             given = f' ({bound:.4g} s > {MAX_DURATION:.0f} s)' if math.isfinite(bound) else ''
             raise Infeasible(f"{label}: the paper's bound gives no finite duration here{given} "
                              '(a range end or a limit binds); use duration_mode exact', report)
-        chosen = bound
+        chosen = max(bound, floor)
+        window = window_check(robot, build, chosen, options.duration_tolerance, 0.0)
     else:
-        if not math.isfinite(exact):
+        if not math.isfinite(found.duration):
             raise Infeasible(f'{label}: no duration up to {MAX_DURATION:.0f} s keeps every '
                              'cable within the limits', report)
-        chosen = exact * (1.0 + options.margin)
-    if not _samplable(chosen):
-        # 5e-324 s: the samples collapse onto the two ends and nothing in between is seen.
-        exact_text = f'; the exact minimum is {exact:.4g} s' if math.isfinite(exact) else ''
-        raise Infeasible(f'{label}: duration {chosen:.4g} s is unsafe: too short for the '
-                         f'dense solve to sample (1/T^2 overflows){exact_text}', report)
+        chosen, window = _robust(robot, build, found.duration, margin, options, label, report)
+    _set_exact(report, verified_exact(robot, build, found), floor)
+    m = margins_at(robot, build(chosen), [chosen])[0]
+    robust = duration is None and options.mode == 'exact'
+    for _ in range(4):
+        if not robust or m.feasible(robot, margin):
+            break
+        # The refined solve found a sharper dip than the search's samples: step past it.
+        chosen, window = _robust(robot, build, chosen * (1.0 + BISECT_REL), margin, options,
+                                 label, report)
+        m = margins_at(robot, build(chosen), [chosen])[0]
+    report['margin_required'] = margin if robust else 0.0
+    if note and robust:
+        report['margin_note'] = note
+    report.update(_window_report(robot, window, m))
+    report.update(_margin_report(m))
+    if not m.feasible(robot) or (window is not None and not window.ok):
+        raise Infeasible(_violation(robot, m, window, chosen, label, report), report)
     segment = build(chosen)
-    m = checked if checked is not None and planned(exact) == chosen else margins(robot, segment)
-    if not m.feasible(robot) and duration is None and options.mode == 'exact':
-        # Non-monotone feasibility: step up until a verified duration is found.
-        while not m.feasible(robot) and chosen < MAX_DURATION:
-            chosen *= 1.02
-            segment = build(chosen)
-            m = margins(robot, segment)
-    report.update(_margin_report(m, chosen))
-    if not m.feasible(robot):
-        raise Infeasible(_violation(robot, m, chosen, label, report), report)
     segment.report.update(report)
     return segment
 
 
-def _samplable(big_t: float) -> bool:
-    """Whether the dense solve can sample a duration (1/T^2 finite, T > 0)."""
-    return big_t * big_t > 0.0 and math.isfinite(1.0 / (big_t * big_t))
+def _robust(robot: Robot, build: Callable[[float], Segment], start: float, margin: float,
+            options: Options, label: str, report: dict) -> tuple:
+    """Return the robust choice at or above start (the exact minimum), or raise Infeasible."""
+    chosen, window = robust_minimum(robot, build, max(start, options.control_period), margin,
+                                    options.duration_tolerance)
+    if not math.isfinite(chosen):
+        tol = options.duration_tolerance
+        raise Infeasible(f'{label}: no duration T up to {MAX_DURATION:.0f} s keeps every cable '
+                         f'{margin:.4g} N above tension_min {robot.limits.tension_min:.4g} N '
+                         f'(and every other limit) for every duration in [T, {1 + tol:g} T]; '
+                         f'the exact minimum is {start:.4g} s', report)
+    return chosen, window
 
 
-def _margin_report(m, chosen: float) -> dict:
-    return {'duration': chosen, 'min_tension': m.tension_min,
-            'min_tension_cable': m.tension_min_cable, 'min_tension_time': m.tension_min_t,
-            'max_tension': m.tension_max, 'max_cable_speed': m.speed_max}
+def _set_exact(report: dict, exact, floor: float) -> None:
+    """Set exact [s], or null with exact_below the floor when every duration down to it works."""
+    report['exact'] = exact.duration if math.isfinite(exact.duration) and not \
+        exact.below_floor else None
+    report['exact_below'] = floor if exact.below_floor else None
 
 
-def _violation(robot: Robot, m, chosen: float, label: str, report: dict) -> str:
+def _window_report(robot: Robot, window, m: Margins) -> dict:
+    if window is None:
+        return {'window': None, 'margin_held': m.tension_min - robot.limits.tension_min,
+                'verified': 'dense direct solve at the given duration'}
+    return window.to_report()
+
+
+def _margin_report(m: Margins) -> dict:
+    return {'min_tension': m.tension_min, 'min_tension_cable': m.tension_min_cable,
+            'min_tension_time': m.tension_min_t, 'max_tension': m.tension_max,
+            'max_cable_speed': m.speed_max, 'max_accel': m.accel_max}
+
+
+def _violation(robot: Robot, m: Margins, window, chosen: float, label: str,
+               report: dict) -> str:
     lim = robot.limits
     exact = report.get('exact')
     hint = f'; the exact minimum is {exact:.4g} s' if exact else ''
+    head = f'{label}: duration {chosen:.4g} s is unsafe: '
     if m.tension_min < lim.tension_min:
-        return (f'{label}: duration {chosen:.4g} s is unsafe: cable {m.tension_min_cable} '
-                f'tension falls to {m.tension_min:.4g} N < tension_min {lim.tension_min:.4g} N '
-                f'at t = {m.tension_min_t:.4g} s{hint}')
+        return (f'{head}cable {m.tension_min_cable} tension falls to {m.tension_min:.4g} N < '
+                f'tension_min {lim.tension_min:.4g} N at t = {m.tension_min_t:.4g} s{hint}')
     if m.tension_max > lim.tension_max:
-        return (f'{label}: duration {chosen:.4g} s is unsafe: a tension reaches '
-                f'{m.tension_max:.4g} N > tension_max {lim.tension_max:.4g} N{hint}')
-    return (f'{label}: duration {chosen:.4g} s is unsafe: a cable speed reaches '
-            f'{m.speed_max:.4g} m/s > cable_speed_max {lim.cable_speed_max:.4g} m/s{hint}')
+        return (f'{head}a tension reaches {m.tension_max:.4g} N > tension_max '
+                f'{lim.tension_max:.4g} N{hint}')
+    if m.speed_max > lim.cable_speed_max:
+        return (f'{head}a cable speed reaches {m.speed_max:.4g} m/s > cable_speed_max '
+                f'{lim.cable_speed_max:.4g} m/s{hint}')
+    if m.accel_max > lim.accel_max:
+        return (f'{head}the acceleration reaches {m.accel_max:.4g} m/s^2 > accel_max '
+                f'{lim.accel_max:.4g} m/s^2{hint}')
+    return (f'{head}a limit breaks at {window.last_failure:.4g} s, within {window.end:.4g} s '
+            f'(a drive running it up to {100 * (window.end / chosen - 1):.0f} % slow){hint}')
 
 
 # ---------------------------------------------------------------------- the planners
 
 def periodic_range(robot: Robot, ev: co.EllipseVectors) -> tuple:
-    """(omega_min, omega_max, why) of an ellipse under the robot's limits; None when empty."""
-    from .ellipse import Ellipse
-    ellipse = Ellipse.from_vectors(ev.center, ev.p_dc, ev.p_ds)
+    """
+    (omega_min, omega_max, why) of an ellipse under the robot's limits; None when empty.
+
+    Memoised: planning asks for the ranges of the same few ellipses again and again.
+    """
+    lim = robot.limits
+    key = (robot.a, robot.mass, robot.gravity, lim.tension_min, lim.tension_max,
+           lim.cable_speed_max, lim.accel_max) + tuple(
+               tuple(float(x) for x in v) for v in (ev.center, ev.p_dc, ev.p_ds))
+    return _periodic_range(key)
+
+
+@functools.lru_cache(maxsize=512)
+def _periodic_range(key: tuple) -> tuple:
+    anchors, mass, gravity, t_min, t_max, v_max, a_max, center, p_dc, p_ds = key
+    robot = Robot(anchors, mass, gravity, Limits(t_min, t_max, v_max, a_max))
+    ellipse = Ellipse.from_vectors(center, p_dc, p_ds)
     check = check_periodic(robot, ellipse)
     if not check.range_ok:
         return None, None, '; '.join(r.message for r in check.reasons)
@@ -463,6 +356,14 @@ def _segment(kind: str, state: State, duration: float, options: Options, **kw) -
     return Segment(**base)
 
 
+def _at(state: State, **changes) -> State:
+    """Return the state with some fields changed (the target of a transition)."""
+    fields = {'t': state.t, 'center': state.center, 'p_dc': state.p_dc, 'p_ds': state.p_ds,
+              'omega': state.omega, 'psi': state.psi, 'moving': state.moving}
+    fields.update(changes)
+    return State(**fields)
+
+
 def plan_start(robot: Robot, state: State, p_dc: np.ndarray, p_ds: np.ndarray, omega: float,
                options: Options, duration: Optional[float] = None) -> Segment:
     """Rest -> ellipse about the rest position at omega (Sec. 6.1, U: 0 -> 1)."""
@@ -470,19 +371,21 @@ def plan_start(robot: Robot, state: State, p_dc: np.ndarray, p_ds: np.ndarray, o
     ev = target.ellipse_vectors()
     require_omega(robot, ev, omega, 'the target ellipse')
     bound, paper = _bounds(ramp_bound, robot, ev, omega, 0.0, 1.0, options.law)
+    held = (held_margin(robot, _at(target, moving=False)), held_margin(robot, target))
     return choose_duration(
         robot, lambda t: _segment('start', target, t, options, scale0=0.0), bound,
-        2 * math.pi / omega, options, duration, 'start', paper)
+        2 * math.pi / omega, options, duration, 'start', paper, held)
 
 
 def plan_stop(robot: Robot, state: State, options: Options,
               duration: Optional[float] = None) -> Segment:
-    """Ellipse -> rest at its centre (Sec. 6.1, U: 1 -> 0)."""
+    """Ellipse -> rest at its centre (Sec. 6.1, U: 1 -> 0), directly at the current omega."""
     ev = state.ellipse_vectors()
     bound, paper = _bounds(ramp_bound, robot, ev, state.omega, 1.0, 0.0, options.law)
+    held = (held_margin(robot, state), held_margin(robot, _at(state, moving=False)))
     return choose_duration(
         robot, lambda t: _segment('stop', state, t, options, scale1=0.0), bound,
-        2 * math.pi / state.omega, options, duration, 'stop', paper)
+        2 * math.pi / state.omega, options, duration, 'stop', paper, held)
 
 
 def stop_segments(robot: Robot, state: State, options: Options,
@@ -490,22 +393,121 @@ def stop_segments(robot: Robot, state: State, options: Options,
     """
     Return the path from a state on an ellipse to rest at its centre (Sec. 6.1).
 
-    The one stop planner: a requested ``stop`` and the stream's stop tail both use it.
+    The one stop planner: a requested ``stop`` and the stream's stop tail both use it. Near
+    an end of the range (the hold keeps less than tension_margin), or when the direct
+    ramp-down has no safe duration, a frequency change to mid-range comes first (the
+    paper's remedy); the other way is tried when the first fails. A given duration is
+    always the direct ramp-down's.
     """
-    return [plan_stop(robot, state, options, duration)]
+    if duration is not None:
+        return [plan_stop(robot, state, options, duration)]
+    near = held_margin(robot, state) < options.tension_margin
+    return _direct_or_remedy(robot, state, options, 'stop', near,
+                             lambda: [plan_stop(robot, state, options)],
+                             lambda why: _stop_remedy(robot, state, options, why))
+
+
+def _direct_or_remedy(robot: Robot, state: State, options: Options, kind: str, near: bool,
+                      direct: Callable[[], List[Segment]],
+                      remedy: Callable[[str], List[Segment]]) -> List[Segment]:
+    """Try the direct plan and the Sec. 6.1 remedy, the remedy first near a range end."""
+    held = held_margin(robot, state)
+    why_near = (f'the hold at omega {state.omega:.4g} rad/s keeps only {held:.4g} N above '
+                f'tension_min (< tension_margin {options.tension_margin:g} N)')
+    if near:
+        try:
+            return remedy(why_near)
+        except Infeasible as first:
+            try:
+                return direct()
+            except Infeasible:
+                raise first from None
+    try:
+        return direct()
+    except Infeasible as first:
+        try:
+            return remedy(f'the direct {kind} is infeasible ({first})')
+        except Infeasible as second:
+            raise Infeasible(f'{first}; the Sec. 6.1 remedy (a frequency change to '
+                             f'mid-range first) fails too: {second}', first.report) from None
+
+
+def _mid_range(robot: Robot, state: State, ev: co.EllipseVectors, label: str) -> float:
+    """Return the middle of the overlap of the ranges of the current ellipse and ev."""
+    lo, hi, why = periodic_range(robot, state.ellipse_vectors())
+    lo2, hi2, why2 = periodic_range(robot, ev)
+    if lo is None or lo2 is None:
+        raise Infeasible(f'{label}: no admissible range ({why or why2})')
+    low, high = max(lo, lo2), min(hi, hi2)
+    if low > high:
+        raise Infeasible(f'{label}: the ranges [{lo:.4g}, {hi:.4g}] and [{lo2:.4g}, {hi2:.4g}] '
+                         'rad/s do not overlap')
+    mid = 0.5 * (low + high)
+    if abs(mid - state.omega) <= 1e-9 * mid:
+        raise Infeasible(f'{label}: omega {state.omega:.4g} rad/s is already mid-range')
+    return mid
+
+
+def _remedy_change(robot: Robot, state: State, mid: float, options: Options, kind: str,
+                   why: str) -> Segment:
+    """Plan the frequency change to mid-range that comes first, its reason in its report."""
+    change = plan_frequency(robot, state, mid, options)
+    change.report['reason'] = (f'Sec. 6.1 remedy before the {kind}: {why}; first to '
+                               f'mid-range omega {mid:.4g} rad/s')
+    return change
+
+
+def _stop_remedy(robot: Robot, state: State, options: Options, why: str) -> List[Segment]:
+    mid = _mid_range(robot, state, state.ellipse_vectors(), 'stop remedy')
+    change = _remedy_change(robot, state, mid, options, 'stop', why)
+    return [change, plan_stop(robot, end_state(change), options)]
 
 
 def plan_rescale(robot: Robot, state: State, factor: float, options: Options,
                  duration: Optional[float] = None) -> Segment:
     """Ellipse -> the same ellipse scaled by factor, same centre and phases (Sec. 6.1)."""
     target = state.ellipse_vectors()
-    scaled = co.EllipseVectors(target.center, tuple(factor * x for x in state.p_dc),
-                               tuple(factor * x for x in state.p_ds))
+    scaled = _scaled(state, factor)
     require_omega(robot, scaled, state.omega, f'the ellipse scaled by {factor:.4g}')
     bound, paper = _bounds(ramp_bound, robot, target, state.omega, 1.0, factor, options.law)
+    end = _at(state, p_dc=factor * state.p_dc, p_ds=factor * state.p_ds)
+    held = (held_margin(robot, state), held_margin(robot, end))
     return choose_duration(
         robot, lambda t: _segment('rescale', state, t, options, scale1=factor), bound,
-        2 * math.pi / state.omega, options, duration, 'rescale', paper)
+        2 * math.pi / state.omega, options, duration, 'rescale', paper, held)
+
+
+def rescale_segments(robot: Robot, state: State, factor: float, options: Options,
+                     duration: Optional[float] = None) -> List[Segment]:
+    """
+    Return the rescale by factor, through mid-range near a range end (Sec. 6.1 remedy).
+
+    The remedy is a frequency change to the middle of the overlap of the two ellipses'
+    ranges, the rescale there, and a frequency change back to the current omega.
+    """
+    if duration is not None:
+        return [plan_rescale(robot, state, factor, options, duration)]
+    require_omega(robot, _scaled(state, factor), state.omega,
+                  f'the ellipse scaled by {factor:.4g}')
+    near = held_margin(robot, state) < options.tension_margin
+    return _direct_or_remedy(robot, state, options, 'rescale', near,
+                             lambda: [plan_rescale(robot, state, factor, options)],
+                             lambda why: _rescale_remedy(robot, state, factor, options, why))
+
+
+def _rescale_remedy(robot: Robot, state: State, factor: float, options: Options,
+                    why: str) -> List[Segment]:
+    mid = _mid_range(robot, state, _scaled(state, factor), 'rescale remedy')
+    change = _remedy_change(robot, state, mid, options, 'rescale', why)
+    rescale = plan_rescale(robot, end_state(change), factor, options)
+    back = plan_frequency(robot, end_state(rescale), state.omega, options)
+    back.report['reason'] = f'Sec. 6.1 remedy: back to omega {state.omega:.4g} rad/s'
+    return [change, rescale, back]
+
+
+def _scaled(state: State, factor: float) -> co.EllipseVectors:
+    return co.EllipseVectors(tuple(state.center), tuple(factor * x for x in state.p_dc),
+                             tuple(factor * x for x in state.p_ds))
 
 
 def plan_frequency(robot: Robot, state: State, omega_f: float, options: Options,
@@ -515,10 +517,11 @@ def plan_frequency(robot: Robot, state: State, omega_f: float, options: Options,
     lo, hi = require_omega(robot, ev, omega_f, 'the ellipse')
     bound, paper = _bounds(frequency_bound, robot, ev, state.omega, omega_f,
                            options.frequency_law)
+    held = (held_margin(robot, state), held_margin(robot, _at(state, omega=omega_f)))
     segment = choose_duration(
         robot, lambda t: _segment('change_frequency', state, t, options, omega1=omega_f),
         bound, 2 * math.pi / max(state.omega, omega_f), options, duration, 'change_frequency',
-        paper)
+        paper, held)
     segment.report['psi_ddot_max'] = psi_ddot_max(robot, ev, state.omega, omega_f)
     segment.report['range'] = [lo, hi]
     return segment
@@ -528,14 +531,14 @@ def plan_shift(robot: Robot, state: State, center_f: np.ndarray, options: Option
                duration: Optional[float] = None) -> Segment:
     """Centre shift of the same ellipse at constant omega (Sec. 6.2)."""
     ev = state.ellipse_vectors()
+    center_f = np.asarray(center_f, dtype=float)
     require_omega(robot, co.EllipseVectors(tuple(center_f), ev.p_dc, ev.p_ds), state.omega,
                   'the shifted ellipse')
-    bound, paper = _bounds(shift_bound, robot, ev, np.asarray(center_f), state.omega,
-                           options.law)
+    bound, paper = _bounds(shift_bound, robot, ev, center_f, state.omega, options.law)
+    held = (held_margin(robot, state), held_margin(robot, _at(state, center=center_f)))
     return choose_duration(
-        robot, lambda t: _segment('move_center', state, t, options,
-                                  center1=np.asarray(center_f, dtype=float)),
-        bound, 2 * math.pi / state.omega, options, duration, 'move_center', paper)
+        robot, lambda t: _segment('move_center', state, t, options, center1=center_f),
+        bound, 2 * math.pi / state.omega, options, duration, 'move_center', paper, held)
 
 
 def _bounds(bound_of: Callable[..., float], robot: Robot, *args) -> tuple:
@@ -554,55 +557,138 @@ def end_state(segment: Segment) -> State:
                  segment.omega1, segment.end_phase(), factor != 0.0)
 
 
+# ------------------------------------------------------------------ connections and chains
+
 def connect(robot: Robot, state: State, center_f: np.ndarray, omega_f: float,
             options: Options) -> List[Segment]:
     """
-    Three-step connection of two ellipses (Sec. 6.2): frequency, shift, frequency.
+    Connect two ellipses of one shape by centre shifts and frequency changes (Sec. 6.2).
 
-    The common omega is the middle of the overlap of the two ranges; without overlap, an
-    intermediate centre on the segment between them whose range overlaps both is sought.
+    Where the two ranges overlap: the paper's three steps (frequency to the middle of the
+    overlap, shift, frequency to omega_f). Where they do not, or the one shift has no safe
+    duration: a chain of intermediate ellipses on the line between the centres, each step
+    as long as the overlap of consecutive ranges allows (the fewest steps along the line).
     """
-    ev_s = state.ellipse_vectors()
-    ev_f = state.ellipse_vectors(np.asarray(center_f, dtype=float))
-    require_omega(robot, ev_f, omega_f, 'the target ellipse')
-    lo_s, hi_s, _ = periodic_range(robot, ev_s)
-    lo_f, hi_f, _ = periodic_range(robot, ev_f)
-    if max(lo_s, lo_f) <= min(hi_s, hi_f):
-        return _three_steps(robot, state, center_f, omega_f, options,
-                            0.5 * (max(lo_s, lo_f) + min(hi_s, hi_f)))
-    middle = _intermediate(robot, state, np.asarray(center_f, dtype=float), (lo_s, hi_s),
-                           (lo_f, hi_f))
-    if middle is None:
-        raise Infeasible(f'the ranges [{lo_s:.4g}, {hi_s:.4g}] and [{lo_f:.4g}, {hi_f:.4g}] '
-                         'rad/s of the two ellipses do not overlap and no intermediate centre '
-                         'between them overlaps both')
-    center_m, omega_m = middle
-    first = connect(robot, state, center_m, omega_m, options)
-    return first + connect(robot, end_state(first[-1]), center_f, omega_f, options)
+    center_f = np.asarray(center_f, dtype=float)
+    require_omega(robot, state.ellipse_vectors(center_f), omega_f, 'the target ellipse')
+    range_s = periodic_range(robot, state.ellipse_vectors())[:2]
+    range_f = periodic_range(robot, state.ellipse_vectors(center_f))[:2]
+    overlap = (max(range_s[0], range_f[0]), min(range_s[1], range_f[1]))
+    if overlap[0] <= overlap[1]:
+        try:
+            return _three_steps(robot, state, center_f, omega_f, options,
+                                0.5 * (overlap[0] + overlap[1]))
+        except Infeasible as err:
+            try:
+                return _chain(robot, state, center_f, omega_f, options, max_step=0.5)
+            except Infeasible:
+                raise err from None
+    return _chain(robot, state, center_f, omega_f, options, max_step=1.0)
 
 
 def _three_steps(robot: Robot, state: State, center_f: np.ndarray, omega_f: float,
                  options: Options, omega_sf: float) -> List[Segment]:
     out: List[Segment] = []
-    if abs(state.omega - omega_sf) > 1e-12:
+    if abs(state.omega - omega_sf) > SAME_OMEGA:
         out.append(plan_frequency(robot, state, omega_sf, options))
         state = end_state(out[-1])
     out.append(plan_shift(robot, state, center_f, options))
     state = end_state(out[-1])
-    if abs(omega_f - omega_sf) > 1e-12:
+    if abs(omega_f - omega_sf) > SAME_OMEGA:
         out.append(plan_frequency(robot, state, omega_f, options))
     return out
 
 
-def _intermediate(robot: Robot, state: State, center_f: np.ndarray, range_s: tuple,
-                  range_f: tuple) -> Optional[tuple]:
-    """Find a centre between the two whose range overlaps both: (centre, its mid omega)."""
-    for fraction in np.linspace(0.5, 0.05, 10).tolist() + np.linspace(0.55, 0.95, 9).tolist():
-        center = state.center + fraction * (center_f - state.center)
+def _chain(robot: Robot, state: State, center_f: np.ndarray, omega_f: float,
+           options: Options, max_step: float) -> List[Segment]:
+    """
+    Shift along the line to center_f in the fewest steps whose ranges overlap, then omega_f.
+
+    From each centre the next one is the farthest point of the line (at most max_step of the
+    rest of the way) whose range still overlaps the current one by HOP_OVERLAP of the
+    narrower; a step that cannot be planned is halved (HOP_RETRIES times).
+    """
+    origin, out = np.array(state.center, dtype=float), []
+    total = float(np.linalg.norm(center_f - origin))
+    here, steps = 0.0, []
+    current = periodic_range(robot, state.ellipse_vectors())[:2]
+    for _ in range(MAX_HOPS):
+        if here >= 1.0:
+            break
+        limit = here + max_step * (1.0 - here)
+        reach = _reach(robot, state, origin, center_f, here, limit, current)
+        if reach <= here:
+            raise Infeasible(_chain_refusal(robot, state, origin, center_f, here, current,
+                                            total, steps))
+        hop, state, current = _hop(robot, state, origin, center_f, here, reach, current,
+                                   options)
+        out.extend(hop[0])
+        steps.append((hop[1] - here) * total)
+        here = hop[1]
+    if here < 1.0:
+        raise Infeasible(f'move_center: a chain of {MAX_HOPS} intermediate ellipses reaches '
+                         f'only {here * total:.4g} m of the {total:.4g} m to '
+                         f'{np.round(center_f, 6).tolist()}: one step covers '
+                         f'{min(steps):.4g} to {max(steps):.4g} m')
+    if abs(state.omega - omega_f) > SAME_OMEGA:
+        out.append(plan_frequency(robot, state, omega_f, options))
+    return out
+
+
+def _hop(robot: Robot, state: State, origin: np.ndarray, center_f: np.ndarray, here: float,
+         reach: float, current: tuple, options: Options) -> tuple:
+    """Plan one step of a chain (halving it if it cannot be planned): segments, new state."""
+    error = None
+    for _ in range(HOP_RETRIES + 1):
+        center = origin + reach * (center_f - origin)
+        there = periodic_range(robot, state.ellipse_vectors(center))[:2]
+        omega = 0.5 * (max(current[0], there[0]) + min(current[1], there[1]))
+        try:
+            segments = _three_steps(robot, state, center, omega, options, omega)
+        except Infeasible as err:
+            error = err
+            reach = here + 0.5 * (reach - here)
+            continue
+        return (segments, reach), end_state(segments[-1]), there
+    raise Infeasible(f'move_center: a chain step to {np.round(center, 6).tolist()} cannot be '
+                     f'planned: {error}', error.report)
+
+
+def _reach(robot: Robot, state: State, origin: np.ndarray, center_f: np.ndarray, here: float,
+           limit: float, current: tuple) -> float:
+    """Return the farthest fraction of the line in (here, limit] a step may end at."""
+    def overlaps(fraction: float) -> bool:
+        center = origin + fraction * (center_f - origin)
         lo, hi, _ = periodic_range(robot, state.ellipse_vectors(center))
         if lo is None:
-            continue
-        if max(lo, range_s[0]) <= min(hi, range_s[1]) and \
-                max(lo, range_f[0]) <= min(hi, range_f[1]):
-            return center, 0.5 * (lo + hi)
-    return None
+            return False
+        width = min(hi, current[1]) - max(lo, current[0])
+        return width >= HOP_OVERLAP * min(hi - lo, current[1] - current[0])
+
+    if overlaps(limit):
+        return limit
+    lo, hi = here, limit
+    for _ in range(HOP_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        if overlaps(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def _chain_refusal(robot: Robot, state: State, origin: np.ndarray, center_f: np.ndarray,
+                   here: float, current: tuple, total: float, steps: list) -> str:
+    """Why no step leaves a centre: the distance one step covers, and what is next."""
+    center = origin + here * (center_f - origin)
+    ahead = origin + min(here + 1e-3, 1.0) * (center_f - origin)
+    lo, hi, why = periodic_range(robot, state.ellipse_vectors(ahead))
+    beyond = (f'the ellipse just beyond has no admissible range ({why})' if lo is None else
+              f'the ellipse just beyond has range [{lo:.4g}, {hi:.4g}] rad/s')
+    done = (f'{len(steps)} steps of {min(steps):.4g} to {max(steps):.4g} m cover '
+            f'{here * total:.4g} m of the {total:.4g} m, then ' if steps else '')
+    return (f'move_center: the ranges do not overlap and no chain of intermediate ellipses '
+            f'along the line reaches {np.round(center_f, 6).tolist()}: {done}one step from '
+            f'{np.round(center, 6).tolist()} (range [{current[0]:.4g}, {current[1]:.4g}] '
+            f'rad/s) covers 0 m of the {(1.0 - here) * total:.4g} m left, as '
+            f'{beyond} overlapping it by less than {HOP_OVERLAP:g} of the narrower range')

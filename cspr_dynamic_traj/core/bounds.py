@@ -1,0 +1,220 @@
+"""
+The paper's sufficient transition durations (eqs. 31, 34-43, 44-52), extended to a preload.
+
+Each bound is a certificate that needs no sampling: every duration at or above it keeps
+``mu_i`` above its lower bound for every cable, so the tensions stay positive. The extension
+certifies ``tension_min > 0`` too. By Cramer's rule ``tau_i = m rho_i mu_i / |D(p)|``, so
+``tau_i >= t`` iff ``mu_i >= t h_i(p)`` with ``h_i = |D(p)| / (m rho_i)``, and
+``|D(p)| = N depth(p)`` (N twice the anchor triangle's area, depth the distance below the
+anchor plane). So ``h_i = (N / m) cos(theta_i)``, theta_i the angle between cable i and the
+plane's normal: at most N / m, and less where every point of the motion sees the anchor
+from a slant. The bounds subtract ``t H_i``, an upper bound of ``t h_i`` over the motion,
+from the paper's lower bound of ``mu_i``.
+
+The certificate is infinite (no finite duration is certified) where the paper's own
+margin of the target motion does not exceed ``t H_i``: at the ends of the range under the
+preload, and in a band next to them that is wider the more the cable angles vary over the
+ellipse (``H_i`` takes the steepest angle, the paper's margin the lowest ``mu_i``, at two
+different points). It never certifies ``tension_max``, ``cable_speed_max`` or
+``accel_max``: those are verified by the dense solve only.
+"""
+
+import math
+
+import numpy as np
+
+from . import coefficients as co
+from .feasibility import semi_major
+from .laws import get_frequency_law, get_law
+from .robot import Robot
+
+
+def preload_factor(robot: Robot, ev: co.EllipseVectors, s_max: float, i: int,
+                   centers: tuple) -> float:
+    """
+    Upper bound H_i of |D(p)| / (m rho_i) over the motion [m^2/kg]: tau_i >= t if mu_i >= t H_i.
+
+    Parameters
+    ----------
+    robot : Robot
+    ev : EllipseVectors
+        The ellipse shape (its centre is ignored; ``centers`` gives the centres).
+    s_max : float
+        The largest scale of the shape during the motion.
+    i : int
+        The cable, 0..2.
+    centers : tuple of arrays of shape (3,)
+        The centre at the start and, for a shift, at the end (the motion sweeps between).
+
+    Returns
+    -------
+    float
+        ``(N / m) cos(theta_max)``, with ``cos(theta) = depth / rho_i`` bounded over the filled
+        ellipse by ``1 / sqrt(1 + (r / depth_max)^2)``, ``r`` the least distance within the
+        anchor plane between the anchor and the motion's shadow; 0 without a preload.
+    """
+    if robot.limits.tension_min == 0.0:
+        return 0.0
+    n_up = np.array(robot.n_up) / robot.normal_norm
+    pl = co.plane(robot, ev)
+    depth = max(-co.plane(robot, co.EllipseVectors(tuple(c), ev.p_dc, ev.p_ds)).q0
+                for c in centers) + s_max * math.hypot(pl.qs, pl.qc)
+
+    def flat(v: np.ndarray) -> np.ndarray:
+        return v - (v @ n_up) * n_up
+
+    shadow = s_max * semi_major(flat(np.array(ev.p_dc)), flat(np.array(ev.p_ds)))
+    anchor = flat(np.array(robot.a[i]))
+    ends = [flat(np.asarray(c, dtype=float)) for c in (centers[0], centers[-1])]
+    reach = max(_point_segment_distance(anchor, ends[0], ends[1]) - shadow, 0.0)
+    cos_max = 1.0 / math.sqrt(1.0 + (reach / depth) ** 2) if depth > 0.0 else 1.0
+    return robot.normal_norm * cos_max / robot.mass
+
+
+def _point_segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Distance [m] from a point to the segment [a, b]."""
+    ab = b - a
+    length2 = float(ab @ ab)
+    t = 0.0 if length2 == 0.0 else min(max(float((point - a) @ ab) / length2, 0.0), 1.0)
+    return float(np.linalg.norm(point - (a + t * ab)))
+
+
+def ramp_bound(robot: Robot, ev: co.EllipseVectors, omega: float, s0: float, s1: float,
+               law_name: str) -> float:
+    """
+    Sufficient duration [s] for a scale change s0 -> s1 at constant omega (eqs. 34-43).
+
+    Parameters
+    ----------
+    robot : Robot
+    ev : EllipseVectors
+        The shape at scale 1 and its centre.
+    omega : float
+        The constant frequency [rad/s].
+    s0, s1 : float
+        Scale at the start and the end (0 is rest: a ramp-up or ramp-down).
+    law_name : str
+        The amplitude law U (its extrema V_e, W_e, (UV)_e enter eq. 41).
+
+    Returns
+    -------
+    float
+        ``max_i T_i,max`` of eq. (42), or inf where the T^2 coefficient is not positive.
+    """
+    law = get_law(law_name)
+    delta, s_max = abs(s1 - s0), max(s0, s1)
+    to_rest = s0 == 0.0 or s1 == 0.0
+    uv = law.uv_e * delta * delta if to_rest else s_max * delta * law.v_e
+    w = omega * omega
+    worst = 0.0
+    for i, c in enumerate(co.cables(robot, ev)):
+        phi = math.hypot(c.c_a, c.d_a)
+        q_uv = 2.0 * omega * c.e_a
+        h = preload_factor(robot, ev, s_max, i, (np.array(ev.center),))
+        mu_t2 = c.e_c - s_max * math.hypot(c.c_v * w + c.c_c, c.d_v * w + c.d_c) \
+            - robot.limits.tension_min * h
+        mu_c = -delta * phi * law.w_e
+        mu_t = -delta * 2.0 * omega * phi * law.v_e
+        if q_uv * (s1 - s0) < 0.0:
+            mu_t -= abs(q_uv) * uv
+        if not mu_t2 > 0.0:
+            return math.inf
+        worst = max(worst, (-mu_t + math.sqrt(mu_t * mu_t - 4.0 * mu_t2 * mu_c)) / (2 * mu_t2))
+    return worst
+
+
+def shift_bound(robot: Robot, ev_s: co.EllipseVectors, center_f: np.ndarray, omega: float,
+                law_name: str) -> float:
+    """
+    Sufficient duration [s] for a centre shift at constant omega (eqs. 44-52).
+
+    Parameters
+    ----------
+    robot : Robot
+    ev_s : EllipseVectors
+        The start ellipse.
+    center_f : array of shape (3,)
+        The target centre [m].
+    omega : float
+        The constant frequency [rad/s].
+    law_name : str
+        The centre law U (its W_min, W_max enter eq. 47).
+
+    Returns
+    -------
+    float
+        ``max_i sqrt(-mu_i,c / mu_i,T^2)`` of eq. (52), or inf.
+    """
+    law = get_law(law_name)
+    c_s = np.array(ev_s.center)
+    delta = tuple(center_f - c_s)
+    ev_f = co.EllipseVectors(tuple(center_f), ev_s.p_dc, ev_s.p_ds)
+    w, s = omega * omega, robot.sigma
+    worst = 0.0
+    for i, (cs, cf) in enumerate(zip(co.cables(robot, ev_s), co.cables(robot, ev_f))):
+        b = robot.b[i]
+        c_sf = s * co.dot(co.cross(b, ev_s.p_ds), delta)
+        d_sf = s * co.dot(co.cross(b, ev_s.p_dc), delta)
+        e_sf = co.dot(cs.lam, delta)
+        radius = math.hypot(c_sf, d_sf)
+        mu_c = min(law.w_min * (e_sf + radius), law.w_max * (e_sf - radius), 0.0)
+        mu2 = [c.e_c - math.hypot(c.c_v * w + c.c_c, c.d_v * w + c.d_c) for c in (cs, cf)]
+        h = preload_factor(robot, ev_s, 1.0, i, (c_s, np.asarray(center_f)))
+        mu_t2 = min(mu2) - robot.limits.tension_min * h
+        if not mu_t2 > 0.0:
+            return math.inf
+        worst = max(worst, math.sqrt(-mu_c / mu_t2))
+    return worst
+
+
+def psi_ddot_max(robot: Robot, ev: co.EllipseVectors, omega_i: float, omega_f: float) -> float:
+    """
+    Eq. (31): the largest |psi_ddot| [rad/s^2] keeping both corners of R_psi in every Omega_i.
+
+    Returns 0 when a cable's constant term E_c does not exceed the preload's share.
+    """
+    best = math.inf
+    for i, c in enumerate(co.cables(robot, ev)):
+        h = preload_factor(robot, ev, 1.0, i, (np.array(ev.center),))
+        e_c = c.e_c - robot.limits.tension_min * h
+        if not e_c > 0.0:
+            return 0.0
+        if c.e_a != 0.0:
+            best = min(best, e_c / abs(c.e_a))
+        for omega in (omega_i, omega_f):
+            best = min(best, _corner_limit(c, e_c, omega * omega))
+    return best
+
+
+def _corner_limit(c: co.CableCoefficients, e_c: float, w: float) -> float:
+    """Half-width in psi_ddot of Omega_i at w: E^2 - C^2 - D^2 > 0, affine in psi_ddot."""
+    c0, d0 = c.c_v * w + c.c_c, c.d_v * w + c.d_c
+    a2 = c.e_a * c.e_a - c.c_a * c.c_a - c.d_a * c.d_a
+    a1 = 2.0 * (c.e_a * e_c - c.c_a * c0 - c.d_a * d0)
+    a0 = e_c * e_c - c0 * c0 - d0 * d0
+    if not a0 > 0.0:
+        return 0.0
+    if a2 >= 0.0:
+        if a2 == 0.0 and a1 != 0.0:
+            return abs(a0 / a1)
+        disc = a1 * a1 - 4.0 * a2 * a0
+        if a2 == 0.0 or disc < 0.0:
+            return math.inf
+        roots = [(-a1 - math.sqrt(disc)) / (2 * a2), (-a1 + math.sqrt(disc)) / (2 * a2)]
+        return min(abs(r) for r in roots)
+    disc = math.sqrt(a1 * a1 - 4.0 * a2 * a0)
+    return min(abs((-a1 - disc) / (2 * a2)), abs((-a1 + disc) / (2 * a2)))
+
+
+def frequency_bound(robot: Robot, ev: co.EllipseVectors, omega_i: float, omega_f: float,
+                    law_name: str) -> float:
+    """
+    Sufficient duration [s] for omega_i -> omega_f along one ellipse (Sec. 5).
+
+    ``|omega_f - omega_i| V_e / psi_ddot_max``, V_e the peak of the law's derivative: the
+    law's peak psi_ddot then equals eq. (31)'s limit. inf where eq. (31) gives 0.
+    """
+    limit = psi_ddot_max(robot, ev, omega_i, omega_f)
+    if not limit > 0.0:
+        return math.inf
+    return abs(omega_f - omega_i) * get_frequency_law(law_name).v_e / limit
