@@ -37,6 +37,7 @@ def preload_factor(robot: Robot, ev: co.EllipseVectors, s_max: float, i: int,
     Parameters
     ----------
     robot : Robot
+        The robot: anchors, mass, gravity and limits.
     ev : EllipseVectors
         The ellipse shape (its centre is ignored; ``centers`` gives the centres).
     s_max : float
@@ -52,6 +53,7 @@ def preload_factor(robot: Robot, ev: co.EllipseVectors, s_max: float, i: int,
         ``(N / m) cos(theta_max)``, with ``cos(theta) = depth / rho_i`` bounded over the filled
         ellipse by ``1 / sqrt(1 + (r / depth_max)^2)``, ``r`` the least distance within the
         anchor plane between the anchor and the motion's shadow; 0 without a preload.
+
     """
     if robot.limits.tension_min == 0.0:
         return 0.0
@@ -87,6 +89,7 @@ def ramp_bound(robot: Robot, ev: co.EllipseVectors, omega: float, s0: float, s1:
     Parameters
     ----------
     robot : Robot
+        The robot: anchors, mass, gravity and limits.
     ev : EllipseVectors
         The shape at scale 1 and its centre.
     omega : float
@@ -100,6 +103,7 @@ def ramp_bound(robot: Robot, ev: co.EllipseVectors, omega: float, s0: float, s1:
     -------
     float
         ``max_i T_i,max`` of eq. (42), or inf where the T^2 coefficient is not positive.
+
     """
     law = get_law(law_name)
     delta, s_max = abs(s1 - s0), max(s0, s1)
@@ -131,6 +135,7 @@ def shift_bound(robot: Robot, ev_s: co.EllipseVectors, center_f: np.ndarray, ome
     Parameters
     ----------
     robot : Robot
+        The robot: anchors, mass, gravity and limits.
     ev_s : EllipseVectors
         The start ellipse.
     center_f : array of shape (3,)
@@ -144,6 +149,7 @@ def shift_bound(robot: Robot, ev_s: co.EllipseVectors, center_f: np.ndarray, ome
     -------
     float
         ``max_i sqrt(-mu_i,c / mu_i,T^2)`` of eq. (52), or inf.
+
     """
     law = get_law(law_name)
     c_s = np.array(ev_s.center)

@@ -84,6 +84,7 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
     Parameters
     ----------
     robot : Robot
+        The robot: anchors, mass, gravity and limits.
     build : callable
         duration [s] -> the segment; it must change only the duration.
     bound : float
@@ -106,6 +107,7 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
     the first feasible duration; a feasible window narrower than a step is found at a local
     peak of the scanned slack by golden-section search. No duration was feasible at a coarse
     scan up to MAX_DURATION: inf.
+
     """
     sweep = Sweep(robot, build(hint))
     scan = Sweep(robot, build(hint), SCAN_DENSITY)
@@ -257,6 +259,7 @@ def robust_minimum(robot: Robot, build: Callable[[float], Segment], start: float
     Parameters
     ----------
     robot : Robot
+        The robot: anchors, mass, gravity and limits.
     build : callable
         duration [s] -> the segment; it must change only the duration.
     start : float
@@ -270,6 +273,7 @@ def robust_minimum(robot: Robot, build: Callable[[float], Segment], start: float
     -------
     (float, Window or None)
         inf and None when no such T exists up to MAX_DURATION.
+
     """
     sweep = Sweep(robot, build(start), SCAN_DENSITY)
     ratio = (1.0 + tolerance) ** (1.0 / WINDOW_STEPS) if tolerance > 0.0 \

@@ -96,6 +96,7 @@ class Options:
         The motion laws of ramps, rescales and shifts, and of frequency changes.
     control_period : float
         One period of the node's stream [s]: no transition is shorter.
+
     """
 
     mode: str = 'exact'
@@ -180,6 +181,7 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
     Parameters
     ----------
     robot : Robot
+        The robot: anchors, mass, gravity and limits.
     build : callable
         duration [s] -> the segment; it must change only the duration.
     bound : float
@@ -187,6 +189,7 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
     hint : float
         A natural time scale [s] for the searches (a period).
     options : Options
+        How durations are chosen.
     duration : float or None
         The user's duration [s], verified against the limits as given.
     label : str
@@ -200,6 +203,7 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
     ------
     Infeasible
         With the reason and the numbers, when no duration (or not the given one) is safe.
+
     """
     floor = options.control_period
     margin, note = required_margin(options, held)
@@ -209,8 +213,8 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
     if duration is not None:
         report['mode'] = 'given'
         if duration < floor:
-            raise Infeasible(f'{label}: duration {duration:.4g} s is shorter than one control '
-                             f'period ({floor:.4g} s)', report)
+            raise Infeasible(f'{label}: duration {duration:.4g} s is unsafe: shorter than one '
+                             f'control period ({floor:.4g} s)', report)
     found = exact_minimum(robot, build, bound, hint, floor)
     if duration is not None:
         chosen, window = duration, None
