@@ -1,12 +1,14 @@
 """The ``cspr-traj`` command line: check, plan, bench, demo, call, replay, plot."""
 
 import argparse
+import os
 import sys
 from typing import List, Optional
 
 from .core.errors import InvalidInput
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OUTPUT_CLOSED = 141  # as a shell reports a process ended by SIGPIPE
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -69,10 +71,16 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        status = args.func(args)
+        sys.stdout.flush()
+        return status
     except InvalidInput as err:
         print(f'cspr-traj {args.command}: error: {err}', file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        # The reader went away (`| head`): stop quietly, and let no later flush complain.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OUTPUT_CLOSED
     except KeyboardInterrupt:
         return 130
 

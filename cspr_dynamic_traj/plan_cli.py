@@ -4,21 +4,26 @@ import argparse
 import csv
 import math
 import sys
-from typing import List
+from typing import Any, List, Optional, TextIO
 
 import numpy as np
 
 from .core.errors import InvalidInput
+from .core.laws import DEFAULT_FREQUENCY_LAW, DEFAULT_LAW
 from .core.plan import Plan, plan_sequence
 from .core.segments import margins
-from .core.transitions import Infeasible, Options
+from .core.transitions import DEFAULT_CONTROL_RATE, DEFAULT_DURATION_TOLERANCE
+from .core.transitions import DEFAULT_TENSION_MARGIN, Infeasible, Options
 from .core.validate import finite_float
 from .report import fmt, to_json
 from .requests import load_request
 
-PLAN_KEYS = {'robot', 'ellipse', 'omega', 'sequence', 'duration_mode', 'safety_margin'}
+PLAN_KEYS = {'robot', 'ellipse', 'omega', 'sequence', 'duration_mode', 'tension_margin',
+             'duration_tolerance', 'motion_law', 'frequency_law', 'control_rate'}
 CSV_COLUMNS = ['t', 'x', 'y', 'z', 'vx', 'vy', 'vz', 'ax', 'ay', 'az', 'rho1', 'rho2', 'rho3',
                'rhodot1', 'rhodot2', 'rhodot3', 'tau1', 'tau2', 'tau3', 'segment']
+RATE_RANGE = (1.0, 100000.0)
+CONTROL_RATE_RANGE = (1.0, 5000.0)
 
 
 def register_cli(sub: argparse._SubParsersAction) -> None:
@@ -33,21 +38,39 @@ def register_cli(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def load_plan_request(path: str, mode: str = None) -> tuple:
+def load_plan_request(path: str, mode: Optional[str] = None) -> tuple:
     """Parse a plan request file: robot, ellipse, omega, steps and options."""
     request = load_request(path, PLAN_KEYS)
     steps = request.get('sequence')
-    if not isinstance(steps, list) or not steps:
-        raise InvalidInput('sequence', 'missing or empty', 'a list of steps, e.g. [{start: {}}]')
-    margin = finite_float('safety_margin', request.get('safety_margin', 0.10),
-                          'a number in [0, 10]')
-    options = Options(mode or request.get('duration_mode', 'exact'), margin)
+    if 'sequence' not in request:
+        raise InvalidInput('sequence', 'missing', 'a list of steps, e.g. [{start: {}}]')
+    if not isinstance(steps, list):
+        raise InvalidInput('sequence', f'got a {_type_name(steps)}',
+                           'a list of steps, e.g. [{start: {}}, {stop: {}}]')
+    if not steps:
+        raise InvalidInput('sequence', 'empty', 'a list of steps, e.g. [{start: {}}]')
+    rate = finite_float('control_rate', request.get('control_rate', DEFAULT_CONTROL_RATE),
+                        'a rate in [1, 5000] Hz')
+    if not CONTROL_RATE_RANGE[0] <= rate <= CONTROL_RATE_RANGE[1]:
+        raise InvalidInput('control_rate', f'got {rate:g} Hz', 'a rate in [1, 5000] Hz')
+    options = Options(mode or request.get('duration_mode', 'exact'),
+                      request.get('tension_margin', DEFAULT_TENSION_MARGIN),
+                      request.get('duration_tolerance', DEFAULT_DURATION_TOLERANCE),
+                      request.get('motion_law', DEFAULT_LAW),
+                      request.get('frequency_law', DEFAULT_FREQUENCY_LAW), 1.0 / rate)
     return request, steps, options
 
 
+def _type_name(value: Any) -> str:
+    """Return the YAML name of a value's type, for messages."""
+    names = {dict: 'mapping', str: 'string', int: 'number', float: 'number', bool: 'boolean',
+             type(None): 'null'}
+    return names.get(type(value), type(value).__name__)
+
+
 def run(args: argparse.Namespace) -> int:
-    """Plan the request; print the report; optionally write the CSV."""
-    if not (math.isfinite(args.rate) and 1.0 <= args.rate <= 100000.0):
+    """Plan the request; write the CSV if asked; then print the report."""
+    if not (math.isfinite(args.rate) and RATE_RANGE[0] <= args.rate <= RATE_RANGE[1]):
         raise InvalidInput('--rate', f'got {args.rate}', 'a rate in [1, 100000] Hz')
     request, steps, options = load_plan_request(args.request, args.duration_mode)
     try:
@@ -58,16 +81,22 @@ def run(args: argparse.Namespace) -> int:
         print(to_json(report) if args.json else f'INFEASIBLE: {err}')
         return 1
     report = plan_report(plan)
-    print(to_json(report) if args.json else plan_text(report))
     if args.csv:
-        write_csv(plan, args.csv, args.rate)
-        if not args.json:
-            print(f'wrote {args.csv}')
+        # Written before anything is printed: an unwritable path is one line on stderr.
+        try:
+            with _open_csv(args.csv) as stream:
+                write_csv(plan, stream, args.rate)
+        except OSError as err:
+            raise InvalidInput('--csv', f'cannot write {args.csv} ({err.strerror})',
+                               'a writable file path') from None
+    print(to_json(report) if args.json else plan_text(report))
+    if args.csv and not args.json:
+        print(f'wrote {args.csv}')
     return 0
 
 
 def plan_report(plan: Plan) -> dict:
-    """Return the plan as plain data: segments with durations, bounds, minimum tensions."""
+    """Return the plan as plain data: segments (Segment.to_dict), robot and options."""
     segments = []
     for segment in plan.segments:
         if segment.kind == 'rest' and segment.duration == 0.0:
@@ -80,41 +109,46 @@ def plan_report(plan: Plan) -> dict:
                                    if math.isfinite(segment.duration) else None)
         segments.append(item)
     return {'feasible': True, 'duration': plan.end_time, 'segments': segments,
-            'robot': plan.robot.to_dict(),
-            'options': {'duration_mode': plan.options.mode,
-                        'safety_margin': plan.options.margin}}
+            'robot': plan.robot.to_dict(), 'options': plan.options.to_dict()}
 
 
 def plan_text(report: dict) -> str:
     """Readable table of the plan."""
     lines = [f'PLANNED: {len(report["segments"])} segments, {report["duration"]:.3f} s',
              f'{"kind":<17}{"t_start":>9}{"duration":>10}{"bound":>10}{"exact":>10}'
-             f'{"min tau [N]":>13}']
+             f'{"min tau [N]":>13}{"margin [N]":>12}']
     for s in report['segments']:
+        exact = fmt(s['exact'], '', 3) if s.get('exact_below') is None else \
+            f'<{fmt(s["exact_below"], "", 3)}'
         lines.append(f'{s["kind"]:<17}{s["t_start"]:>9.3f}{fmt(s["duration"], "", 3):>10}'
-                     f'{fmt(s["bound"], "", 3):>10}{fmt(s["exact"], "", 3):>10}'
-                     f'{fmt(s.get("min_tension"), "", 3):>13}')
+                     f'{fmt(s["bound"], "", 3):>10}{exact:>10}'
+                     f'{fmt(s.get("min_tension"), "", 3):>13}'
+                     f'{fmt(s.get("margin_held"), "", 3) if "margin_held" in s else "":>12}')
+        if s.get('reason'):
+            lines.append(f'  {s["reason"]}')
     return '\n'.join(lines)
 
 
-def write_csv(plan: Plan, path: str, rate: float) -> None:
+def _open_csv(path: str) -> TextIO:
+    try:
+        return open(path, 'w', newline='', encoding='utf-8')
+    except OSError as err:
+        raise InvalidInput('--csv', f'cannot write {path} ({err.strerror})',
+                           'a writable file path') from None
+
+
+def write_csv(plan: Plan, stream: TextIO, rate: float) -> None:
     """Sample the plan at rate [Hz] and write the CSV columns of msg_docs/requests.md."""
     # One sample at or past the end, so the last row shows the plan's final state.
     t = np.arange(0.0, plan.end_time + 1.0 / rate, 1.0 / rate)
     sample = plan.sample(t)
     kinds = [plan.segments[i].kind for i in sample.index]
-    try:
-        stream = open(path, 'w', newline='', encoding='utf-8')
-    except OSError as err:
-        raise InvalidInput('--csv', f'cannot write {path} ({err.strerror})',
-                           'a writable file path') from None
-    with stream:
-        writer = csv.writer(stream)
-        writer.writerow(CSV_COLUMNS)
-        data = np.column_stack([sample.t, sample.p, sample.v, sample.a, sample.rho,
-                                sample.rho_dot, sample.tau])
-        for row, kind in zip(data, kinds):
-            writer.writerow([f'{x:.9g}' for x in row] + [kind])
+    writer = csv.writer(stream)
+    writer.writerow(CSV_COLUMNS)
+    data = np.column_stack([sample.t, sample.p, sample.v, sample.a, sample.rho,
+                            sample.rho_dot, sample.tau])
+    for row, kind in zip(data, kinds):
+        writer.writerow([f'{x:.9g}' for x in row] + [kind])
 
 
 def main(argv: List[str] = None) -> int:

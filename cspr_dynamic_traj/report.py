@@ -5,13 +5,20 @@ import math
 from typing import Any, Optional
 
 
+# Beyond this magnitude a fixed-point rendering would print dozens of digits: general form.
+FIXED_LIMIT = 1e9
+
+
 def fmt(value: Optional[float], unit: str = '', digits: int = 4) -> str:
-    """Format a number with its unit, or 'undefined'."""
+    """Format a number with its unit, or 'undefined'; at most 17 significant digits."""
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return 'undefined'
+    suffix = f' {unit}' if unit else ''
     if isinstance(value, float) and math.isinf(value):
-        return 'inf'
-    return f'{value:.{digits}f}{(" " + unit) if unit else ""}'
+        return ('inf' if value > 0 else '-inf') + suffix
+    if abs(value) >= FIXED_LIMIT:
+        return f'{value:.{min(digits + 1, 17)}g}{suffix}'
+    return f'{value:.{digits}f}{suffix}'
 
 
 def check_text(report: dict) -> str:
@@ -42,8 +49,13 @@ def check_text(report: dict) -> str:
     return '\n'.join(lines)
 
 
+# JSON has no infinity: an unbounded value (a range without an upper end) is this string,
+# and null stays what it is everywhere else, none or undefined (NaN).
+INFINITY = 'inf'
+
+
 def to_json(report: Any) -> str:
-    """JSON with NaN/inf mapped to null (JSON has no such numbers)."""
+    """JSON with inf as "inf" (-inf as "-inf"), NaN as null, every number <= 17 digits."""
     return json.dumps(_clean(report), indent=2)
 
 
@@ -52,8 +64,16 @@ def _clean(value: Any) -> Any:
         return {k: _clean(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_clean(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, float):
+        if math.isnan(value):
+            return None
+        if math.isinf(value):
+            return INFINITY if value > 0 else '-' + INFINITY
+        return value
+    if isinstance(value, int) and abs(value) >= 2 ** 53:
+        return _clean(float(value))  # beyond 2^53 an int has more digits than it means
     if hasattr(value, 'item') and callable(value.item):
         return _clean(value.item())
     return value

@@ -8,25 +8,59 @@ documented in ``msg_docs/requests.md``.
 """
 
 import os
+import re
 from typing import Any, Optional
 
 import yaml
 
 from .core.ellipse import ellipse_from_mapping
 from .core.errors import InvalidInput
-from .core.robot import Limits, Robot
-from .core.validate import optional_positive
+from .core.robot import DEFAULT_ACCEL_MAX, Limits, Robot
+from .core.validate import omega_value
 
 ROBOT_KEYS = {'anchors', 'mass', 'gravity', 'tension_min', 'tension_max', 'cable_speed_max',
-              'frame_id'}
+              'accel_max', 'frame_id'}
 CHECK_KEYS = {'robot', 'ellipse', 'omega'}
+
+
+class RequestLoader(yaml.SafeLoader):
+    """
+    PyYAML's safe loader with two rules of its own for request files.
+
+    A key given twice in one mapping is an error (PyYAML keeps the last silently), and a
+    plain number with an exponent but no dot or no exponent sign (``1e-3``, ``2.5e3``) is a
+    float, as in YAML 1.2 (PyYAML's YAML 1.1 reads it as a string). A quoted ``'2'`` stays a
+    string, which no number field accepts.
+    """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        """Build a mapping; a duplicate key raises a ConstructorError with its line."""
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                duplicate = key in seen
+            except TypeError:  # an unhashable key: the constructor reports it
+                continue
+            if duplicate:
+                raise yaml.constructor.ConstructorError(
+                    'while constructing a mapping', node.start_mark,
+                    f'duplicate key {key!r}', key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+RequestLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$'),
+    list('-+0123456789.'))
 
 
 def load_yaml(path: str) -> Any:
     """Read a YAML file; raise InvalidInput naming the file on any problem."""
     try:
         with open(path, encoding='utf-8') as stream:
-            return yaml.safe_load(stream)
+            return yaml.load(stream, Loader=RequestLoader)
     except FileNotFoundError:
         raise InvalidInput(path, 'no such file', 'a readable YAML file') from None
     except IsADirectoryError:
@@ -38,6 +72,8 @@ def load_yaml(path: str) -> Any:
         mark = getattr(err, 'problem_mark', None)
         where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
         problem = getattr(err, 'problem', None) or 'invalid YAML'
+        if problem.startswith('duplicate key'):
+            raise InvalidInput(path, f'{problem}{where}', 'each key once per mapping') from None
         raise InvalidInput(path, f'malformed YAML{where}: {problem}', 'valid YAML') from None
     except RecursionError:  # PyYAML recurses once per level: '[[[[...' a thousand deep
         raise InvalidInput(path, 'YAML nested too deeply', 'valid YAML of a request') from None
@@ -69,8 +105,8 @@ def parse_request(data: dict, base_dir: str = '.', allowed: set = CHECK_KEYS) ->
 
 
 def optional_omega(value: Any, field: str = 'omega') -> Optional[float]:
-    """None, or a finite omega > 0 [rad/s]."""
-    return optional_positive(field, value, 'a finite number > 0 [rad/s]')
+    """None, or an omega in (0, MAX_OMEGA] [rad/s]."""
+    return None if value is None else omega_value(field, value)
 
 
 def robot_from_any(value: Any, base_dir: str = '.') -> Robot:
@@ -148,7 +184,7 @@ def robot_from_mapping(data: dict) -> Robot:
         anchors = [anchors[0:3], anchors[3:6], anchors[6:9]]
     try:
         limits = Limits(data.get('tension_min', 0.0), data.get('tension_max'),
-                        data.get('cable_speed_max'))
+                        data.get('cable_speed_max'), data.get('accel_max', DEFAULT_ACCEL_MAX))
         return Robot(anchors, data.get('mass', 1.0), data.get('gravity', 9.81), limits)
     except InvalidInput as err:
         raise InvalidInput(f'robot.{err.field}', err.problem, err.accepted) from None

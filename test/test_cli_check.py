@@ -1,10 +1,13 @@
 """cspr-traj check: reports, JSON, exit codes and one-line errors on bad input."""
 
 import json
+import math
 import os
 import subprocess
 import sys
 
+from cspr_dynamic_traj.report import fmt, to_json
+import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -78,6 +81,26 @@ def test_issue_example_inline_robot(tmp_path):
     ('- just\n- a list\n', 'top level'),
     ('robot: missing_robot_file.yaml\n'
      'ellipse: {center: [0, 0, -1], amplitude: [1, 0, 0], phase: [0, 0, 0]}', 'no such file'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+     'ellipse: {center: [-1, 1, -2], amplitude: [1, 0, 0], phase: [0, 0, 0]}\nomega: 1e200',
+     'omega: got 1e+200 rad/s, above the physical bound 10000 rad/s'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+     "ellipse: {center: [-1, 1, -2], amplitude: [1, 0, 0], phase: [0, 0, 0]}\nomega: '2'",
+     "omega: got '2'"),
+    ("robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], mass: '2'}\n"
+     'ellipse: {center: [-1, 1, -2], amplitude: [1, 0, 0], phase: [0, 0, 0]}', 'robot.mass'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+     "ellipse: {center: [-1, '1', -2], amplitude: [1, 0, 0], phase: [0, 0, 0]}",
+     'ellipse.center'),
+    ("robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], accel_max: '9'}\n"
+     'ellipse: {center: [-1, 1, -2], amplitude: [1, 0, 0], phase: [0, 0, 0]}',
+     'robot.accel_max'),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+     'ellipse: {center: [-1, 1, -2], amplitude: [1, 0, 0], phase: [0, 0, 0]}\nomega: 2\n'
+     'omega: 3', "duplicate key 'omega' at line 4"),
+    ('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], mass: 1, mass: 2}\n'
+     'ellipse: {center: [-1, 1, -2], amplitude: [1, 0, 0], phase: [0, 0, 0]}',
+     "duplicate key 'mass'"),
 ])
 def test_bad_input_exit_2_one_line(tmp_path, text, needle):
     """Every malformed request: exit status 2, one line naming the field, no traceback."""
@@ -108,3 +131,60 @@ def test_missing_request_file():
     out = _run('check', '/nonexistent/request.yaml')
     assert out.returncode == 2
     assert '/nonexistent/request.yaml: no such file' in out.stderr
+
+
+def test_exponent_without_a_dot_is_a_number(tmp_path):
+    """1e-3 and 2e0 are numbers (YAML 1.2), as a user writes them."""
+    request = tmp_path / 'r.yaml'
+    request.write_text('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], '
+                       'tension_max: 1e3}\nellipse: {center: [-1, 1, -2], semi_axes: [1.2, '
+                       '1.2], normal: [1, 2, -3]}\nomega: 2e0\n')
+    out = _run('check', str(request), '--json')
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)['omega'] == 2.0
+
+
+def test_unbounded_range_end_is_the_string_inf(tmp_path):
+    """A degenerate cable (eq. 28) has no upper end: JSON "inf", never null."""
+    anchors = np.array([[2.0, 1.0, 0.0], [-3.0, -2.0, 0.0], [-1.0, 3.0, 0.0]])
+    center = np.array([-1.0, 1.0, -2.0])
+    u, v = anchors[1] - center, anchors[2] - center
+    p_dc, p_ds = 0.3 * u / np.linalg.norm(u), 0.25 * v / np.linalg.norm(v)
+    amplitude, phase = np.hypot(p_dc, p_ds), np.arctan2(p_ds, p_dc)
+    request = tmp_path / 'r.yaml'
+    request.write_text(f'robot: {{anchors: {anchors.tolist()}}}\nellipse: {{center: '
+                       f'{center.tolist()}, amplitude: {amplitude.tolist()}, phase: '
+                       f'{phase.tolist()}}}\n')
+    out = _run('check', str(request), '--json')
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    assert report['cables'][0]['degenerate'] is True
+    assert report['cables'][0]['omega_max'] == 'inf'
+    assert isinstance(report['omega_max'], float)
+    assert 'inf' in _run('check', str(request)).stdout
+
+
+def test_tangent_ellipse_is_infeasible(tmp_path):
+    """A vertical circle touching the anchor plane: exit 1, the reason says it touches."""
+    request = tmp_path / 'r.yaml'
+    request.write_text('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\nellipse: '
+                       '{center: [-1, 1, -0.3], semi_axes: [0.3, 0.3], normal: [1, 0, 0]}\n'
+                       'omega: 2.0\n')
+    out = _run('check', str(request), '--json')
+    assert out.returncode == 1
+    report = json.loads(out.stdout)
+    assert report['below_plane'] is False
+    assert 'touches the anchor plane' in report['reasons'][0]['message']
+
+
+def test_no_number_prints_with_more_than_17_digits():
+    """Every number prints with 17 significant digits at most (fmt, to_json); inf is 'inf'."""
+    for value in (1e200, -3.5e40, 123456789012.5, 2.0 ** 80, 0.1):
+        text = fmt(value, 'N')
+        digits = [c for c in text.split()[0].split('e')[0] if c.isdigit()]
+        assert len(digits) <= 17, text
+    assert fmt(math.inf) == 'inf' and fmt(-math.inf, 's') == '-inf s'
+    assert fmt(None) == 'undefined'
+    data = json.loads(to_json({'big': 10 ** 200, 'inf': math.inf, 'nan': math.nan,
+                               'small': 7, 'flag': True}))
+    assert data == {'big': 1e200, 'inf': 'inf', 'nan': None, 'small': 7, 'flag': True}

@@ -55,17 +55,25 @@ def test_fig2_json_report(fig2):
         assert b['t_start'] == pytest.approx(a['t_start'] + a['duration'], abs=1e-9)
     for s in segments[:-1]:
         assert s['min_tension'] >= 0.0
+        assert s['law'] == s['frequency_law'] == 'quintic'
+        assert len(s['p_dc']) == len(s['p_ds']) == 3 and s['phase']
         if s['kind'] in TRANSITIONS:
             assert s['mode'] == 'exact'
-            assert s['bound'] >= s['exact'] > 0.0
-            assert s['duration'] == pytest.approx(1.1 * s['exact'], rel=1e-9)
+            assert s['bound'] >= s['exact'] > 0.0 and s['duration'] >= s['exact']
+            assert s['window'] == pytest.approx([s['duration'], 1.1 * s['duration']])
+            assert s['margin_held'] >= s['margin_required'] > 0.0
+            assert s['margin_required'] <= 0.5 and 'dense direct solve' in s['verified']
+            assert s['max_accel'] <= 50.0
         else:
             assert s['bound'] is None and s['exact'] is None
     assert segments[1]['duration'] == pytest.approx(3 * 2 * np.pi / 2.0, rel=1e-12)
     last = segments[-1]
     assert last['duration'] is None and last['min_tension'] is None
     assert report['duration'] == pytest.approx(last['t_start'], abs=1e-12)
-    assert report['options'] == {'duration_mode': 'exact', 'safety_margin': 0.1}
+    assert report['options'] == {'duration_mode': 'exact', 'tension_margin': 0.5,
+                                 'duration_tolerance': 0.1, 'motion_law': 'quintic',
+                                 'frequency_law': 'quintic', 'control_rate': 500.0}
+    assert report['robot']['accel_max'] == 50.0
     assert report['robot']['anchors'] == ANCHORS.tolist()
     frequency = segments[2]
     assert frequency['omega'] == [2.0, 2.5]
@@ -147,8 +155,6 @@ INFEASIBLE = [
      'the ellipse scaled by 3 is infeasible'),
     ('sequence: [{start: {}}, {move_center: {center: [5, 5, -2]}}]\n',
      'the ellipse about [5.0, 5.0, -2.0] is infeasible'),
-    ('sequence: [{hold: {periods: 2}}, {start: {}}]\n', 'a start must come first'),
-    ('sequence: [{start: {}}, {start: {}}]\n', 'already moving'),
     ('sequence: [{start: {duration: 0.5}}]\n',
      'duration 0.5 s is unsafe: cable 1 tension falls to -18.33 N < tension_min 0 N'),
 ]
@@ -175,19 +181,6 @@ def test_infeasible_readable(tmp_path):
     assert needle in result.stdout and not out.exists()
 
 
-def test_no_overlap_no_intermediate_exit_1(tmp_path):
-    """A shift whose ranges do not overlap and no centre between helps: exit 1 with why."""
-    head = ('robot: fig2_robot.yaml\nellipse: {center: [-1, 1, -1], semi_axes: [2.4, 2.4], '
-            'normal: [0, 0, 1]}\nomega: 3.0\n')
-    body = 'sequence: [{start: {}}, {move_center: {center: [-1, 1, -12], omega: 0.9}}]\n'
-    out = tmp_path / 'never.csv'
-    result = _run(_request(tmp_path, body, head), '--json', '--csv', str(out))
-    assert result.returncode == 1
-    reason = json.loads(result.stdout)['reason']
-    assert 'do not overlap and no intermediate centre between them overlaps both' in reason
-    assert not out.exists()
-
-
 MALFORMED = [
     ('sequence: [{start: {}}, {rescale: {factor: -1}}]\n', 'sequence[2].rescale.factor'),
     ('sequence: [{start: {}}, {rescale: {factor: 0}}]\n', 'sequence[2].rescale.factor'),
@@ -200,11 +193,30 @@ MALFORMED = [
      'sequence[2].hold: needs exactly one of periods or duration'),
     ('sequence: [{start: {omega: 3.1}}, {hold: {periods: 1, duration: 2}}]\n',
      'sequence[2].hold: needs exactly one of periods or duration'),
-    ('sequence: []\n', 'sequence: missing or empty'),
+    ('sequence: []\n', 'sequence: empty'),
+    ('sequence: {start: {}}\n', 'sequence: got a mapping'),
+    ("sequence: 'start'\n", 'sequence: got a string'),
+    ('sequence: 3\n', 'sequence: got a number'),
+    ('sequence: [{hold: {periods: 2}}, {start: {}}]\n',
+     'sequence[1].hold: the robot is at rest (accepted: a start first'),
+    ('sequence: [{stop: {}}]\n', 'sequence[1].stop: the robot is at rest'),
+    ('sequence: [{start: {}}, {start: {}}]\n',
+     'sequence[2].start: the robot is already moving (since sequence[1])'),
+    ('sequence: [{start: {omega: 1e200}}]\n',
+     'sequence[1].start.omega: got 1e+200 rad/s, above the physical bound 10000 rad/s'),
+    ("sequence: [{start: {omega: '2'}}]\n", "sequence[1].start.omega: got '2'"),
+    ("sequence: [{start: {}}, {hold: {duration: '2'}}]\n", "sequence[2].hold.duration: got '2'"),
+    ('sequence: [{start: {}}]\nsequence: [{stop: {}}]\n', "duplicate key 'sequence'"),
+    ('sequence: [{start: {duration: 3, duration: 4}}]\n', "duplicate key 'duration'"),
+    ('sequence: [{start: {}}]\ntension_margin: -1\n', 'tension_margin'),
+    ("sequence: [{start: {}}]\ntension_margin: '0.5'\n", "tension_margin: got '0.5'"),
+    ('sequence: [{start: {}}]\nduration_tolerance: 2\n', 'duration_tolerance'),
+    ('sequence: [{start: {}}]\nmotion_law: lspb\n', 'motion_law'),
+    ('sequence: [{start: {}}]\nfrequency_law: cubic\n', 'frequency_law'),
+    ('sequence: [{start: {}}]\ncontrol_rate: 1e6\n', 'control_rate'),
+    ('sequence: [{start: {}}]\nsafety_margin: 0.1\n', 'safety_margin: unknown key'),
     ('steps: [{start: {}}]\nsequence: [{start: {}}]\n', 'steps: unknown key'),
     ('sequence: [{start: {}}]\nduration_mode: fast\n', 'duration_mode'),
-    ('sequence: [{start: {}}]\nsafety_margin: abc\n', 'safety_margin'),
-    ('sequence: [{start: {}}]\nsafety_margin: -1\n', 'safety_margin'),
     ('sequence: [{start: {}}, {move_center: {center: [1, 2]}}]\n',
      'sequence[2].move_center.center'),
     ('sequence: [{start: {}}, {move_center: {center: [-1, 1, -3], omega: 1.5, '
@@ -237,3 +249,146 @@ def test_bad_rate_and_missing_omega(tmp_path):
     assert result.returncode == 2 and 'sequence[1].omega: missing' in result.stderr
     result = _run(os.path.join(tmp_path, 'missing.yaml'))
     assert result.returncode == 2 and 'no such file' in result.stderr
+
+
+def _plan(tmp_path, body, head=None, *extra):
+    """Run plan --json --csv on a request: (exit status, report, CSV data, segment names)."""
+    out = tmp_path / 'plan.csv'
+    result = _run(_request(tmp_path, body, head), '--json', '--csv', str(out), *extra)
+    assert result.returncode in (0, 1), result.stderr
+    report = json.loads(result.stdout)
+    if result.returncode:
+        return result.returncode, report, None, None
+    _, data, names = _read_csv(out)
+    return 0, report, data, names
+
+
+def _csv_limits(report, data, robot):
+    """Tensions (recomputed from the CSV's p and a) and |a| of every CSV row."""
+    anchors = np.array(robot['anchors'])
+    tau = solve_tensions(anchors, robot['mass'], robot['gravity'], data[:, 1:4], data[:, 7:10])
+    return tau, np.linalg.norm(data[:, 7:10], axis=1)
+
+
+def test_csv_never_exceeds_accel_max_or_tension_max(tmp_path):
+    """Random robots with tight limits: recomputed from the CSV, no row breaks a limit."""
+    rng = np.random.default_rng(9)
+    accepted = binding = 0
+    for number in range(14):
+        anchors = np.column_stack([rng.uniform(-3, 3, (3, 2)), rng.uniform(2, 4, 3)])
+        mass = float(rng.uniform(0.5, 3.0))
+        center = anchors.mean(axis=0) - [0.0, 0.0, float(rng.uniform(1.5, 2.5))]
+        tmax, amax = float(rng.uniform(1.0, 1.6)) * mass * 9.81, float(rng.uniform(5.0, 12.0))
+        head = (f'robot: {{anchors: {anchors.tolist()}, mass: {mass!r}, tension_max: {tmax!r}, '
+                f'accel_max: {amax!r}}}\nellipse: {{center: {center.tolist()}, amplitude: '
+                f'{rng.uniform(0.1, 0.6, 3).tolist()}, phase: '
+                f'{rng.uniform(-3, 3, 3).tolist()}}}\n')
+        check = tmp_path / f'check{number}.yaml'
+        check.write_text(head)
+        ranges = json.loads(subprocess.run(
+            [sys.executable, '-m', 'cspr_dynamic_traj.cli', 'check', str(check), '--json'],
+            capture_output=True, text=True, cwd=ROOT, timeout=60).stdout)
+        limited = ranges.get('limited') or {}
+        if not limited.get('omega_max'):
+            continue
+        lo, hi = limited['omega_min'], limited['omega_max']
+        omegas = [float(lo + f * (hi - lo)) for f in rng.uniform(0.15, 0.85, 2)]
+        body = (f'omega: {omegas[0]!r}\nsequence: [{{start: {{}}}}, {{hold: {{periods: 1}}}}, '
+                f'{{change_frequency: {{omega: {omegas[1]!r}}}}}, {{rescale: {{factor: 0.9}}}}, '
+                '{stop: {}}]\n')
+        status, report, data, _ = _plan(tmp_path, body, head, '--rate', '2000')
+        if status:
+            continue
+        accepted += 1
+        tau, accel = _csv_limits(report, data, report['robot'])
+        assert tau.max() <= tmax * (1 + 1e-6), (number, tau.max(), tmax)
+        assert accel.max() <= amax * (1 + 1e-6), (number, accel.max(), amax)
+        assert tau.min() >= -1e-6
+        binding += accel.max() > 0.97 * amax or tau.max() > 0.97 * tmax
+    assert accepted >= 5 and binding >= 2, (accepted, binding)
+
+
+def test_stop_at_omega_max_goes_through_a_frequency_change(tmp_path):
+    """A stop at 0.999 omega_max is accepted: a frequency change to mid-range first."""
+    omega = 0.999 * 2.7130357938745697
+    head = ('robot: fig2_robot.yaml\nellipse: {center: [-1, 1, -2], semi_axes: [1.2, 1.2], '
+            f'normal: [1, 2, -3]}}\nomega: {omega!r}\n')
+    status, report, data, names = _plan(
+        tmp_path, 'sequence: [{start: {}}, {hold: {periods: 1.3}}, {stop: {}}]\n', head)
+    assert status == 0, report
+    kinds = [s['kind'] for s in report['segments']]
+    assert kinds == ['start', 'hold', 'change_frequency', 'stop', 'rest']
+    change, stop = report['segments'][2:4]
+    assert 'Sec. 6.1 remedy before the stop' in change['reason']
+    assert change['omega'][1] == pytest.approx(0.5 * (1.3659339127 + 2.7130357939), rel=1e-6)
+    tau, _ = _csv_limits(report, data, report['robot'])
+    assert tau.min() >= -1e-6
+    inside = np.array(names) == 'stop'
+    assert tau[inside].min() >= stop['margin_required'] - 1e-6
+    readable = _run(_request(tmp_path, 'sequence: [{start: {}}, {stop: {}}]\n', head)).stdout
+    assert 'Sec. 6.1 remedy before the stop' in readable
+
+
+def test_long_centre_shift_through_a_chain_keeps_the_margin(tmp_path):
+    """A 2.4 m circle from 1 m to 12 m deep: a chain, CSV tensions above every margin."""
+    head = ('robot: fig2_robot.yaml\nellipse: {center: [-1, 1, -1], semi_axes: [2.4, 2.4], '
+            'normal: [0, 0, 1]}\nomega: 3.0\ntension_margin: 0.2\n')
+    body = 'sequence: [{start: {}}, {move_center: {center: [-1, 1, -12], omega: 0.9}}]\n'
+    status, report, data, names = _plan(tmp_path, body, head, '--rate', '500')
+    assert status == 0, report
+    segments = report['segments']
+    shifts = [s for s in segments if s['kind'] == 'move_center']
+    assert len(shifts) >= 3 and shifts[-1]['center'][1] == [-1.0, 1.0, -12.0]
+    tau, _ = _csv_limits(report, data, report['robot'])
+    t = data[:, 0]
+    for s in segments[:-1]:
+        if s['kind'] not in TRANSITIONS:
+            continue
+        inside = (t >= s['t_start']) & (t <= s['t_start'] + s['duration'])
+        assert s['margin_required'] == pytest.approx(0.2)
+        assert tau[inside].min() >= 0.2 - 1e-6, (s['kind'], s['t_start'], tau[inside].min())
+
+
+def test_given_durations_slower_than_the_chosen_ones_are_accepted(fig2, tmp_path):
+    """Each transition of the Fig. 2 plan, given 1.05x or 1.1x its duration: accepted."""
+    segments = [s for s in fig2[0]['segments'] if s['kind'] in TRANSITIONS]
+    steps = {'start': '{}', 'change_frequency': '{omega: 2.5}', 'rescale': '{factor: 1.2}',
+             'move_center': '{center: [-0.8, 1.1, -2.1]}', 'stop': '{}'}
+    for factor in (1.05, 1.1):
+        entries = [f"{{start: {{duration: {factor * segments[0]['duration']!r}}}}}",
+                   '{hold: {periods: 3}}']
+        for s in segments[1:]:
+            entries.append(f"{{{s['kind']}: {steps[s['kind']][:-1]}"
+                           f"{', ' if steps[s['kind']] != '{}' else ''}"
+                           f"duration: {factor * s['duration']!r}}}}}")
+        status, report, data, _ = _plan(tmp_path, 'sequence: [' + ', '.join(entries) + ']\n')
+        assert status == 0, report
+        given = [s for s in report['segments'] if s['kind'] in TRANSITIONS]
+        assert all(s['mode'] == 'given' for s in given)
+        assert [s['duration'] for s in given] == pytest.approx(
+            [factor * s['duration'] for s in segments], rel=1e-12)
+        assert _csv_limits(report, data, report['robot'])[0].min() >= -1e-6
+
+
+def test_unwritable_csv_is_one_line_and_nothing_on_stdout(tmp_path):
+    """--csv into a missing folder: exit 2, one line on stderr, stdout empty."""
+    for extra in ((), ('--json',)):
+        result = _run(FIG2_PLAN, '--csv', str(tmp_path / 'no' / 'such' / 'dir.csv'), *extra)
+        assert result.returncode == 2 and result.stdout == ''
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith('cspr-traj plan: error: --csv: cannot ')
+
+
+def test_output_closed_early_ends_quietly():
+    """Output into a reader that went away (| head): no traceback, no 'Exception ignored'."""
+    process = subprocess.Popen([sys.executable, '-m', 'cspr_dynamic_traj.cli', 'plan',
+                                FIG2_PLAN, '--json'], cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE)
+    process.stdout.close()
+    _, err = process.communicate(timeout=300)
+    assert process.returncode == 141, err
+    assert err == b''
+    head = subprocess.run(f'"{sys.executable}" -m cspr_dynamic_traj.cli plan {FIG2_PLAN} '
+                          '--json | head -c 1', shell=True, cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert head.stdout == '{' and 'Traceback' not in head.stderr and head.stderr == ''
