@@ -23,9 +23,9 @@ from .core.feasibility import full_check
 from .core.plan import Plan, plan_step, Sample
 from .core.robot import Robot
 from .core.segments import Segment
-from .core.transitions import choose_duration, end_state, Infeasible, MAX_DURATION, Options
-from .core.transitions import plan_start
-from .core.validate import MAX_LENGTH, optional_positive, vector
+from .core.transitions import choose_duration, end_state, held_margin, Infeasible, Options
+from .core.transitions import MAX_DURATION, plan_start
+from .core.validate import MAX_LENGTH, MAX_OMEGA, omega_value, optional_positive, vector
 from .report import fmt
 
 KINDS = ('start', 'change_frequency', 'rescale', 'move_center', 'stop')
@@ -84,8 +84,11 @@ def request_from_values(values: dict) -> Request:
         # overflows (a 1e200 s stop raised OverflowError in the service callback).
         raise InvalidInput('request.duration', f'got {duration:g} s',
                            f'a transition duration in (0, {MAX_DURATION:g}] s (0 = not set)')
-    return Request(ellipse, center, _positive('request.omega', given('omega')),
-                   _positive('request.factor', given('factor')), duration)
+    omega = given('omega')
+    omega = None if omega is None else omega_value(
+        'request.omega', omega, f'a finite number in (0, {MAX_OMEGA:g}] [rad/s] (0 = not set)')
+    return Request(ellipse, center, omega, _positive('request.factor', given('factor')),
+                   duration)
 
 
 def _positive(field_name: str, value: Any) -> Optional[float]:
@@ -204,9 +207,8 @@ class Generator:
 
 
 def segment_dict(segment: Segment) -> dict:
-    """Return a segment's report plus its ellipse shape vectors, enough to rebuild it."""
-    return {**segment.to_dict(), 'p_dc': segment.p_dc.tolist(), 'p_ds': segment.p_ds.tolist(),
-            'phase': segment.phase}
+    """Return ``Segment.to_dict``: the one serialisation (``Segment.from_dict`` rebuilds it)."""
+    return segment.to_dict()
 
 
 def _params(request: Request, keys: tuple) -> dict:
@@ -250,12 +252,14 @@ def _accepted_summary(kind: str, segments: List[Segment]) -> str:
     parts = []
     for s in segments:
         r = s.report
-        if 'duration' not in r:
+        if 'mode' not in r:
             continue
-        parts.append(f'{s.kind} {fmt(r["duration"], "s", 3)} (bound {fmt(r.get("bound"), "", 3)}'
-                     f', paper {fmt(r.get("bound_paper"), "", 3)}, exact '
-                     f'{fmt(r.get("exact"), "", 3)}), min tension '
-                     f'{fmt(r.get("min_tension"), "N", 3)}')
+        exact = fmt(r.get('exact'), '', 3) if r.get('exact_below') is None else \
+            f'< {fmt(r["exact_below"], "", 4)}'
+        parts.append(f'{s.kind} {fmt(s.duration, "s", 3)} (bound {fmt(r.get("bound"), "", 3)}'
+                     f', paper {fmt(r.get("bound_paper"), "", 3)}, exact {exact}), min '
+                     f'tension {fmt(r.get("min_tension"), "N", 3)}, margin held '
+                     f'{fmt(r.get("margin_held"), "N", 3)}')
     return f'accepted {kind}: ' + '; '.join(parts)
 
 
@@ -285,4 +289,7 @@ def reposition(robot: Robot, state: Any, center: np.ndarray, options: Options) -
 
     distance = float(np.linalg.norm(center - state.center))
     hint = max(0.5, 2.0 * math.sqrt(distance / robot.gravity))
-    return choose_duration(robot, build, math.inf, hint, options, None, 'reposition')
+    held = (held_margin(robot, state),
+            float(np.min(robot.static_tensions(center))) - robot.limits.tension_min)
+    return choose_duration(robot, build, math.inf, hint, options, None, 'reposition',
+                           held=held)

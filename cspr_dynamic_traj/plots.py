@@ -295,17 +295,8 @@ def _status_robot(statuses: List[Tuple[int, dict]], notes: List[str]) -> Optiona
 
 
 def segment_from_dict(data: dict) -> Segment:
-    """Rebuild a Segment from its status dict (generator.segment_dict)."""
-    duration = data.get('duration')
-    c0, c1 = data['center']
-    s0, s1 = data['scale']
-    w0, w1 = data['omega']
-    return Segment(
-        data['kind'], float(data['t_start']), math.inf if duration is None else float(duration),
-        np.array(data['p_dc'], dtype=float), np.array(data['p_ds'], dtype=float),
-        np.array(c0, dtype=float), np.array(c1, dtype=float), float(s0), float(s1), float(w0),
-        float(w1), float(data.get('psi0', 0.0)), data.get('law', 'quintic'),
-        data.get('frequency_law', 'lspb'))
+    """Rebuild a Segment from its status dict: ``Segment.from_dict``, laws included."""
+    return Segment.from_dict(data)
 
 
 # ---------------------------------------------------------------------------- output
@@ -821,7 +812,8 @@ def frequency_change_figure(run: Run, data: dict, number: int) -> Any:
     ax.set_xlabel(r'$\ddot\psi$ [rad/s$^2$]')
     ax.set_ylabel(r'$w = \dot\psi^2$ [rad$^2$/s$^2$]')
     mode = data.get('mode')
-    how = {'exact': 'the exact minimum from a dense tension solve, plus the margin',
+    how = {'exact': 'the shortest that keeps the tension margin over its tolerance window '
+                    '(dense tension solve)',
            'bound': "the paper's bound", 'given': 'given by the request'}.get(mode, str(mode))
     verdict = 'inside' if inside else 'NOT inside'
     ax.set_title(f'Frequency change {number}: ' + r'$\omega$' + f' {w_i:.4g} \u2192 {w_f:.4g} '

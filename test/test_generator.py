@@ -2,12 +2,15 @@
 
 import math
 
+from cspr_dynamic_traj.core import Robot
 from cspr_dynamic_traj.core.errors import InvalidInput
-from cspr_dynamic_traj.core.transitions import Options
-from cspr_dynamic_traj.generator import Generator, request_from_values
+from cspr_dynamic_traj.core.segments import Segment
+from cspr_dynamic_traj.core.transitions import Options, periodic_range
+from cspr_dynamic_traj.generator import Generator, plain_data, request_from_values
 from cspr_dynamic_traj.requests import robot_from_file
 import numpy as np
 import pytest
+import yaml
 
 ELLIPSE = {'center': [0.0, 0.0, 1.5], 'amplitude': [1.1, 0.9, 0.25],
            'phase': [0.0, 1.5707963267948966, 0.6]}
@@ -104,6 +107,8 @@ def test_start_elsewhere_repositions_first(gen):
     ({'omega': math.inf}, 'request.omega'),
     ({'factor': 'x'}, 'request.factor'),
     ({'duration': -2.0}, 'request.duration'),
+    ({'omega': 2e4}, 'request.omega: got 20000 rad/s, above the physical bound'),
+    ({'omega': '2.6'}, "request.omega: got '2.6'"),
 ])
 def test_bad_request_values(values, field):
     """Malformed request values raise InvalidInput naming the field."""
@@ -125,3 +130,52 @@ def test_setpoints_continuous_across_accepted_requests(gen):
         assert np.abs(a.p[1] - a.p[0]).max() < 1e-7
         assert np.abs(a.v[1] - a.v[0]).max() < 1e-6
         assert np.abs(a.a[1] - a.a[0]).max() < 1e-5
+
+
+def test_status_round_trip_at_the_node_defaults():
+    """The node's defaults (Fig. 2 robot, Options()): every status segment rebuilds exactly."""
+    anchors = np.array([[2.0, 1.0, 0.0], [-3.0, -2.0, 0.0], [-1.0, 3.0, 0.0]])
+    robot = Robot(anchors, 1.0, 9.81)  # as declare_robot_parameters builds it by default
+    rest = anchors.mean(axis=0) - [0.0, 0.0, 1.0]  # the default rest_position
+    gen = Generator(robot, Options(), rest, lead=0.1)
+    circle = {'center': rest.tolist(), 'semi_axes': [0.3, 0.3], 'normal': [0.0, 0.0, 1.0]}
+    lo, hi, _ = periodic_range(robot, _vectors(request_from_values(circle).ellipse))
+    requests = [('start', {**circle, 'omega': 0.5 * (lo + hi)}),
+                ('change_frequency', {'omega': lo + 0.7 * (hi - lo)}),
+                ('rescale', {'factor': 0.9}), ('move_center', {'center': (rest + 0.05).tolist()}),
+                ('stop', {})]
+    for kind, values in requests:
+        now = gen.plan.segments[-1].t_start + 0.2  # while the last hold (or rest) runs
+        verdict = gen.handle(kind, request_from_values(values), now)
+        assert verdict.success, verdict.summary
+    status = gen.status(0.0)
+    text = yaml.safe_dump(plain_data(status), sort_keys=False, default_flow_style=None)
+    data = yaml.safe_load(text)
+    rebuilt = [Segment.from_dict(d) for d in [data['active']] + data['pending']]
+    assert [s.kind for s in rebuilt] == [s.kind for s in gen.plan.segments]
+    for again, segment in zip(rebuilt, gen.plan.segments):
+        assert again.law == segment.law == 'quintic'
+        assert again.frequency_law == segment.frequency_law == 'quintic'
+        if math.isfinite(segment.duration):
+            t = segment.t_start + np.linspace(0.0, segment.duration, 50)
+            for x, y in zip(again.at(t), segment.at(t)):
+                np.testing.assert_array_equal(x, y)
+        assert again.to_dict() == segment.to_dict()
+
+
+def _vectors(ellipse):
+    from cspr_dynamic_traj.core import coefficients as co
+    return co.EllipseVectors(ellipse.center, tuple(ellipse.p_dc), tuple(ellipse.p_ds))
+
+
+def test_margins_in_the_verdict():
+    """An accepted request says the margin it held; the report has its window and margin."""
+    robot = robot_from_file('config/lab_robot.yaml')
+    gen = Generator(robot, Options(tension_margin=0.5), [0.0, 0.0, 1.5], lead=0.004)
+    verdict = gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.26}), 0.0)
+    assert verdict.success and 'margin held 0.5' in verdict.summary
+    ramp = verdict.report['segments'][0]
+    assert ramp['margin_required'] == 0.5 and ramp['margin_held'] >= 0.5
+    assert ramp['window'] == pytest.approx([ramp['duration'], 1.1 * ramp['duration']])
+    assert ramp['bound'] is not None  # the preload certificate exists on the lab robot
+    assert robot.limits.accel_max == 20.0 and ramp['max_accel'] <= 20.0

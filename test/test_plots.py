@@ -64,13 +64,17 @@ def _point(ns, p):
     return msg
 
 
-def _status(gen, t):
+def _status(gen, t, strip=()):
     from std_msgs.msg import String
     from cspr_dynamic_traj.generator import plain_data
-    return String(data=yaml.safe_dump(plain_data(gen.status(t)), sort_keys=False))
+    status = plain_data(gen.status(t))
+    for segment in [status['active']] + status['pending']:
+        for key in strip:
+            segment.pop(key, None)
+    return String(data=yaml.safe_dump(status, sort_keys=False))
 
 
-def write_run(path, roles=tuple(TOPICS), end=15.0, seed=5):
+def write_run(path, roles=tuple(TOPICS), end=15.0, seed=5, strip=(), options=Options()):
     """
     Record a plausible run as the nodes would: a real Generator core at 100 Hz.
 
@@ -82,7 +86,7 @@ def write_run(path, roles=tuple(TOPICS), end=15.0, seed=5):
     from cspr_dynamic_traj.requests import robot_from_file
     rng = np.random.default_rng(seed)
     robot = robot_from_file(str(ROOT / 'config' / 'lab_robot.yaml'))
-    gen = Generator(robot, Options(), ELLIPSE['center'], lead=0.0)
+    gen = Generator(robot, options, ELLIPSE['center'], lead=0.0)
     latched = BagWriter(path, chunk_size=64 * 1024).__enter__()
     for role in roles:
         name, type_name = TOPICS[role]
@@ -93,7 +97,7 @@ def write_run(path, roles=tuple(TOPICS), end=15.0, seed=5):
         if role in roles:
             latched.write(TOPICS[role][0], _serialize(msg), log_ns)
 
-    put('status', _status(gen, 0.0), ORIGIN_NS + round(JOIN * 1e9))
+    put('status', _status(gen, 0.0, strip), ORIGIN_NS + round(JOIN * 1e9))
     pending = list(REQUESTS)
     phase = gen.phase(0.0)
     for k in range(int(JOIN * RATE) + 1, int(end * RATE) + 1):
@@ -102,7 +106,7 @@ def write_run(path, roles=tuple(TOPICS), end=15.0, seed=5):
         while pending and pending[0][0] <= t:
             _, kind, values = pending.pop(0)
             assert gen.handle(kind, request_from_values(values), t).success
-            put('status', _status(gen, t), ns + int(rng.integers(500_000, 3_000_000)))
+            put('status', _status(gen, t, strip), ns + int(rng.integers(500_000, 3_000_000)))
         s = gen.sample(t)
         lag = int(rng.integers(100_000, 400_000))  # receive delays with jitter
         put('setpoints', _joint_state(ns, s.rho[0], s.tau[0]), ns + lag)
@@ -114,7 +118,8 @@ def write_run(path, roles=tuple(TOPICS), end=15.0, seed=5):
             ns + 1_200_000)
         if gen.phase(t) != phase:
             phase = gen.phase(t)
-            put('status', _status(gen, t), ns + lag + int(rng.integers(50_000, 2_000_000)))
+            put('status', _status(gen, t, strip),
+                ns + lag + int(rng.integers(50_000, 2_000_000)))
     latched.close()
     return path
 
@@ -362,3 +367,23 @@ def test_check_plot_infeasible_and_empty_ranges(tmp_path):
     out = plots.check_plot(report, robot, ellipse, tmp_path / 'bad.png')
     assert _png_size(out)[1] > 10_000
     assert math.isfinite(report['omega_n'])
+
+
+def test_the_law_drawn_is_the_law_that_ran(tmp_path):
+    """The segments carry their laws: a run planned with lspb is decoded as lspb, not assumed."""
+    for law in ('lspb', 'septic'):
+        bag = write_run(tmp_path / law, options=Options(frequency_law=law), end=8.0)
+        run = plots.read_run(bag)
+        change = next(s for s in run.segments if s['kind'] == 'change_frequency')
+        assert change['frequency_law'] == law
+        assert plots.segment_from_dict(change).frequency_law == law
+
+
+def test_a_status_without_its_law_is_not_drawn_with_a_guess(tmp_path):
+    """A status segment without frequency_law: its Fig. 4 is skipped, saying which key."""
+    bag = write_run(tmp_path / 'nolaw', end=8.0, strip=('frequency_law',))
+    notes = []
+    written = plots.plot_bag(bag, tmp_path / 'out', notes)
+    assert not any('frequency_change' in str(path) for path in written)
+    assert any('skipped frequency_change_1.png' in n and 'segment.frequency_law: missing' in n
+               for n in notes), notes

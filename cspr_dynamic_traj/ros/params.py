@@ -19,15 +19,15 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 
 from ..core.errors import InvalidInput
-from ..core.robot import Limits, Robot
+from ..core.robot import DEFAULT_ACCEL_MAX, Limits, Robot
 
 # The robot of the paper's Fig. 2 in a z-up frame (as config/fig2_robot.yaml).
 FIG2_ANCHORS = (2.0, 1.0, 0.0, -3.0, -2.0, 0.0, -1.0, 3.0, 0.0)
 CONTROL_RATE_RANGE = (1.0, 5000.0)
 _UNITS = {'anchors': 'm', 'mass': 'kg', 'gravity': 'm/s^2', 'tension_min': 'N',
-          'tension_max': 'N', 'cable_speed_max': 'm/s'}
+          'tension_max': 'N', 'cable_speed_max': 'm/s', 'accel_max': 'm/s^2'}
 ROBOT_PARAMETERS = ('anchors', 'mass', 'gravity', 'frame_id', 'control_rate', 'tension_min',
-                    'tension_max', 'cable_speed_max')
+                    'tension_max', 'cable_speed_max', 'accel_max')
 
 
 def descriptor(description: str, unit: str = '', low: Optional[float] = None,
@@ -116,7 +116,7 @@ def declare_robot_parameters(node: Node) -> Robot:
     Declare the robot parameters of the contract (all read-only) and return the Robot.
 
     Declares anchors (9 doubles, a1 a2 a3 row by row), mass, gravity, frame_id,
-    control_rate, tension_min, tension_max and cable_speed_max.  Read ``frame_id`` and
+    control_rate, tension_min, tension_max, cable_speed_max and accel_max.  Read ``frame_id`` and
     ``control_rate`` back with ``node.get_parameter``.  Raises ``InvalidInput`` naming the
     parameter when a value is of the wrong type, out of range, or makes no robot
     (collinear anchors, a vertical anchor plane, mass <= 0, ...).
@@ -137,18 +137,23 @@ def declare_robot_parameters(node: Node) -> Robot:
                           read_only=True, constraints='0 = no limit')
     speed_max = declare(node, 'cable_speed_max', 0.0, 'cable speed limit', 'm/s', 0.0,
                         read_only=True, constraints='0 = no limit')
-    return robot_from_values(anchors, mass, gravity, tension_min, tension_max, speed_max)
+    accel_max = declare(node, 'accel_max', DEFAULT_ACCEL_MAX,
+                        'end-effector acceleration limit |p_ddot| every plan keeps', 'm/s^2',
+                        0.0, read_only=True, constraints='0 = no limit (not recommended)')
+    return robot_from_values(anchors, mass, gravity, tension_min, tension_max, speed_max,
+                             accel_max)
 
 
 def robot_from_values(anchors: Sequence[float], mass: float, gravity: float,
-                      tension_min: float, tension_max: float, speed_max: float) -> Robot:
+                      tension_min: float, tension_max: float, speed_max: float,
+                      accel_max: float = DEFAULT_ACCEL_MAX) -> Robot:
     """Build the Robot from parameter values; InvalidInput names the parameter at fault."""
     flat = np.asarray(list(anchors), dtype=float)
     if flat.shape != (9,):
         raise InvalidInput('parameter anchors', f'got {flat.size} numbers',
                            '9 numbers: a1, a2, a3 row by row [m]')
     try:
-        limits = Limits(tension_min, tension_max, speed_max)
+        limits = Limits(tension_min, tension_max, speed_max, accel_max)
         return Robot(flat.reshape(3, 3), mass, gravity, limits)
     except InvalidInput as err:
         unit = _UNITS.get(err.field, '')

@@ -110,25 +110,34 @@ class TrajectoryGenerator(Node):
     # ------------------------------------------------------------------ set-up
 
     def _declare_options(self) -> Options:
+        """Declare how durations are chosen (msg_docs/interfaces.md) and return the Options."""
+        from ..core.laws import DEFAULT_FREQUENCY_LAW, DEFAULT_LAW
+        from ..core.transitions import DEFAULT_DURATION_TOLERANCE, DEFAULT_TENSION_MARGIN
+
         mode = self.declare_parameter('duration_mode', 'exact', ParameterDescriptor(
-            description='how transition durations are chosen: exact (exact minimum x (1 + '
-                        "safety_margin)) or bound (the paper's sufficient bound)",
-            read_only=True)).value
-        margin = self.declare_parameter('safety_margin', 0.10, ParameterDescriptor(
-            description='fraction added to the exact minimum duration, in [0, 10]',
-            read_only=True)).value
-        law = self.declare_parameter('motion_law', 'quintic', ParameterDescriptor(
+            description='how transition durations are chosen: exact (the shortest duration '
+                        'T keeping tension_margin over [T, T (1 + duration_tolerance)]) or '
+                        "bound (the paper's sufficient bound)", read_only=True)).value
+        margin = self.declare_parameter('tension_margin', DEFAULT_TENSION_MARGIN, (
+            ParameterDescriptor(description='how far above tension_min every tension stays '
+                                'during a transition [N], >= 0', read_only=True))).value
+        tolerance = self.declare_parameter('duration_tolerance', DEFAULT_DURATION_TOLERANCE, (
+            ParameterDescriptor(description='relative slow-down every chosen duration '
+                                'tolerates, in [0, 1]: [T, T (1 + tolerance)] keeps the margin',
+                                read_only=True))).value
+        law = self.declare_parameter('motion_law', DEFAULT_LAW, ParameterDescriptor(
             description='law of ramps, rescales and centre shifts: quintic (C2) or septic '
                         '(C3, smoother jerk)', read_only=True)).value
-        frequency_law = self.declare_parameter('frequency_law', 'quintic', ParameterDescriptor(
-            description='law of frequency changes: quintic (default; its continuous jerk '
-                        "does not ring an elastic cable), septic, or lspb (the paper's linear "
-                        'with parabolic blends)', read_only=True)).value
+        frequency_law = self.declare_parameter('frequency_law', DEFAULT_FREQUENCY_LAW, (
+            ParameterDescriptor(description='law of frequency changes: quintic (default; its '
+                                'continuous jerk does not ring an elastic cable), septic, or '
+                                "lspb (the paper's linear with parabolic blends)",
+                                read_only=True))).value
         try:
-            return Options(mode, float(margin), law, frequency_law)
-        except ValueError as err:
-            raise InvalidInput('parameter duration_mode/safety_margin/motion_law/'
-                               'frequency_law', str(err), 'see msg_docs/interfaces.md') from None
+            # No transition is shorter than one control period of this node.
+            return Options(mode, margin, tolerance, law, frequency_law, 1.0 / self.rate)
+        except InvalidInput as err:
+            raise InvalidInput(f'parameter {err.field}', err.problem, err.accepted) from None
 
     def _declare_requests(self) -> None:
         units = {'center': 'm', 'amplitude': 'm', 'phase': 'rad', 'semi_axes': 'm',
