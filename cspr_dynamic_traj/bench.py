@@ -27,6 +27,7 @@ from typing import Any, Callable, Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 
+from .core import bounds
 from .core import transitions as tr
 from .core.ellipse import Ellipse
 from .core.periodic import check_batch, check_periodic
@@ -519,7 +520,7 @@ def _planners(case: TransitionCase, options: tr.Options) -> Dict[str, Callable]:
     return {
         'start': lambda: tr.plan_start(robot, case.rest, case.p_dc, case.p_ds, case.omega,
                                        options),
-        'stop': lambda: tr.plan_stop(robot, moving, options),
+        'stop': lambda: tr.plan_stop(robot, moving, options),  # the direct ramp-down
         'rescale': lambda: tr.plan_rescale(robot, moving, case.factor, options),
         'change_frequency': lambda: tr.plan_frequency(robot, moving, case.omega_f, options),
         'move_center': lambda: tr.plan_shift(robot, moving, case.center_f, options),
@@ -531,12 +532,12 @@ def _bounds(case: TransitionCase, options: tr.Options) -> Dict[str, Callable]:
     robot, omega, law = case.robot, case.omega, options.law
     ev = case.moving.ellipse_vectors()
     return {
-        'start': lambda: tr.ramp_bound(robot, ev, omega, 0.0, 1.0, law),
-        'stop': lambda: tr.ramp_bound(robot, ev, omega, 1.0, 0.0, law),
-        'rescale': lambda: tr.ramp_bound(robot, ev, omega, 1.0, case.factor, law),
-        'change_frequency': lambda: tr.frequency_bound(robot, ev, omega, case.omega_f,
-                                                       options.frequency_law),
-        'move_center': lambda: tr.shift_bound(robot, ev, case.center_f, omega, law),
+        'start': lambda: bounds.ramp_bound(robot, ev, omega, 0.0, 1.0, law),
+        'stop': lambda: bounds.ramp_bound(robot, ev, omega, 1.0, 0.0, law),
+        'rescale': lambda: bounds.ramp_bound(robot, ev, omega, 1.0, case.factor, law),
+        'change_frequency': lambda: bounds.frequency_bound(robot, ev, omega, case.omega_f,
+                                                           options.frequency_law),
+        'move_center': lambda: bounds.shift_bound(robot, ev, case.center_f, omega, law),
     }
 
 
@@ -595,57 +596,123 @@ def transition_cases(ctx: Context, options: tr.Options) -> List[TransitionCase]:
 
 
 def bench_transitions(ctx: Context) -> dict:
-    """Issue 3 section 7: planning time of each kind with its exact minimum; bound/exact."""
+    """
+    Planning time of each kind with the robust choice; bound/exact, chosen/exact, margin held.
+
+    Every timed call starts with the planner's memo caches cleared (a cold request); the
+    stream's stop tail, which asks for the same hold at other phases, is timed warm apart.
+    """
     eff = ctx.effort
     options = tr.Options()
     cases = transition_cases(ctx, options)
     ctx.say(f'transitions: {len(cases)} cases (Fig. 2 + {len(cases) - 1} random feasible), '
-            f'mode {options.mode}, law {options.law}, frequency law {options.frequency_law}; '
-            f'{eff.plan_repeat} repetitions, kinds interleaved')
+            f'mode {options.mode}, tension margin {options.tension_margin:g} N over '
+            f'[T, {1 + options.duration_tolerance:g} T], law {options.law}, frequency law '
+            f'{options.frequency_law}; {eff.plan_repeat} repetitions, kinds interleaved, '
+            'caches cleared before each call')
     planners = [_planners(case, options) for case in cases]
-    samples = {kind: [Timing([], []) for _ in cases] for kind in KINDS}
+    samples = _time_planners(planners, eff.plan_repeat)
+    reports = {kind: [planners[k][kind]().report for k in range(len(cases))] for kind in KINDS}
+    durations = {kind: [planners[k][kind]().duration for k in range(len(cases))]
+                 for kind in KINDS}
+    out: Dict[str, Any] = {'cases': len(cases), 'labels': [c.label for c in cases],
+                           'repeat': eff.plan_repeat, 'mode': options.mode,
+                           'tension_margin': options.tension_margin,
+                           'duration_tolerance': options.duration_tolerance, 'kinds': {}}
+    ctx.say(f'  {"kind":17s} {"plan median":>11s} {"per-case range":>20s} '
+            f'{"cpu":>8s} {"bound alone":>11s}   {"bound/exact":>23s} {"chosen/exact":>19s} '
+            f'{"margin held [N]":>16s}')
+    for kind in KINDS:
+        out['kinds'][kind] = _kind_figures(ctx, kind, cases, samples[kind], reports[kind],
+                                           durations[kind], options)
+    worst = max(KINDS, key=lambda kind: out['kinds'][kind]['plan_median_ms'])
+    out['slowest_kind'] = worst
+    out['stop_tail'] = _bench_stop_tail(ctx, cases, options)
+    return out
+
+
+def _time_planners(planners: list, repeat: int) -> Dict[str, List[Timing]]:
+    """Wall and CPU time of every planner of every case, caches cleared before each call."""
+    samples = {kind: [Timing([], []) for _ in planners] for kind in KINDS}
     gc.disable()
     try:
-        for _ in range(eff.plan_repeat):
+        for _ in range(repeat):
             for k, plans in enumerate(planners):
                 for kind in KINDS:
+                    tr.clear_caches()
                     cpu, start = time.process_time(), time.perf_counter()
                     plans[kind]()
                     samples[kind][k].wall.append(time.perf_counter() - start)
                     samples[kind][k].cpu.append(time.process_time() - cpu)
     finally:
         gc.enable()
-    reports = {kind: [planners[k][kind]().report for k in range(len(cases))] for kind in KINDS}
-    out: Dict[str, Any] = {'cases': len(cases), 'labels': [c.label for c in cases],
-                           'repeat': eff.plan_repeat, 'mode': options.mode, 'kinds': {}}
-    ctx.say(f'  {"kind":17s} {"plan median":>11s} {"per-case range":>20s} '
-            f'{"cpu":>8s} {"bound alone":>11s}   {"bound/exact min / median / max":>30s}')
-    for kind in KINDS:
-        per_case = [t.median(1e3) for t in samples[kind]]
-        best = float(np.median([1e3 * min(t.wall) for t in samples[kind]]))
-        cpu = float(np.median([t.median_cpu(1e3) for t in samples[kind]]))
-        bound_us = [time_calls(func, (), eff.bound_number, 3).median(1e6)
-                    for func in (_bounds(case, options)[kind] for case in cases)]
-        ratios = [r['bound'] / r['exact'] for r in reports[kind]
-                  if r.get('bound') is not None and r.get('exact')]
-        median = float(np.median(per_case))
-        verdict = ctx.target(f'plan_{kind}_median_ms', median, '<=', PLAN_TARGET_MS, 'ms')
-        ratio = spread(ratios) if ratios else None
-        ratio_text = (f'{ratio["min"]:.2f} / {ratio["median"]:.2f} / {ratio["max"]:.2f}'
-                      if ratio else 'no finite bound')
-        ctx.say(f'  {kind:17s} {median:8.2f} ms  ({min(per_case):6.2f} .. '
-                f'{max(per_case):6.2f} ms) {cpu:5.2f} ms {float(np.median(bound_us)):8.1f} us   '
-                f'{ratio_text:>30s}   target <= {PLAN_TARGET_MS:g} ms  {verdict}')
-        out['kinds'][kind] = {
-            'plan_median_ms': median, 'plan_per_case_ms': spread(per_case),
-            'plan_fastest_ms': best, 'plan_cpu_median_ms': cpu,
-            'bound_median_us': float(np.median(bound_us)), 'bound_per_case_us': spread(bound_us),
-            'bound_over_exact': ratio, 'infinite_bounds': len(cases) - len(ratios),
-            'exact_s': spread([r['exact'] for r in reports[kind] if r.get('exact')]),
-        }
-    worst = max(KINDS, key=lambda kind: out['kinds'][kind]['plan_median_ms'])
-    out['slowest_kind'] = worst
-    return out
+    return samples
+
+
+def _kind_figures(ctx: Context, kind: str, cases: list, timings: List[Timing],
+                  reports: List[dict], durations: List[float], options: tr.Options) -> dict:
+    """Print and return one kind's figures: times, bound/exact, chosen/exact, margin held."""
+    eff = ctx.effort
+    per_case = [t.median(1e3) for t in timings]
+    best = float(np.median([1e3 * min(t.wall) for t in timings]))
+    cpu = float(np.median([t.median_cpu(1e3) for t in timings]))
+    bound_us = [time_calls(func, (), eff.bound_number, 3).median(1e6)
+                for func in (_bounds(case, options)[kind] for case in cases)]
+    ratios = [r['bound'] / r['exact'] for r in reports
+              if r.get('bound') is not None and r.get('exact')]
+    chosen = [d / r['exact'] for d, r in zip(durations, reports) if r.get('exact')]
+    held = [r['margin_held'] for r in reports]
+    required = [r['margin_required'] for r in reports]
+    median = float(np.median(per_case))
+    verdict = ctx.target(f'plan_{kind}_median_ms', median, '<=', PLAN_TARGET_MS, 'ms')
+    ratio = spread(ratios) if ratios else None
+    ratio_text = (f'{ratio["min"]:.2f} / {ratio["median"]:.2f} / {ratio["max"]:.2f}'
+                  if ratio else 'no finite bound')
+    chosen_spread = spread(chosen) if chosen else None
+    chosen_text = (f'{chosen_spread["min"]:.3f} / {chosen_spread["median"]:.3f} / '
+                   f'{chosen_spread["max"]:.3f}' if chosen_spread else 'no exact')
+    ctx.say(f'  {kind:17s} {median:8.2f} ms  ({min(per_case):6.2f} .. '
+            f'{max(per_case):6.2f} ms) {cpu:5.2f} ms {float(np.median(bound_us)):8.1f} us   '
+            f'{ratio_text:>23s} {chosen_text:>19s} {min(held):7.3f} / {np.median(held):.3f}'
+            f'   target <= {PLAN_TARGET_MS:g} ms  {verdict}')
+    return {
+        'plan_median_ms': median, 'plan_per_case_ms': spread(per_case),
+        'plan_fastest_ms': best, 'plan_cpu_median_ms': cpu,
+        'bound_median_us': float(np.median(bound_us)), 'bound_per_case_us': spread(bound_us),
+        'bound_over_exact': ratio, 'infinite_bounds': len(cases) - len(ratios),
+        'exact_s': spread([r['exact'] for r in reports if r.get('exact')]),
+        'chosen_over_exact': chosen_spread,
+        'margin_held_n': {'min': float(min(held)), 'median': float(np.median(held)),
+                          'max': float(max(held)), 'count': len(held)},
+        'margin_required_n': {'min': float(min(required)), 'max': float(max(required))},
+    }
+
+
+def _bench_stop_tail(ctx: Context, cases: list, options: tr.Options) -> dict:
+    """stop_segments from each case's hold at random phases, caches warm (as the stream)."""
+    rng = ctx.rng(5)
+    phases = 5 if ctx.quick else 20
+    times, kinds = [], []
+    gc.disable()
+    try:
+        for case in cases:
+            hold = case.moving
+            tr.stop_segments(case.robot, hold, options)
+            for psi in rng.uniform(0.0, 2.0 * math.pi, phases):
+                state = tr.State(hold.t, hold.center, hold.p_dc, hold.p_ds, hold.omega,
+                                 float(psi), True)
+                start = time.perf_counter()
+                path = tr.stop_segments(case.robot, state, options)
+                times.append(1e3 * (time.perf_counter() - start))
+                kinds.append(len(path))
+    finally:
+        gc.enable()
+    median = float(np.median(times))
+    ctx.say(f'  stop tail: stop_segments from a hold at {len(times)} random phases (caches '
+            f'warm): median {median:.2f} ms, max {max(times):.2f} ms; '
+            f'{kinds.count(2)} through a frequency change first')
+    return {'median_ms': median, 'per_call_ms': spread(times), 'calls': len(times),
+            'through_frequency_change': kinds.count(2)}
 
 
 # ---------------------------------------------------------------------- stream section

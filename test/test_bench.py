@@ -86,11 +86,17 @@ def test_core_figures(bench):
 
 
 def test_transition_figures(bench):
-    """Each kind: planning time, the bound alone, and bound/exact as min <= median <= max."""
+    """Each kind: planning time, bound alone, bound/exact, chosen/exact, margin held; stop tail."""
     section = bench[1]['sections']['transitions']
     assert section['cases'] >= 2 and section['labels'][0] == 'fig2'
     assert list(section['kinds']) == list(KINDS)
+    assert section['tension_margin'] == 0.5 and section['duration_tolerance'] == 0.1
     for kind, figures in section['kinds'].items():
+        _spread(figures['chosen_over_exact'], f'{kind}.chosen_over_exact')
+        assert figures['chosen_over_exact']['min'] >= 1.0
+        held, required = figures['margin_held_n'], figures['margin_required_n']
+        _spread(held, f'{kind}.margin_held_n')
+        assert held['min'] >= required['min'] - 1e-9 and required['max'] <= 0.5
         _positive(figures['plan_median_ms'], f'{kind}.plan_median_ms')
         _positive(figures['plan_fastest_ms'], f'{kind}.plan_fastest_ms')
         _spread(figures['plan_per_case_ms'], f'{kind}.plan_per_case_ms')
@@ -99,6 +105,10 @@ def test_transition_figures(bench):
         _spread(figures['exact_s'], f'{kind}.exact_s')
         _spread(figures['bound_over_exact'], f'{kind}.bound_over_exact')
         assert figures['infinite_bounds'] >= 0
+    tail = section['stop_tail']
+    _positive(tail['median_ms'], 'stop_tail.median_ms')
+    _spread(tail['per_call_ms'], 'stop_tail.per_call_ms')
+    assert tail['calls'] >= section['cases'] and tail['through_frequency_change'] >= 0
 
 
 def test_stream_figures(bench):
