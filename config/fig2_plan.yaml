@@ -5,6 +5,8 @@ ellipse:
   semi_axes: [1.2, 1.2]
   normal: [1.0, 2.0, -3.0]
 omega: 2.0
+tension_margin: 0.5        # N above tension_min during every transition (the default)
+duration_tolerance: 0.1    # ... for every duration up to 10 % longer (the default)
 sequence:
   - start: {}                          # rest -> ellipse at omega
   - hold: {periods: 3}

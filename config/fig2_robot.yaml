@@ -8,3 +8,7 @@
     mass: 1.0
     gravity: 9.81
     tension_min: 0.0
+    accel_max: 50.0         # m/s^2, the default: the circle needs 8.8 at omega_max
+    # trajectory_generator only: how durations are chosen (msg_docs/interfaces.md)
+    tension_margin: 0.5     # N above tension_min during every transition
+    duration_tolerance: 0.1 # ... for every duration up to 10 % longer than the one planned
