@@ -13,7 +13,7 @@ semi-axis, so ``w <= accel_max / A``.
 from dataclasses import dataclass
 import functools
 import math
-from typing import Callable, Optional, Tuple
+from typing import Any, Callable, Optional, Tuple
 
 import numpy as np
 
@@ -216,13 +216,17 @@ def _affine_at(robot: Robot, ellipse: Ellipse, psi: np.ndarray, w: float) -> np.
     return slope * w + offset
 
 
-def limited_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
-    """Return the omega interval keeping every tension, speed and acceleration within limits."""
+def limited_range(robot: Robot, ellipse: Ellipse, check: Any = None) -> LimitedRange:
+    """
+    Return the omega interval keeping every tension, speed and acceleration within limits.
+
+    check is the ellipse's check_periodic, when the caller has it.
+    """
     lim = robot.limits
     if lim.numerical:
         found = _numerical_range(robot, ellipse)
     else:
-        found = _paper_range(robot, ellipse)
+        found = _paper_range(robot, ellipse, check)
     if found.empty or not math.isfinite(lim.accel_max):
         return found
     omega_accel = math.sqrt(lim.accel_max / major_semi_axis(ellipse))
@@ -233,11 +237,11 @@ def limited_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
     return LimitedRange(found.omega_min, omega_accel, found.binding_min, 'accel_max')
 
 
-def _paper_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
+def _paper_range(robot: Robot, ellipse: Ellipse, check: Any = None) -> LimitedRange:
     """Return the closed-form range of eq. (27): taut cables, what tension_min = 0 asks."""
     from .periodic import check_periodic
 
-    check = check_periodic(robot, ellipse)
+    check = check_periodic(robot, ellipse) if check is None else check
     if not check.range_ok:
         return LimitedRange(None, None, 'tension_min', 'tension_min')
     low = max(check.cables, key=lambda r: r.omega_min)

@@ -28,7 +28,7 @@ NEAR_SPAN = 0.25
 FAR_SPAN = 16.0
 SCAN_SPAN = 32.0
 BISECT_REL = 5e-3
-SECTIONS = 8
+SECTIONS = 24
 FEASIBLE_BATCH = 4
 SCAN_BATCH = 24
 SCAN_DENSITY = 0.5
@@ -126,7 +126,7 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
             return Exact(floor, True)
         lo, hi = _scan_up(scan, sweep, lo, hint)
     while hi - lo > BISECT_REL * hi:
-        lo, hi = _narrow(sweep, lo, hi, 0.0)
+        lo, hi = _narrow(scan, lo, hi, 0.0)
     return Exact(hi, False)
 
 

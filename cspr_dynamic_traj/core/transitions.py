@@ -19,7 +19,6 @@ ellipses (Sec. 6.2, end).
 """
 
 from dataclasses import dataclass
-import functools
 import math
 from typing import Callable, List, Optional, Tuple
 
@@ -51,6 +50,10 @@ HOP_OVERLAP = 0.25
 HOP_BISECTIONS = 12
 HOP_RETRIES = 3
 SAME_OMEGA = 1e-12
+# periodic_range memoises this many ellipses (then starts afresh): planning asks for the
+# ranges of the same few ellipses again and again.
+MEMO_SIZE = 512
+_RANGES: dict = {}
 
 
 class Infeasible(Exception):
@@ -143,7 +146,7 @@ class Options:
 
 def clear_caches() -> None:
     """Forget the memoised ranges and hold margins (for timing a cold request)."""
-    _periodic_range.cache_clear()
+    _RANGES.clear()
     clear_hold_margins()
 
 
@@ -321,19 +324,22 @@ def periodic_range(robot: Robot, ev: co.EllipseVectors) -> tuple:
     key = (robot.a, robot.mass, robot.gravity, lim.tension_min, lim.tension_max,
            lim.cable_speed_max, lim.accel_max) + tuple(
                tuple(float(x) for x in v) for v in (ev.center, ev.p_dc, ev.p_ds))
-    return _periodic_range(key)
+    found = _RANGES.get(key)
+    if found is None:
+        if len(_RANGES) >= MEMO_SIZE:
+            _RANGES.clear()
+        found = _RANGES[key] = _periodic_range(robot, ev)
+    return found
 
 
-@functools.lru_cache(maxsize=512)
-def _periodic_range(key: tuple) -> tuple:
-    anchors, mass, gravity, t_min, t_max, v_max, a_max, center, p_dc, p_ds = key
-    robot = Robot(anchors, mass, gravity, Limits(t_min, t_max, v_max, a_max))
-    ellipse = Ellipse.from_vectors(center, p_dc, p_ds)
+def _periodic_range(robot: Robot, ev: co.EllipseVectors) -> tuple:
+    """Return (omega_min, omega_max, why) of periodic_range, computed."""
+    ellipse = Ellipse.from_vectors(ev.center, ev.p_dc, ev.p_ds)
     check = check_periodic(robot, ellipse)
     if not check.range_ok:
         return None, None, '; '.join(r.message for r in check.reasons)
     if robot.limits.active:
-        lim = limited_range(robot, ellipse)
+        lim = limited_range(robot, ellipse, check)
         if lim.empty:
             return None, None, 'no frequency meets the robot limits'
         return lim.omega_min, lim.omega_max, ''
