@@ -11,7 +11,6 @@ semi-axis, so ``w <= accel_max / A``.
 """
 
 from dataclasses import dataclass
-import functools
 import math
 from typing import Any, Callable, Optional, Tuple
 
@@ -25,6 +24,8 @@ GRID = 512
 # The margin of a hold: samples per revolution, each extreme sharpened by a parabola (the
 # neglected term is of the order of (2 pi / HOLD_GRID)^4 of the tension's curvature).
 HOLD_GRID = 360
+HOLD_MEMO = 512
+_HOLDS: dict = {}
 ZOOM_POINTS = 33
 ZOOM_ROUNDS = 4
 TWO_PI = 2.0 * math.pi
@@ -154,34 +155,46 @@ def hold_margin(robot: Robot, center: np.ndarray, p_dc: np.ndarray, p_ds: np.nda
     """
     Lowest tension minus tension_min [N] over a period of periodic motion at omega [rad/s].
 
-    The ellipse is ``center + p_dc sin(psi) + p_ds cos(psi)`` [m]; tensions by Cramer's rule
-    at HOLD_GRID phases, each extreme sharpened by a parabola. Memoised: a stream asks for
-    the same hold at every phase (its stop tail).
+    The ellipse is ``center + p_dc sin(psi) + p_ds cos(psi)`` [m]. By Cramer's rule
+    ``tau_i = m rho_i mu_i / |D(p)|``, with ``mu_i = C_i cos(psi) + D_i sin(psi) + E_i``
+    (eqs. 20-22) and ``|D(p)| = N depth(p)`` (eq. 10), at HOLD_GRID phases, each extreme
+    sharpened by a parabola. Memoised: a stream asks for the same hold at every phase.
     """
     key = (robot.a, robot.mass, robot.gravity, robot.limits.tension_min,
            tuple(float(x) for x in center), tuple(float(x) for x in p_dc),
            tuple(float(x) for x in p_ds), float(omega))
-    return _hold_margin(key)
+    found = _HOLDS.get(key)
+    if found is None:
+        if len(_HOLDS) >= HOLD_MEMO:
+            _HOLDS.clear()
+        found = _HOLDS[key] = _hold_margin(robot, key[4:7], omega)
+    return found
 
 
 def clear_hold_margins() -> None:
     """Forget the memoised hold margins."""
-    _hold_margin.cache_clear()
+    _HOLDS.clear()
 
 
-@functools.lru_cache(maxsize=256)
-def _hold_margin(key: tuple) -> float:
-    anchors, mass, gravity, level, center, p_dc, p_ds, omega = key
+def _hold_margin(robot: Robot, ev: tuple, omega: float) -> float:
+    """Compute hold_margin for the ellipse vectors (centre, p_dc, p_ds)."""
+    from . import coefficients as co
+
+    vectors = co.EllipseVectors(*ev)
+    w = omega * omega
+    coefs = co.cables(robot, vectors)
+    big_c = np.array([[c.c_v * w + c.c_c] for c in coefs])
+    big_d = np.array([[c.d_v * w + c.d_c] for c in coefs])
+    big_e = np.array([[c.e_c] for c in coefs])
+    pl = co.plane(robot, vectors)
     psi = np.linspace(0.0, TWO_PI, HOLD_GRID + 1)
-    d = np.outer(np.sin(psi), p_dc) + np.outer(np.cos(psi), p_ds)
-    w = np.asarray(anchors)[None, :, :] - (np.asarray(center) + d)[:, None, :]
-    nu = _cyclic_cross(w)
-    det = np.einsum('nj,nj->n', w[:, 0], nu[:, 0])
-    force = -(omega * omega) * d
-    force[:, 2] += gravity
-    tau = (mass * np.sqrt(np.einsum('nij,nij->ni', w, w)) / det[:, None]) \
-        * np.einsum('nij,nj->ni', nu, force)
-    return -_parabolic_peak(-tau) - level
+    sin, cos = np.sin(psi), np.cos(psi)
+    mu = big_c * cos + big_d * sin + big_e
+    depth = -(pl.q0 + pl.qs * sin + pl.qc * cos)
+    p = np.array(ev[0]) + np.outer(sin, ev[1]) + np.outer(cos, ev[2])
+    rho = np.linalg.norm(p[None, :, :] - robot.anchors[:, None, :], axis=2)
+    tau = (robot.mass / robot.normal_norm) * rho * mu / depth
+    return -_parabolic_peak(-tau.T) - robot.limits.tension_min
 
 
 def _cyclic_cross(w: np.ndarray) -> np.ndarray:
