@@ -50,6 +50,7 @@ HOP_OVERLAP = 0.25
 HOP_BISECTIONS = 12
 HOP_RETRIES = 3
 SAME_OMEGA = 1e-12
+REFINE_STEPS = 4
 # periodic_range memoises this many ellipses (then starts afresh): planning asks for the
 # ranges of the same few ellipses again and again.
 MEMO_SIZE = 512
@@ -212,38 +213,18 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
     margin, note = required_margin(options, held)
     paper = bound if paper_bound is None else paper_bound
     report = {'bound': bound if math.isfinite(bound) else None,
-              'bound_paper': paper if math.isfinite(paper) else None, 'mode': options.mode}
-    if duration is not None:
-        report['mode'] = 'given'
-        if duration < floor:
-            raise Infeasible(f'{label}: duration {duration:.4g} s is unsafe: shorter than one '
-                             f'control period ({floor:.4g} s)', report)
+              'bound_paper': paper if math.isfinite(paper) else None,
+              'mode': options.mode if duration is None else 'given'}
+    if duration is not None and duration < floor:
+        raise Infeasible(f'{label}: duration {duration:.4g} s is unsafe: shorter than one '
+                         f'control period ({floor:.4g} s)', report)
     found = exact_minimum(robot, build, bound, hint, floor)
-    if duration is not None:
-        chosen, window = duration, None
-    elif options.mode == 'bound':
-        if not bound <= MAX_DURATION:
-            _set_exact(report, verified_exact(robot, build, found), floor)
-            given = f' ({bound:.4g} s > {MAX_DURATION:.0f} s)' if math.isfinite(bound) else ''
-            raise Infeasible(f"{label}: the paper's bound gives no finite duration here{given} "
-                             '(a range end or a limit binds); use duration_mode exact', report)
-        chosen = max(bound, floor)
-        window = window_check(robot, build, chosen, options.duration_tolerance, 0.0)
-    else:
-        if not math.isfinite(found.duration):
-            raise Infeasible(f'{label}: no duration up to {MAX_DURATION:.0f} s keeps every '
-                             'cable within the limits', report)
-        chosen, window = _robust(robot, build, found.duration, margin, options, label, report)
+    chosen, window = _pick(robot, build, bound, found, margin, options, duration, label,
+                           report)
     _set_exact(report, verified_exact(robot, build, found), floor)
-    m = margins_at(robot, build(chosen), [chosen])[0]
-    robust = duration is None and options.mode == 'exact'
-    for _ in range(4):
-        if not robust or m.feasible(robot, margin):
-            break
-        # The refined solve found a sharper dip than the search's samples: step past it.
-        chosen, window = _robust(robot, build, chosen * (1.0 + BISECT_REL), margin, options,
-                                 label, report)
-        m = margins_at(robot, build(chosen), [chosen])[0]
+    robust = report['mode'] == 'exact'
+    chosen, window, m = _refined(robot, build, chosen, window, margin if robust else None,
+                                 options, label, report)
     report['margin_required'] = margin if robust else 0.0
     if note and robust:
         report['margin_note'] = note
@@ -254,6 +235,44 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
     segment = build(chosen)
     segment.report.update(report)
     return segment
+
+
+def _pick(robot: Robot, build: Callable[[float], Segment], bound: float, found,
+          margin: float, options: Options, duration: Optional[float], label: str,
+          report: dict) -> tuple:
+    """Return the duration to verify and its window check (None for a given duration)."""
+    if duration is not None:
+        return duration, None
+    if options.mode == 'bound':
+        if not bound <= MAX_DURATION:
+            _set_exact(report, verified_exact(robot, build, found), options.control_period)
+            given = f' ({bound:.4g} s > {MAX_DURATION:.0f} s)' if math.isfinite(bound) else ''
+            raise Infeasible(f"{label}: the paper's bound gives no finite duration here{given} "
+                             '(a range end or a limit binds); use duration_mode exact', report)
+        chosen = max(bound, options.control_period)
+        return chosen, window_check(robot, build, chosen, options.duration_tolerance, 0.0)
+    if not math.isfinite(found.duration):
+        raise Infeasible(f'{label}: no duration up to {MAX_DURATION:.0f} s keeps every '
+                         'cable within the limits', report)
+    return _robust(robot, build, found.duration, margin, options, label, report)
+
+
+def _refined(robot: Robot, build: Callable[[float], Segment], chosen: float, window,
+             margin: Optional[float], options: Options, label: str, report: dict) -> tuple:
+    """
+    Return the duration, its window and its refined margins (zoomed dense solve).
+
+    A robust choice (margin not None) the refined solve finds below the margin (a dip
+    sharper than the search's samples) is stepped past, up to REFINE_STEPS times.
+    """
+    m = margins_at(robot, build(chosen), [chosen])[0]
+    for _ in range(REFINE_STEPS if margin is not None else 0):
+        if m.feasible(robot, margin):
+            break
+        chosen, window = _robust(robot, build, chosen * (1.0 + BISECT_REL), margin, options,
+                                 label, report)
+        m = margins_at(robot, build(chosen), [chosen])[0]
+    return chosen, window, m
 
 
 def _robust(robot: Robot, build: Callable[[float], Segment], start: float, margin: float,
