@@ -456,8 +456,8 @@ def _bench_brute(ctx: Context, fig2: tuple, cases: list, checks: list) -> dict:
 
 def _brute_refined(robot: Robot, ellipse: Ellipse) -> tuple:
     """Return the range from sampled direct solves refined to the closed form's accuracy."""
-    from .core.feasibility import limited_range
-    result = limited_range(robot, ellipse)
+    from .core.feasibility import numerical_range
+    result = numerical_range(robot, ellipse)
     return result.omega_min, result.omega_max
 
 
@@ -474,7 +474,7 @@ def _bench_equal_accuracy(ctx: Context, fig2: tuple) -> dict:
     ratio = brute.median() / closed.median()
     verdict = ctx.target('brute_over_closed_fig2', ratio, '>=', BRUTE_RATIO_TARGET, 'x')
     ctx.say('core: brute force at equal accuracy: 512 direct solves per period, each binding '
-            'extreme refined by zooming (core.feasibility.limited_range)')
+            'extreme refined by zooming (core.feasibility.numerical_range)')
     ctx.say(f'  Fig. 2 circle                 median {brute.median(1e6):8.1f} us, range ends '
             f'within {error:.1e} rad/s of the closed form')
     ctx.say(f'  ratio brute / closed form     {ratio:8.1f} x   target >= '

@@ -4,6 +4,7 @@ import math
 
 from cspr_dynamic_traj.core import check_periodic, Ellipse, Limits, Robot
 from cspr_dynamic_traj.core.feasibility import full_check, hold_margin, limited_range
+from cspr_dynamic_traj.core.feasibility import numerical_range
 import numpy as np
 import pytest
 from reference import omega_interval, random_center, random_robot, solve_tensions
@@ -25,7 +26,9 @@ def test_no_limits_coincide_with_the_paper_range():
     """With tension_min = 0 and no other limit the numerical range is eq. (27) to 1e-9."""
     for _, robot, ellipse in _feasible_cases(1, 60):
         check = check_periodic(robot, ellipse)
-        limited = limited_range(robot, ellipse)
+        # by direct solves, as for a preload; limited_range takes eq. (27) itself here
+        limited = numerical_range(robot, ellipse)
+        assert limited_range(robot, ellipse).omega_min == check.omega_min
         assert limited.omega_min == pytest.approx(check.omega_min, abs=1e-9)
         assert limited.omega_max == pytest.approx(check.omega_max, abs=1e-9)
 

@@ -237,7 +237,7 @@ def limited_range(robot: Robot, ellipse: Ellipse, check: Any = None) -> LimitedR
     """
     lim = robot.limits
     if lim.numerical:
-        found = _numerical_range(robot, ellipse)
+        found = numerical_range(robot, ellipse)
     else:
         found = _paper_range(robot, ellipse, check)
     if found.empty or not math.isfinite(lim.accel_max):
@@ -263,8 +263,13 @@ def _paper_range(robot: Robot, ellipse: Ellipse, check: Any = None) -> LimitedRa
                         f'tension_min (cable {high.cable})')
 
 
-def _numerical_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
-    """Return the range meeting tension_min, tension_max and cable_speed_max, numerically."""
+def numerical_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
+    """
+    Return the range meeting tension_min, tension_max and cable_speed_max, numerically.
+
+    Direct solves at GRID phases, every binding extreme refined by zooming: with
+    tension_min = 0 and no other limit it is eq. (27)'s range to 1e-9 rad/s, by brute force.
+    """
     lim = robot.limits
     levels = [('tension_min', lim.tension_min, True)]
     if math.isfinite(lim.tension_max):
