@@ -19,27 +19,31 @@ from .robot import Robot
 from .segments import sample_counts, Segment, Sweep
 
 MAX_DURATION = 600.0
-# Exact minimum: a geometric scan up from SCAN_SPAN below both the certificate and a period
-# (steps of FAR_RATIO beyond FAR_SPAN periods), golden-section search at every local peak
-# of the slack (a window narrower than a step), then narrowing to BISECT_REL.
+# Exact minimum: a geometric scan up from SCAN_SPAN below both the certificate and a period,
+# SCAN_BATCH durations per solve with SCAN_DENSITY times the samples of margins, in steps of
+# SCAN_RATIO (FAR_RATIO below NEAR_SPAN and beyond FAR_SPAN periods, where transitions are
+# too short to be feasible or the slack varies slowly); at every local peak of the scanned
+# slack a search for a window narrower than a step (PEAK_ROUNDS rounds of PEAK_POINTS); the
+# first crossing narrowed to BISECT_REL (SECTIONS - 1 durations per solve); the result
+# verified with VERIFY_DENSITY times the samples, stepped up (at most VERIFY_STEPS times).
 SCAN_RATIO = 1.04
 FAR_RATIO = 1.1
 NEAR_SPAN = 0.25
 FAR_SPAN = 16.0
 SCAN_SPAN = 32.0
-BISECT_REL = 5e-3
-SECTIONS = 24
-FEASIBLE_BATCH = 4
 SCAN_BATCH = 24
 SCAN_DENSITY = 0.5
-VERIFY_DENSITY = 4
-VERIFY_STEPS = 8
 PEAK_POINTS = 11
 PEAK_ROUNDS = 3
+BISECT_REL = 5e-3
+SECTIONS = 24
+VERIFY_DENSITY = 4
+VERIFY_STEPS = 8
 # Robust choice: WINDOW_STEPS scan steps per tolerance window, BATCH durations per solve at
 # SCAN_DENSITY; a window is verified at durations WINDOW_PHASE of a revolution apart in the
 # end phase (at least WINDOW_MIN, at most WINDOW_MAX of them) with WINDOW_DENSITY times the
-# samples of margins, twice the search's.
+# samples of margins, twice the search's. Without a tolerance the grid steps by
+# ZERO_TOLERANCE_RATIO.
 WINDOW_STEPS = 6
 BATCH = 16
 WINDOW_MIN = 9
@@ -102,17 +106,16 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
 
     Notes
     -----
-    The scan goes up from SCAN_SPAN below the bound and the hint in steps of SCAN_RATIO
-    (FAR_RATIO beyond FAR_SPAN hints, where the slack varies slowly), in batches, and stops at
-    the first feasible duration; a feasible window narrower than a step is found at a local
-    peak of the scanned slack by golden-section search. No duration was feasible at a coarse
-    scan up to MAX_DURATION: inf.
+    The scan goes up from SCAN_SPAN below the bound and the hint (constants above), in
+    batches, and stops at the first feasible duration; a feasible window narrower than a step
+    is found at a local peak of the scanned slack. A window narrower than a step whose peak
+    the scan does not show is missed: at 4 % steps the tests find none on their random robots
+    and on a family built to have non-monotone windows.
 
     """
-    sweep = Sweep(robot, build(hint))
     scan = Sweep(robot, build(hint), SCAN_DENSITY)
     low = max(min(bound, hint) / SCAN_SPAN, floor)
-    found = _scan_up(scan, sweep, low, hint)
+    found = _scan_up(scan, low, hint)
     if found is None:
         return Exact(math.inf, False)
     lo, hi = found
@@ -124,19 +127,19 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
                 break
         else:
             return Exact(floor, True)
-        lo, hi = _scan_up(scan, sweep, lo, hint)
+        lo, hi = _scan_up(scan, lo, hint)
     while hi - lo > BISECT_REL * hi:
         lo, hi = _narrow(scan, lo, hi, 0.0)
     return Exact(hi, False)
 
 
-def _scan_up(scan: Sweep, sweep: Sweep, low: float, hint: float) -> Optional[tuple]:
+def _scan_up(scan: Sweep, low: float, hint: float) -> Optional[tuple]:
     """
     Scan up from low to the first feasible window: (infeasible, feasible) durations.
 
     (low, low) when low itself is feasible; None when nothing is up to MAX_DURATION. The
-    scan solves SCAN_BATCH durations at a time with scan's lighter sampling; a local peak of
-    its slack is searched for a narrower window with sweep's.
+    scan solves SCAN_BATCH durations at a time; a local peak of its slack is searched for a
+    window narrower than a step.
     """
     times: list = []
     values: list = []
@@ -154,7 +157,7 @@ def _scan_up(scan: Sweep, sweep: Sweep, low: float, hint: float) -> Optional[tup
             if values[j] >= 0.0:
                 return times[j - 1], times[j]
             if j >= 2 and values[j - 1] > max(values[j - 2], values[j]):
-                inside = _peak(sweep, times[j - 2], times[j])
+                inside = _peak(scan, times[j - 2], times[j])
                 if inside is not None:
                     return times[j - 2], inside
     return None
@@ -208,19 +211,6 @@ def _peak(sweep: Sweep, a: float, b: float) -> Optional[float]:
         a = float(points[k - 1]) if k else a
         b = float(points[k + 1]) if k + 1 < points.size else b
     return None
-
-
-def first_feasible(sweep: Sweep, start: float, margin: float, ratio: float = 1.5) -> float:
-    """Return the first feasible of start, r start, r^2 start, ... up to MAX_DURATION (or inf)."""
-    t = max(start, 1e-2)
-    while True:
-        times = [min(t * ratio ** k, MAX_DURATION) for k in range(FEASIBLE_BATCH)]
-        feasible = np.flatnonzero(sweep(times, margin) >= 0.0)
-        if feasible.size:
-            return times[int(feasible[0])]
-        if times[-1] >= MAX_DURATION:
-            return math.inf
-        t = times[-1] * ratio
 
 
 # ------------------------------------------------------------------ robust duration
