@@ -566,8 +566,8 @@ def _corpus(command: str, new: Callable[[str], dict]) -> List[Case]:
                 'periods': 1e308}}}, 'any', ('sequence[2]',)),
             case('move_center to 1e20 m', 'fig2', {('sequence', 4): {'move_center': {
                 'center': [1e20, 1.0, -2.0]}}}, 'not_feasible', ('sequence[5]',)),
-            case('a 400-digit safety_margin', 'lab', {('safety_margin',): HUGE_INT},
-                 needles=('safety_margin',))]
+            case('a 400-digit tension_margin', 'lab', {('tension_margin',): HUGE_INT},
+                 needles=('tension_margin',))]
     return cases
 
 
@@ -575,8 +575,8 @@ PLAN_CLASSES = ('plan: sequence not a list of steps', 'plan: step not a one-key 
                 'plan: unknown step', 'plan: step parameters not a mapping',
                 'plan: unknown step parameter', 'plan: step number malformed',
                 'plan: move_center centre malformed', 'plan: required step parameter missing',
-                'plan: step value well-formed but extreme', 'plan: steps in an infeasible order',
-                'plan: start duration extreme', 'plan: duration_mode / safety_margin malformed')
+                'plan: step value well-formed but extreme', 'plan: steps in an impossible order',
+                'plan: start duration extreme', 'plan: duration_mode / tension_margin malformed')
 
 
 def _plan_step_case(rng: random.Random, new: Callable[[str], dict]) -> Case:
@@ -672,7 +672,9 @@ def _plan_step_choice(rng: random.Random, new: Callable[[str], dict], choice: in
                             [{'change_frequency': {'omega': 2.4}}], [{'hold': {'periods': 1}}],
                             [{'start': {}}, {'stop': {}}, {'rescale': {'factor': 1.1}}]])
         data['sequence'] = order
-        return Case(f'{base} sequence {order}', 'plan', data, expect='infeasible')
+        # malformed as a sequence: bad input, found before anything is planned
+        return Case(f'{base} sequence {order}', 'plan', data, expect='bad',
+                    needles=('sequence[',))
     if choice == 10:
         steps[0] = {'start': {'duration': rng.choice([1e308, 1e200, 1e-300, 5e-324])}}
         duration = steps[0]['start']['duration']
@@ -680,8 +682,8 @@ def _plan_step_choice(rng: random.Random, new: Callable[[str], dict], choice: in
                     expect='any' if duration > 1 else 'not_feasible',
                     needles=('sequence[1]', 'duration'))
     key, value = rng.choice([('duration_mode', v) for v in ('fast', 1, None, [], 'EXACT', '')]
-                            + [('safety_margin', v) for v in (NAN, -1.0, 11.0, 'x', [], True,
-                                                              HUGE_INT, INF, None)])
+                            + [('tension_margin', v) for v in (NAN, -1.0, 2e9, 'x', [], True,
+                                                               HUGE_INT, INF, None)])
     data[key] = value
     return Case(f'{base} {key} = {value!r}', 'plan', data, needles=(key,))
 
@@ -1120,7 +1122,8 @@ def _infeasible_request(rng: random.Random, kind: str, phase: str, center: list,
             ({'center': center, 'semi_axes': [1.0, 0.5], 'normal': [0.0, 0.0, 1.0],
               'major_axis': [0.0, 0.0, 2.0]}, ('request.major_axis',)),
             (dict(ellipse, center=[0.0, 0.0, 5.0], omega=2.6), ('infeasible',)),
-            (dict(ellipse, omega=1e308), ('outside the admissible range',)),
+            (dict(ellipse, omega=1e308), ('outside the admissible range',
+                                          'above the physical bound')),
             (dict(ellipse, omega=-2.6), ('request.omega',)),
             (dict(ellipse, factor=-1.0, omega=2.6), ('request.factor',)),
             (dict(ellipse, duration=-1.0, omega=2.6), ('request.duration',)),
@@ -1129,7 +1132,8 @@ def _infeasible_request(rng: random.Random, kind: str, phase: str, center: list,
             ({'omega': 2.6}, ('no ellipse',))],
         'start': [
             (dict(ellipse), ('request.omega',)),
-            (dict(ellipse, omega=1e308), ('outside the admissible range',)),
+            (dict(ellipse, omega=1e308), ('outside the admissible range',
+                                          'above the physical bound')),
             (dict(ellipse, omega=5e-324), ('outside the admissible range',)),
             (dict(ellipse, amplitude=[-1.0, 0.0, 0.0], omega=2.6), ('request.amplitude',)),
             (dict(ellipse, center=[5.0, 0.0, 1.5], omega=2.6), ('static workspace',)),
@@ -1143,7 +1147,7 @@ def _infeasible_request(rng: random.Random, kind: str, phase: str, center: list,
             ({'omega': 2.6}, ('no ellipse',)),
             (dict(ellipse, omega=2.6, factor=-2.0), ('request.factor',))],
         'change_frequency': [
-            ({'omega': 1e308}, ('outside the admissible range',)),
+            ({'omega': 1e308}, ('outside the admissible range', 'above the physical bound')),
             ({'omega': 5e-324}, ('outside the admissible range',)),
             ({'omega': 10.0}, ('outside the admissible range',)),
             ({}, ('request.omega',)),
@@ -1164,7 +1168,8 @@ def _infeasible_request(rng: random.Random, kind: str, phase: str, center: list,
             ({'center': [0.0, 0.0, 5.0]}, ('infeasible', 'above')),
             ({'center': [5.0, 0.0, 1.5]}, ('infeasible', 'outside')),
             ({'center': [0.0, 0.0, 1e308]}, ('infeasible', 'request.center')),
-            ({'center': [0.05, 0.0, 1.5], 'omega': 1e308}, ('outside the admissible range',)),
+            ({'center': [0.05, 0.0, 1.5], 'omega': 1e308},
+             ('outside the admissible range', 'above the physical bound')),
             ({'center': [0.05, 0.0, 1.5], 'duration': 1e-300}, ('unsafe', 'duration')),
             ({'center': [0.05, 0.0, 1.5], 'duration': 1e300}, ('duration',))],
         'stop': [
@@ -1351,7 +1356,7 @@ def test_generator_other_parameters_and_protocol(generator_rig):
     """
     Writable non-request parameters and protocol-level hostility through the services.
 
-    The contract: duration_mode is exact or bound, safety_margin in [0, 10]; a request.*
+    The contract: duration_mode is exact or bound, tension_margin >= 0; a request.*
     parameter cannot be undeclared; ~/stop is always allowed; a malformed parameter message
     must not end the executor's spin (it would end the node's process); a transition of
     5e-324 s (the smallest float) is as unsafe as one of 1e-300 s. The gaps this still
@@ -1365,10 +1370,10 @@ def test_generator_other_parameters_and_protocol(generator_rig):
     checks = []
     for name, kind, value in (('duration_mode', 'string', 'fast'),
                               ('duration_mode', 'string', ''),
-                              ('safety_margin', 'double', NAN),
-                              ('safety_margin', 'double', -1.0),
-                              ('safety_margin', 'double', 11.0),
-                              ('safety_margin', 'string', 'x'),
+                              ('tension_margin', 'double', NAN),
+                              ('tension_margin', 'double', -1.0),
+                              ('duration_tolerance', 'double', 11.0),
+                              ('tension_margin', 'string', 'x'),
                               ('mass', 'double', 3.0),
                               ('anchors', 'double_array', [0.0] * 9),
                               ('stream_mode', 'string', 'thread'),
