@@ -324,3 +324,29 @@ def test_plan_timeline_api():
     plan.append([tr.plan_stop(robot, plan.end_state(), plan.options)])
     assert plan.at_rest and plan.segments[-1].kind == 'rest'
     _assert_c2(plan)
+
+
+def test_sampled_length_accelerations_match_finite_differences():
+    """rho_ddot = (|v|^2 + (p - a_i).acc - rho_dot^2) / rho: central differences of rho_dot."""
+    robot, circle = _fig2()
+    plan = Plan(robot, circle.center)
+    plan.append(plan_step(plan, 'start', {}, circle, 2.0))
+    plan.close_at(plan.segments[-1].t_start + 2.0)
+    plan.append(plan_step(plan, 'change_frequency', {'omega': 2.5}))
+    plan.close_at(plan.segments[-1].t_start + 1.0)
+    plan.append(tr.stop_segments(robot, plan.end_state(), plan.options))
+    # every segment kind of the plan, boundaries excluded (acceleration is C0 there)
+    bounds = [s.t_start for s in plan.segments]
+    t = np.linspace(0.05, plan.end_time - 0.05, 997)
+    t = t[np.min(np.abs(t[:, None] - np.array(bounds)[None, :]), axis=1) > 1e-3]
+    h = 1e-5
+    s = plan.sample(t)
+    fd = (plan.sample(t + h).rho_dot - plan.sample(t - h).rho_dot) / (2 * h)
+    assert s.rho_ddot.shape == (t.size, 3)
+    assert np.max(np.abs(s.rho_ddot)) > 0.5  # a motion, not a rest
+    np.testing.assert_allclose(s.rho_ddot, fd, atol=1e-6 * np.max(np.abs(fd)) + 1e-7)
+    # and twice differentiating the lengths agrees too (a check of rho_dot's own formula)
+    fd2 = (plan.sample(t + 1e-4).rho - 2 * s.rho + plan.sample(t - 1e-4).rho) / 1e-8
+    np.testing.assert_allclose(s.rho_ddot, fd2, atol=1e-3)
+    at_rest = plan.sample([plan.end_time + 1.0])
+    np.testing.assert_array_equal(at_rest.rho_ddot, 0.0)

@@ -36,6 +36,40 @@ def cable_rates(robot: Robot, p: Any, v: Any) -> np.ndarray:
     return np.einsum('...ij,...j->...i', diff, np.asarray(v, dtype=float)) / rho
 
 
+def cable_accelerations(robot: Robot, p: Any, v: Any, acc: Any) -> np.ndarray:
+    """
+    Return the second derivatives of the cable lengths [m/s^2], shape (..., 3).
+
+    Differentiating ``rho_i rho_dot_i = (p - a_i) . v`` once more gives
+    ``d2 rho_i / dt2 = (|v|^2 + (p - a_i) . acc - rho_dot_i^2) / rho_i``.
+
+    Parameters
+    ----------
+    robot : Robot
+        The anchors a_i.
+    p, v, acc : array_like, shape (..., 3)
+        Position [m], velocity [m/s] and acceleration [m/s^2] of the end effector.
+
+    """
+    return cable_kinematics(robot, p, v, acc)[2]
+
+
+def cable_kinematics(robot: Robot, p: Any, v: Any, acc: Any) -> tuple:
+    """
+    Return the cable lengths [m], rates [m/s] and second derivatives [m/s^2] at once.
+
+    Each has shape (..., 3); see ``cable_rates`` and ``cable_accelerations``.
+    """
+    p = np.asarray(p, dtype=float)
+    v = np.asarray(v, dtype=float)
+    diff = p[..., None, :] - robot.anchors
+    rho = np.linalg.norm(diff, axis=-1)
+    rate = np.einsum('...ij,...j->...i', diff, v) / rho
+    along = np.einsum('...ij,...j->...i', diff, np.asarray(acc, dtype=float))
+    speed2 = np.einsum('...j,...j->...', v, v)[..., None]
+    return rho, rate, (speed2 + along - rate * rate) / rho
+
+
 def tensions(robot: Robot, p: Any, acc: Any) -> np.ndarray:
     """Tensions [N] from Newton's law at points p with accelerations acc (direct solve)."""
     p = np.asarray(p, dtype=float)
@@ -116,6 +150,26 @@ class Trilaterator:
         z = math.sqrt(z2)
         a, ex, ey, ez = self._rows
         return [a[k] + x * ex[k] + y * ey[k] + z * ez[k] for k in range(3)]
+
+
+def default_rest_position(anchors: Any) -> np.ndarray:
+    """
+    Return the rest point both nodes assume by default [m], shape (3,).
+
+    Under the anchors' centroid, 1 m below the lowest anchor: a point every sane robot can
+    hold at rest (the generator's ``rest_position`` and the simulator's ``initial_position``
+    default to it, so a fresh pair agrees on where the robot is).
+
+    Parameters
+    ----------
+    anchors : array_like, shape (3, 3)
+        The anchors a_i row by row [m] (z up).
+
+    """
+    anchors = np.asarray(anchors, dtype=float)
+    point = anchors.mean(axis=0)
+    point[2] = anchors[:, 2].min() - 1.0
+    return point
 
 
 def position_from_lengths(robot: Robot, lengths: Sequence[float]) -> np.ndarray:

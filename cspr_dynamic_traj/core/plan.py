@@ -14,14 +14,20 @@ from typing import Any, List, NamedTuple, Optional
 import numpy as np
 
 from . import transitions as tr
-from .dynamics import cable_lengths, cable_rates, tensions
+from .dynamics import cable_kinematics, tensions
 from .errors import InvalidInput
 from .robot import Robot
 from .segments import Segment
 
 
 class Sample(NamedTuple):
-    """The plan at times t: kinematics, cable lengths, rates and tensions, segment index."""
+    """
+    The plan at n times: kinematics, cable lengths and their derivatives, tensions.
+
+    ``t`` [s], ``index`` (the segment of each time) and ``psi`` [rad] have shape (n,);
+    ``p`` [m], ``v`` [m/s], ``a`` [m/s^2], ``rho`` [m], ``rho_dot`` [m/s], ``tau`` [N] and
+    ``rho_ddot`` [m/s^2] (the second derivatives of the lengths) have shape (n, 3).
+    """
 
     t: np.ndarray
     p: np.ndarray
@@ -32,6 +38,7 @@ class Sample(NamedTuple):
     tau: np.ndarray
     index: np.ndarray
     psi: np.ndarray
+    rho_ddot: np.ndarray
 
 
 class Plan:
@@ -116,8 +123,9 @@ class Plan:
                 local = np.minimum(local, segment.duration)
             kin = segment.local(np.maximum(local, 0.0))
             p[mask], v[mask], a[mask], psi[mask] = kin.p, kin.v, kin.a, kin.psi
-        return Sample(times, p, v, a, cable_lengths(self.robot, p),
-                      cable_rates(self.robot, p, v), tensions(self.robot, p, a), index, psi)
+        rho, rho_dot, rho_ddot = cable_kinematics(self.robot, p, v, a)
+        return Sample(times, p, v, a, rho, rho_dot, tensions(self.robot, p, a), index, psi,
+                      rho_ddot)
 
     def reports(self) -> List[dict]:
         """Each segment's plain-data description and feasibility report."""
