@@ -7,16 +7,24 @@ request is planned on a copy of the plan and committed only when it is feasible,
 rejected request never changes the motion. A request made while a transition runs starts
 from the exact state at the end of that transition; at most one request may be pending,
 except ``stop``, which is always allowed and replaces a pending request.
+
+Every accepted motion can be stopped at every instant: a request is accepted only when the
+stop from the end of each of its transitions and from every stop phase of the periodic hold
+it ends in are planned and verified (``StopBook``). A stop, requested or the stream's stop
+tail (``stop_tail``), takes one of those: a transition runs to its end, a hold to its next
+stop phase, then the verified stop.
 """
 
 import copy
+import dataclasses
 from dataclasses import dataclass, field
 import math
-from typing import Any, List, Optional
+from typing import Any, List, NamedTuple, Optional
 
 import numpy as np
 import yaml
 
+from .core import transitions as tr
 from .core.ellipse import Ellipse, ellipse_from_mapping
 from .core.errors import InvalidInput
 from .core.feasibility import full_check
@@ -29,6 +37,9 @@ from .core.validate import MAX_LENGTH, optional_positive, vector
 from .report import fmt
 
 KINDS = ('start', 'change_frequency', 'rescale', 'move_center', 'stop')
+# Stop phases per revolution of a periodic hold: a stop waits at most a period / 36 (10 deg;
+# 87 ms at 2 rad/s) for the next one, and accepting a motion plans 36 stops (~0.1 s).
+STOP_PHASES = 36
 
 
 @dataclass
@@ -92,6 +103,32 @@ def _positive(field_name: str, value: Any) -> Optional[float]:
     return optional_positive(field_name, value, 'a finite number > 0 (0 = not set)')
 
 
+class Proposal(NamedTuple):
+    """A planned request, not yet in force: the plan and stops it would bring, or why not."""
+
+    kind: str
+    base: Plan
+    plan: Optional[Plan]
+    stops: Optional['StopBook']
+    start: float
+    verdict: Verdict
+
+
+class Tail(NamedTuple):
+    """
+    The plan a stop requested for time t gives: what the robot does if nothing else comes.
+
+    ``plan`` is the generator's plan up to t, then the running segment finished (a periodic
+    hold runs on to its next verified stop phase), the stop, and rest; ``stop_at`` is when
+    the plan leaves the generator's (inf when nothing would change: at rest, or already on
+    the way there); ``moving`` is False when the robot rests from t on.
+    """
+
+    plan: Plan
+    stop_at: float
+    moving: bool
+
+
 class Generator:
     """Plans requests on one timeline and evaluates setpoints at any time."""
 
@@ -100,6 +137,7 @@ class Generator:
         self.options = options
         self.lead = lead
         self.plan = Plan(robot, rest_at, options, 0.0)
+        self.stops = StopBook()
 
     # ------------------------------------------------------------------ requests
 
@@ -111,26 +149,60 @@ class Generator:
         report = full_check(self.robot, request.ellipse, request.omega)
         return Verdict(bool(report['feasible']), _check_summary(report), report)
 
-    def handle(self, kind: str, request: Request, now: float) -> Verdict:
-        """Plan a start/change_frequency/rescale/move_center/stop request made at time now."""
+    def handle(self, kind: str, request: Request, now: float,
+               earliest: float = -math.inf) -> Verdict:
+        """Plan a start/change_frequency/rescale/move_center/stop request and commit it."""
+        return self.commit(self.propose(kind, request, now, earliest))
+
+    def propose(self, kind: str, request: Request, now: float,
+                earliest: float = -math.inf) -> Proposal:
+        """
+        Plan a request made at time now on a copy of the plan; nothing changes until commit.
+
+        The request starts at now + lead or at ``earliest`` (the end of the horizon already
+        streamed), whichever is later, and after the running transition. It is accepted only
+        if a feasible stop is verified from the end of each of its segments and from every
+        stop phase of the periodic hold it ends in (``StopBook``).
+        """
+        t = max(now + self.lead, earliest)
         try:
-            trial, t_switch = self._trial(kind, now)
-            before = len(trial.segments)
-            segments = self._plan(kind, trial, request)
-            trial.append(segments, open_end=True)
+            if kind == 'stop':
+                trial, t_switch, new = self._stop_trial(t, request)
+                stops = self.stops.kept_for(trial)
+            else:
+                trial, t_switch = self._trial(kind, t)
+                before = len(trial.segments)
+                trial.append(self._plan(kind, trial, request), open_end=True)
+                new = trial.segments[before:]
+                stops = self.stops.kept_for(trial)
+                stops.verify(self.robot, new, self.options)
         except (Infeasible, InvalidInput) as err:
-            return Verdict(False, f'rejected {kind}: {err}', {'request': kind,
-                                                              'reason': str(err)})
-        self.plan = trial
-        new = trial.segments[before:]
+            verdict = Verdict(False, f'rejected {kind}: {err}', {'request': kind,
+                                                                 'reason': str(err)})
+            return Proposal(kind, self.plan, None, None, math.nan, verdict)
         report = {'request': kind, 'requested_at': now, 'starts_at': t_switch,
                   'segments': [segment_dict(s) for s in new]}
-        return Verdict(True, _accepted_summary(kind, new), report)
+        if kind != 'stop':
+            report['stops_verified'] = {'transition_ends': stops.ends_in(new),
+                                        'hold_phases': STOP_PHASES}
+        return Proposal(kind, self.plan, trial, stops, t_switch,
+                        Verdict(True, _accepted_summary(kind, new), report))
 
-    def _trial(self, kind: str, now: float) -> tuple:
-        """Return a copy of the plan cut where the new request may start, and that time."""
+    def commit(self, proposal: Proposal) -> Verdict:
+        """Put an accepted proposal in force, unless the plan changed since it was made."""
+        if proposal.plan is None:
+            return proposal.verdict
+        if self.plan is not proposal.base:
+            reason = ('the plan changed while this request was planned (the stream lapsed '
+                      'and the robot stops on its last tail); nothing changed: call again')
+            return Verdict(False, f'rejected {proposal.kind}: {reason}',
+                           {'request': proposal.kind, 'reason': reason})
+        self.plan, self.stops = proposal.plan, proposal.stops
+        return proposal.verdict
+
+    def _trial(self, kind: str, t: float) -> tuple:
+        """Return a copy of the plan cut where a request made for time t starts, and then."""
         trial = _copy_plan(self.plan)
-        t = now + self.lead
         k = trial.index_at(t)
         running = trial.segments[k]
         if math.isinf(running.duration):
@@ -144,14 +216,59 @@ class Generator:
         _truncate(trial, k + 1)
         return trial, running.t_end
 
+    def _stop_trial(self, t: float, request: Request) -> tuple:
+        """Return the plan of a stop requested for time t, when it starts and its segments."""
+        k = self.plan.index_at(t)
+        running = self.plan.segments[k]
+        if running.scale1 == 0.0:
+            raise Infeasible('the robot is already at rest')
+        if request.duration is None and _stopping(self.plan, k):
+            raise Infeasible('the robot is already stopping: it is at rest at t = '
+                             f'{self.plan.end_time:.3f} s')
+        trial, t_switch, stop = _stopped(self, t, request.duration)
+        before = len(trial.segments)
+        trial.append(stop, open_end=True)
+        return trial, t_switch, trial.segments[before:]
+
+    def stop_tail(self, t: float) -> Tail:
+        """
+        Return what a stop requested for time t gives: the stream's stop tail.
+
+        The same code path as a ``stop`` request (``_stopped``): the running transition
+        finished, or a periodic hold run on to its next verified stop phase, then the stop
+        planned and verified when the motion was accepted. Raises Infeasible only if no
+        stop was verified for that state (the stream then sends nothing: see stream.py).
+        """
+        k = self.plan.index_at(t)
+        running = self.plan.segments[k]
+        if running.scale1 == 0.0 or _stopping(self.plan, k):
+            trial = _copy_plan(self.plan)
+            if running.kind == 'rest':
+                _truncate(trial, k + 1)
+                trial.segments[k] = running.with_duration(math.inf)
+                return Tail(trial, math.inf, False)
+            last = _rest_index(trial, k)
+            _truncate(trial, last + 1)
+            trial.append([], open_end=True)
+            return Tail(trial, math.inf, True)
+        trial, t_switch, stop = _stopped(self, t, None)
+        trial.append(stop, open_end=True)
+        return Tail(trial, t_switch, True)
+
+    def rest_at(self, point: Any) -> None:
+        """Start over at rest at a point [m] (a robot found resting there, nothing sent)."""
+        self.plan = Plan(self.robot, point, self.options, 0.0)
+        self.stops = StopBook()
+
+    def adopt(self, tail: Tail) -> None:
+        """Make a stop tail the plan: the robot follows it since the stream lapsed."""
+        self.plan = tail.plan
+        self.stops = self.stops.kept_for(tail.plan)
+
     def _plan(self, kind: str, trial: Plan, request: Request) -> List[Segment]:
         if kind not in KINDS:
             raise InvalidInput('request', f'unknown kind {kind!r}', ', '.join(KINDS))
         state = trial.end_state()
-        if kind == 'stop':
-            if not state.moving:
-                raise Infeasible('the robot is already at rest')
-            return plan_step(trial, 'stop', _params(request, ()))
         if kind == 'start':
             return self._start(trial, request)
         if not state.moving:
@@ -201,6 +318,150 @@ class Generator:
         return {'time': t, 'phase': segments[k].phase, 'robot': self.robot.to_dict(),
                 'active': segment_dict(segments[k]),
                 'pending': [segment_dict(s) for s in segments[k + 1:]]}
+
+
+def _rest_index(plan: Plan, k: int) -> Optional[int]:
+    """Return where the plan comes to rest from segment k on without holding, or None."""
+    for i in range(k, len(plan.segments)):
+        segment = plan.segments[i]
+        if segment.scale1 == 0.0:
+            return i
+        if math.isinf(segment.duration) or (i > k and segment.kind == 'hold'):
+            return None
+    return None
+
+
+def _stopping(plan: Plan, k: int) -> bool:
+    """Whether the robot, moving in segment k, is already on its way to rest."""
+    return plan.segments[k].scale1 != 0.0 and _rest_index(plan, k) is not None
+
+
+def _stopped(gen: Generator, t: float, duration: Optional[float]) -> tuple:
+    """
+    Return a copy of the plan cut where a stop for time t starts, that time, and the stop.
+
+    A periodic hold runs on to its next verified stop phase; any other segment finishes.
+    Without a duration the stop is the one verified when the motion was accepted.
+    """
+    trial = _copy_plan(gen.plan)
+    k = trial.index_at(t)
+    running = trial.segments[k]
+    if running.kind == 'hold':
+        t_stop = gen.stops.next_phase(running, t)
+        cut = running.with_duration(t_stop - running.t_start)
+    else:
+        t_stop, cut = running.t_end, running
+    _truncate(trial, k + 1)
+    trial.segments[k] = cut
+    if duration is not None:
+        stop = tr.stop_segments(gen.robot, end_state(cut), gen.options, duration)
+    elif running.kind == 'hold':
+        stop = gen.stops.from_hold(gen.robot, running, t_stop, gen.options)
+    else:
+        stop = gen.stops.from_end(gen.robot, running, gen.options)
+    return trial, t_stop, stop
+
+
+class StopBook:
+    """
+    The stops verified when a motion was accepted, by the segment they leave from.
+
+    For each transition that ends moving: the stop from its end. For each periodic hold: the
+    stops from ``STOP_PHASES`` evenly spaced phases, planned over its first revolution (a
+    later revolution passes through the same states, so its stops are the same segments
+    shifted by whole periods). A stop, requested or a stream tail, leaves a hold only at one
+    of these phases, so every stop that can ever start was planned and verified by
+    ``core.transitions.stop_segments`` before the motion was accepted: no instant of the
+    motion relies on a stop between checked states.
+    """
+
+    def __init__(self, entries: Optional[dict] = None) -> None:
+        self._entries = dict(entries or {})
+
+    def kept_for(self, plan: Plan) -> 'StopBook':
+        """Return a book with the entries of the plan's segments only."""
+        keys = {_key(s) for s in plan.segments}
+        return StopBook({k: v for k, v in self._entries.items() if k in keys})
+
+    def verify(self, robot: Robot, segments: List[Segment], options: Options) -> None:
+        """Plan and verify the stops of new segments; Infeasible names the first missing."""
+        for segment in segments:
+            if segment.kind == 'hold':
+                self._entries[_key(segment)] = _hold_stops(robot, segment, options)
+            elif segment.scale1 != 0.0 and math.isfinite(segment.duration):
+                self._entries[_key(segment)] = _stop_after(robot, segment, options)
+
+    @staticmethod
+    def ends_in(segments: List[Segment]) -> int:
+        """Return how many of the segments are transitions that end moving."""
+        return sum(1 for s in segments
+                   if s.kind != 'hold' and s.scale1 != 0.0 and math.isfinite(s.duration))
+
+    def from_end(self, robot: Robot, segment: Segment, options: Options) -> List[Segment]:
+        """Return the verified stop from the end of a transition (planned now if missing)."""
+        key = _key(segment)
+        if key not in self._entries:
+            self._entries[key] = _stop_after(robot, segment, options)
+        return list(self._entries[key])
+
+    @staticmethod
+    def next_phase(hold: Segment, t: float) -> float:
+        """Return the first stop phase time of a periodic hold at or after t [s]."""
+        step = 2.0 * math.pi / hold.omega0 / STOP_PHASES
+        return hold.t_start + max(0, math.ceil((t - hold.t_start) / step)) * step
+
+    def from_hold(self, robot: Robot, hold: Segment, t_stop: float,
+                  options: Options) -> List[Segment]:
+        """Return the verified stop of a hold from its stop phase at t_stop (a next_phase)."""
+        key = _key(hold)
+        if key not in self._entries:
+            self._entries[key] = _hold_stops(robot, hold, options)
+        step = 2.0 * math.pi / hold.omega0 / STOP_PHASES
+        turns, phase = divmod(int(round((t_stop - hold.t_start) / step)), STOP_PHASES)
+        stop = self._entries[key][phase]
+        dt = t_stop - stop[0].t_start
+        return [_shifted(s, t_stop if i == 0 else s.t_start + dt, dt, 2.0 * math.pi * turns)
+                for i, s in enumerate(stop)]
+
+
+def _key(segment: Segment) -> tuple:
+    """Identify a segment across copies of a plan (closing a hold keeps its start)."""
+    return segment.kind, segment.t_start
+
+
+def _stop_after(robot: Robot, segment: Segment, options: Options) -> tuple:
+    """Return the stop from the end of a transition; Infeasible says where it fails."""
+    try:
+        return tuple(tr.stop_segments(robot, end_state(segment), options))
+    except Infeasible as err:
+        raise Infeasible(f'no feasible stop from the end of the {segment.kind} at t = '
+                         f'{segment.t_end:.3f} s ({err}): a motion that could not be stopped '
+                         'there is refused', err.report) from None
+
+
+def _hold_stops(robot: Robot, hold: Segment, options: Options) -> tuple:
+    """Return the stops from each stop phase of a hold's first revolution."""
+    step = 2.0 * math.pi / hold.omega0 / STOP_PHASES
+    out = []
+    for j in range(STOP_PHASES):
+        state = end_state(hold.with_duration(j * step))
+        try:
+            out.append(tuple(tr.stop_segments(robot, state, options)))
+        except Infeasible as err:
+            raise Infeasible(f'no feasible stop from phase {360.0 * j / STOP_PHASES:.0f} deg '
+                             f'of the periodic hold at omega {hold.omega0:.4g} rad/s ({err}): '
+                             'a motion that could not be stopped there is refused',
+                             err.report) from None
+    return tuple(out)
+
+
+def _shifted(segment: Segment, t_start: float, dt: float, dpsi: float) -> Segment:
+    """Return a stop segment moved by dt [s] and whole turns dpsi [rad] of its phase."""
+    report = dict(segment.report)
+    if isinstance(report.get('min_tension_time'), float):
+        report['min_tension_time'] += dt
+    return dataclasses.replace(segment, t_start=t_start, psi0=segment.psi0 + dpsi,
+                               report=report)
 
 
 def segment_dict(segment: Segment) -> dict:

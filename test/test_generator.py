@@ -125,3 +125,143 @@ def test_setpoints_continuous_across_accepted_requests(gen):
         assert np.abs(a.p[1] - a.p[0]).max() < 1e-7
         assert np.abs(a.v[1] - a.v[0]).max() < 1e-6
         assert np.abs(a.a[1] - a.a[0]).max() < 1e-5
+
+
+def _assert_c2(plan, t0, t1):
+    """Position, velocity, acceleration continuous at every segment start in (t0, t1)."""
+    for segment in plan.segments[1:]:
+        if not t0 < segment.t_start < t1:
+            continue
+        a = plan.sample([segment.t_start - 1e-9, segment.t_start + 1e-9])
+        assert np.abs(a.p[1] - a.p[0]).max() < 1e-7
+        assert np.abs(a.v[1] - a.v[0]).max() < 1e-6
+        assert np.abs(a.a[1] - a.a[0]).max() < 1e-5
+
+
+def test_every_instant_of_an_accepted_motion_has_a_verified_stop(gen):
+    """At any time of start, hold, frequency change, hold: a stop tail to rest, C2, taut."""
+    from cspr_dynamic_traj.generator import STOP_PHASES
+    verdict = gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.6}), 0.0)
+    assert verdict.report['stops_verified'] == {'transition_ends': 1, 'hold_phases': 36}
+    t = gen.plan.segments[-1].t_start + 1.3
+    assert gen.handle('change_frequency', request_from_values({'omega': 2.2}), t).success
+    limit = gen.robot.limits.tension_min
+    for t in np.linspace(0.0, gen.plan.segments[-1].t_start + 8.0, 41):
+        tail = gen.stop_tail(t)
+        plan = tail.plan
+        k = gen.plan.index_at(t)
+        running = gen.plan.segments[k]
+        assert tail.moving == (running.kind != 'rest')
+        assert plan.at_rest and plan.open_ended
+        if running.kind == 'hold':
+            period = 2 * math.pi / running.omega0
+            assert t <= tail.stop_at <= t + period / STOP_PHASES + 1e-9
+        elif running.kind != 'rest':
+            assert tail.stop_at == running.t_end
+        # the tail is the plan up to the stop, then a verified stop to rest
+        ahead = np.linspace(0.0, t, 50)
+        np.testing.assert_array_equal(plan.sample(ahead).p, gen.plan.sample(ahead).p)
+        stops = [s for s in plan.segments if s.t_start >= tail.stop_at - 1e-12]
+        if running.kind != 'rest':
+            assert stops[0].kind == 'stop' and stops[-1].kind == 'rest'
+            assert all(s.report['min_tension'] >= limit for s in stops[:-1])
+            dense = plan.sample(np.linspace(tail.stop_at, plan.end_time, 2000))
+            assert dense.tau.min() >= limit - 1e-6
+        _assert_c2(plan, 0.0, plan.end_time + 1.0)
+        np.testing.assert_allclose(plan.sample([plan.end_time + 1.0]).v[0], 0.0, atol=1e-12)
+
+
+def test_a_stop_request_is_the_stop_tail_of_its_start_time(gen):
+    """The same code path: a stop requested at t starts where the tail for t + lead does."""
+    gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.6}), 0.0)
+    for now in (0.7, gen.plan.segments[-1].t_start + 0.9, gen.plan.segments[-1].t_start + 5.3):
+        tail = gen.stop_tail(now + gen.lead)
+        trial = gen.propose('stop', request_from_values({}), now)
+        assert trial.verdict.success, trial.verdict.summary
+        assert trial.start == tail.stop_at
+        times = np.linspace(now, tail.plan.end_time + 1.0, 3000)
+        np.testing.assert_array_equal(trial.plan.sample(times).p, tail.plan.sample(times).p)
+        assert gen.plan is trial.base  # proposing changed nothing
+
+
+def test_stops_of_later_revolutions_are_the_first_revolution_shifted(gen):
+    """A stop 100 periods into the hold equals one planned there from scratch."""
+    from cspr_dynamic_traj.core.transitions import end_state, stop_segments
+    gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.6}), 0.0)
+    hold = gen.plan.segments[-1]
+    t = hold.t_start + 100 * 2 * math.pi / hold.omega0 + 0.4
+    tail = gen.stop_tail(t)
+    fresh = stop_segments(gen.robot, end_state(hold.with_duration(tail.stop_at - hold.t_start)),
+                          gen.options)
+    used = [s for s in tail.plan.segments if s.kind == 'stop']
+    assert len(used) == len(fresh)
+    for a, b in zip(used, fresh):
+        assert a.t_start == pytest.approx(b.t_start, abs=1e-9)
+        assert a.duration == b.duration
+        local = np.linspace(0.0, a.duration, 200)
+        np.testing.assert_allclose(a.local(local).p, b.local(local).p, atol=1e-9)
+
+
+def _no_stop_where(monkeypatch, infeasible):
+    """Make core.transitions.stop_segments find no stop from the states infeasible() picks."""
+    from cspr_dynamic_traj.core import transitions as tr
+    real = tr.stop_segments
+
+    def planner(robot, state, options, duration=None):
+        if infeasible(state):
+            raise tr.Infeasible('no duration up to 600 s keeps every cable within the limits')
+        return real(robot, state, options, duration)
+    monkeypatch.setattr(tr, 'stop_segments', planner)
+
+
+def test_a_transition_whose_end_cannot_be_stopped_is_refused(gen, monkeypatch):
+    """No stop from the end of a frequency change: refused, saying so; the motion unchanged."""
+    gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.6}), 0.0)
+    t = gen.plan.segments[-1].t_start + 1.0
+    before, reference = list(gen.plan.segments), _future(gen, 0.0, 30.0)
+    _no_stop_where(monkeypatch, lambda state: state.omega == 2.3)
+    verdict = gen.handle('change_frequency', request_from_values({'omega': 2.3}), t)
+    assert not verdict.success
+    assert 'no feasible stop from the end of the change_frequency' in verdict.summary
+    assert 'could not be stopped there is refused' in verdict.summary
+    assert gen.plan.segments == before
+    np.testing.assert_array_equal(_future(gen, 0.0, 30.0).p, reference.p)
+    assert gen.handle('change_frequency', request_from_values({'omega': 2.4}), t).success
+
+
+def test_a_hold_with_one_phase_that_cannot_be_stopped_is_refused(gen, monkeypatch):
+    """No stop from the states near psi = pi (wider than a stop phase): the start is refused."""
+    step = 2 * math.pi / 36
+
+    def near_half_turn(state):
+        return state.moving and abs((state.psi % (2 * math.pi)) - math.pi) < 0.51 * step
+    _no_stop_where(monkeypatch, near_half_turn)
+    verdict = gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.6}), 0.0)
+    assert not verdict.success
+    assert 'deg of the periodic hold at omega 2.6 rad/s' in verdict.summary, verdict.summary
+    assert [s.kind for s in gen.plan.segments] == ['rest']
+
+
+def test_adopting_a_tail_stops_the_plan_and_a_new_start_follows_it(gen):
+    """adopt(stop_tail(t)): the plan rests at the centre after the tail; start works after."""
+    gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.6}), 0.0)
+    t = gen.plan.segments[-1].t_start + 2.0
+    tail = gen.stop_tail(t)
+    gen.adopt(tail)
+    assert gen.plan is tail.plan and gen.phase(tail.stop_at + 0.01) == 'RAMP_DOWN'
+    assert gen.phase(tail.plan.end_time + 0.01) == 'REST'
+    refused = gen.handle('stop', request_from_values({}), tail.stop_at + 0.1)
+    assert not refused.success and 'already at rest' in refused.summary
+    again = gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.4}),
+                       tail.plan.end_time + 0.5)
+    assert again.success, again.summary
+    assert gen.plan.segments[-2].t_start >= tail.plan.end_time
+
+
+def test_a_request_starts_after_the_streamed_horizon(gen):
+    """earliest: a request never starts before the end of the horizon already sent."""
+    gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.6}), 0.0)
+    t = gen.plan.segments[-1].t_start + 1.0
+    verdict = gen.handle('change_frequency', request_from_values({'omega': 2.3}), t,
+                         earliest=t + 0.5)
+    assert verdict.success and verdict.report['starts_at'] == t + 0.5
