@@ -5,6 +5,7 @@ import time
 from cspr_dynamic_traj.client import GeneratorClient
 from cspr_dynamic_traj.core.errors import InvalidInput
 from cspr_dynamic_traj.ros.trajectory_generator import TrajectoryGenerator
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import AccelStamped, PointStamped
 import numpy as np
 import pytest
@@ -424,3 +425,290 @@ def test_a_non_finite_row_is_never_published():
         gen.destroy_node()
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+# ------------------------------------------------------------------ cable_trajectory
+
+class ManualRig:
+    """A manual-mode generator, a listener for its streams and one executor, spun by hand."""
+
+    def __init__(self, *extra, require_state: bool = False) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from trajectory_msgs.msg import JointTrajectory
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        params = [p for p in LAB if p.name != 'require_state']
+        self.gen = TrajectoryGenerator(context=self.context, parameter_overrides=params + [
+            Parameter('stream_mode', value='manual'),
+            Parameter('require_state', value=require_state), *extra])
+        self.node = rclpy.create_node('listener', context=self.context)
+        self.got = {'trajectory': [], 'setpoints': [], 'status': [], 'diagnostics': []}
+        for key, kind, topic, qos in (
+                ('trajectory', JointTrajectory, '/cspr/cable_trajectory', 10),
+                ('setpoints', JointState, '/cspr/cable_setpoints', 100),
+                ('status', String, '/cspr/trajectory_generator/status', LATCHED),
+                ('diagnostics', DiagnosticArray, '/diagnostics', 10)):
+            self.node.create_subscription(kind, topic, self.got[key].append, qos)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.gen)
+        self.executor.add_node(self.node)
+        self.client = GeneratorClient(self.node, executor=self.executor)
+        assert self.client.wait(10.0)
+        assert _spin_until(self.executor,
+                           lambda: self.gen.trajectory_pub.get_subscription_count() > 0)
+
+    def advance(self, t: float) -> None:
+        """Publish setpoints up to plan time t, as the stream thread would."""
+        for index in range(self.gen.last_index + 1, int(round(t * self.gen.rate)) + 1):
+            self.gen.publish_at(index)
+
+    def status(self) -> dict:
+        """Return the last ~/status received ({} before the first)."""
+        return yaml.safe_load(self.got['status'][-1].data) if self.got['status'] else {}
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.gen.destroy_node()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def manual():
+    rig = ManualRig()
+    yield rig
+    rig.close()
+
+
+def _stamp(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def test_cable_trajectory_carries_the_plan_then_the_stop_tail(manual):
+    """The message as a subscriber gets it: names, stamps, the plan's values, a tail to rest."""
+    gen = manual.gen
+    assert manual.client.request('start', omega=2.6, **ELLIPSE)[0]
+    hold = gen.core.plan.segments[-1].t_start
+    manual.advance(hold + 1.0)
+    t0 = (gen.last_index + 1) / gen.rate  # manual mode: the next grid point is now
+    sent = gen.publish_trajectory()
+    assert _spin_until(manual.executor, lambda: manual.got['trajectory'])
+    msg = manual.got['trajectory'][-1]
+    qos = gen.trajectory_pub.qos_profile
+    assert qos.reliability == ReliabilityPolicy.RELIABLE and qos.depth >= 1
+    assert qos.durability == DurabilityPolicy.VOLATILE
+    assert list(msg.joint_names) == ['cable_1', 'cable_2', 'cable_3']
+    assert msg.header.frame_id == 'world'
+    assert _stamp(msg) == gen.origin_ns + int(round(t0 * 1e9))
+    times = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
+                      for p in msg.points]) + t0
+    assert msg.points[0].time_from_start.sec == msg.points[0].time_from_start.nanosec == 0
+    horizon = int(round(gen.stream.trajectories.horizon * gen.rate)) + 1
+    assert sent.tail_from == horizon and len(msg.points) > horizon + 10
+    np.testing.assert_allclose(np.diff(times[:horizon]), 1.0 / gen.rate, atol=1e-9)
+    s = gen.core.sample(times[:horizon])
+    for k in (0, 1, horizon // 2, horizon - 1):
+        point = msg.points[k]
+        np.testing.assert_allclose(point.positions, s.rho[k], atol=1e-12)
+        np.testing.assert_allclose(point.velocities, s.rho_dot[k], atol=1e-9)
+        np.testing.assert_allclose(point.accelerations, s.rho_ddot[k], atol=1e-9)
+        np.testing.assert_allclose(point.effort, s.tau[k], rtol=1e-9)
+    tail = sent.tail.plan.sample(times[horizon:])
+    np.testing.assert_allclose([p.positions for p in msg.points[horizon:]], tail.rho,
+                               atol=1e-9)
+    last = msg.points[-1]
+    np.testing.assert_allclose(last.velocities, 0.0, atol=1e-12)
+    np.testing.assert_allclose(last.effort, gen.robot.static_tensions(ELLIPSE['center']),
+                               rtol=1e-9)
+    assert min(min(p.effort) for p in msg.points) >= gen.robot.limits.tension_min
+
+
+def test_a_lapse_adopts_the_last_tail_and_says_so(manual):
+    """A stall past the horizon: the plan is the sent tail; status and diagnostics say when."""
+    gen = manual.gen
+    assert manual.client.request('start', omega=2.6, **ELLIPSE)[0]
+    hold = gen.core.plan.segments[-1].t_start
+    manual.advance(hold + 1.0)
+    sent = gen.publish_trajectory()
+    manual.advance(sent.horizon_end)
+    assert not gen.lapses
+    manual.advance(sent.horizon_end + 1.0)  # the next publish is after a 1 s stall
+    assert gen.core.plan is sent.tail.plan and len(gen.lapses) == 1
+    assert _spin_until(manual.executor, lambda: manual.status().get('stream', {}).get('lapsed'))
+    stream = manual.status()['stream']
+    lapse = stream['last_lapse']
+    assert stream['lapses'] == 1 and lapse['tail_from'] == sent.horizon_end
+    assert lapse['tail_from_stamp_ns'] == gen.origin_ns + int(round(sent.horizon_end * 1e9))
+    assert lapse['stop_at'] == sent.tail.stop_at and lapse['rest_at'] == sent.tail.plan.end_time
+    assert 'the robot stops on the last tail' in lapse['message']
+    assert manual.status()['phase'] in ('RAMP_DOWN', 'REST')
+
+    def lapsed_diagnostics():
+        for array in manual.got['diagnostics']:
+            for status in array.status:
+                values = {kv.key: kv.value for kv in status.values}
+                if values.get('stream_lapsed') == 'True':
+                    return status, values
+        return None
+    assert _spin_until(manual.executor, lapsed_diagnostics)
+    status, values = lapsed_diagnostics()
+    assert status.level == DiagnosticStatus.WARN and 'stream lapsed' in status.message
+    assert values['stream_lapses'] == '1'
+    assert float(values['last_lapse_time']) == pytest.approx(sent.horizon_end)
+    # nothing moves by itself; a new start is planned after the tail's rest and works
+    manual.advance(sent.tail.plan.end_time + 0.5)
+    s = gen.core.sample([gen.plan_time()])
+    np.testing.assert_allclose(s.p[0], ELLIPSE['center'], atol=1e-12)
+    ok, message = manual.client.request('start', omega=2.4, **ELLIPSE)
+    assert ok, message
+    assert not manual.status()['stream']['lapsed'] or _spin_until(
+        manual.executor, lambda: not manual.status()['stream']['lapsed'])
+
+
+def test_a_request_starts_after_the_horizon_already_sent(manual):
+    """A request while a trajectory is out: it changes nothing before that horizon's end."""
+    gen = manual.gen
+    assert manual.client.request('start', omega=2.6, **ELLIPSE)[0]
+    manual.advance(gen.core.plan.segments[-1].t_start + 1.0)
+    sent = gen.publish_trajectory()
+    ok, message = manual.client.request('change_frequency', omega=2.3)
+    assert ok, message
+    starts = yaml.safe_load(message.split('\n', 1)[1])['starts_at']
+    assert starts >= sent.horizon_end
+    before = sent.tail.plan.sample(sent.t[:sent.tail_from])
+    after = gen.core.sample(sent.t[:sent.tail_from])
+    np.testing.assert_array_equal(after.rho, before.rho)
+
+
+def test_stamp_offset_moves_every_streamed_stamp():
+    """The issue #13 test hook: setpoint and trajectory stamps shifted by stamp_offset."""
+    rig = ManualRig(Parameter('stamp_offset', value=-2.5))
+    try:
+        gen = rig.gen
+        rig.advance(0.2)
+        first = (gen.last_index + 1) / gen.rate
+        gen.publish_trajectory()
+        assert _spin_until(rig.executor, lambda: rig.got['trajectory'] and rig.got['setpoints']
+                           and rig.got['status'])
+        setpoint = rig.got['setpoints'][-1]
+        t = (_stamp(setpoint) + 2_500_000_000 - gen.origin_ns) * gen.rate / 1e9
+        assert abs(t - round(t)) < 1e-6 and round(t) <= gen.last_index
+        assert _stamp(rig.got['trajectory'][-1]) == \
+            gen.origin_ns - 2_500_000_000 + int(round(first * 1e9))
+        status = rig.status()
+        assert status['origin_stamp_ns'] == gen.origin_ns - 2_500_000_000
+        assert status['stream']['stamp_offset'] == -2.5
+    finally:
+        rig.close()
+
+
+def test_a_robot_resting_at_rest_position_is_known_within_a_few_joint_states():
+    """require_state: three joint_states at the rest position, and the state is known."""
+    rig = ManualRig(require_state=True)
+    try:
+        gen = rig.gen
+        assert gen.state == 'unknown' and not gen.may_stream()
+        pub = rig.node.create_publisher(JointState, '/cspr/joint_states', 10)
+        assert _spin_until(rig.executor, lambda: pub.get_subscription_count() > 0)
+        sent = 0
+
+        def known():
+            nonlocal sent
+            pub.publish(_robot_joint_state(rig.node, gen.robot, [0.0, 0.0, 1.5]))
+            sent += 1
+            return gen.state == 'known'
+        assert _spin_until(rig.executor, known)
+        assert sent <= 10 and gen.state_detail.startswith('the robot rests where')
+        np.testing.assert_allclose(gen.core.plan.segments[0].center0, [0.0, 0.0, 1.5])
+        assert _spin_until(rig.executor, lambda: rig.status().get('robot_state') == 'known')
+        assert rig.status()['robot_state_detail'] == gen.state_detail
+        assert gen.may_stream()
+    finally:
+        rig.close()
+
+
+# ------------------------------------------------------------------ real processes
+
+def _process_env() -> dict:
+    import os
+    import sys
+    from conftest import new_domain_id
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               ROS_DOMAIN_ID=str(new_domain_id()), PYTHONUNBUFFERED='1')
+    env['PYTHONPATH'] = os.pathsep.join([root] + [p for p in env.get('PYTHONPATH', '').split(
+        os.pathsep) if p])
+    return env, [sys.executable, '-m', 'cspr_dynamic_traj.ros.trajectory_generator',
+                 '--ros-args', '--params-file', os.path.join(root, 'config', 'lab_robot.yaml')]
+
+
+@pytest.mark.parametrize('args, needle', [
+    (['horizon:=0.05'], 'parameter horizon: got 0.05 s, shorter than 2 trajectory periods'),
+    (['horizon:=0.5', 'trajectory_rate:=2.0'], 'parameter horizon: got 0.5 s, shorter than 2'),
+    (['horizon:=11.0'], 'parameter horizon: got 11.0 (accepted: a value in [0, 10] [s])'),
+    (['trajectory_rate:=500.0'], 'parameter trajectory_rate: got 500.0 (accepted: a value in '
+     '[1, 200] [Hz])'),
+    (['stamp_offset:=late'], 'parameter stamp_offset: got late of type STRING (accepted: a '
+     'double')])
+def test_bad_stream_parameters_refuse_to_start_with_exit_code_1(args, needle):
+    """A real process: one FATAL line naming the parameter and what is accepted, exit 1."""
+    import subprocess
+    env, command = _process_env()
+    for arg in args:
+        command += ['-p', arg]
+    done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=60)
+    lines = (done.stdout + done.stderr).splitlines()
+    fatal = [line for line in lines if 'FATAL' in line]
+    assert done.returncode == 1, lines
+    assert len(fatal) == 1 and 'refusing to start: ' + needle in fatal[0], lines
+
+
+@pytest.mark.slow
+def test_a_normal_start_next_to_a_drive_at_rest_logs_no_warning():
+    """A drive at the default rest from its first moment: known at once, INFO lines only."""
+    import signal
+    import subprocess
+    from cspr_dynamic_traj.core.dynamics import cable_lengths, default_rest_position
+    from cspr_dynamic_traj.requests import robot_from_file
+    from cspr_dynamic_traj.ros import messages
+    env, command = _process_env()
+    robot = robot_from_file('config/lab_robot.yaml')
+    lengths = cable_lengths(robot, default_rest_position(robot.anchors))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
+    drive = rclpy.create_node('drive', namespace='cspr', context=context)
+    pub = drive.create_publisher(JointState, 'joint_states', 10)
+    drive.create_timer(0.002, lambda: pub.publish(messages.cable_state(
+        drive.get_clock().now().nanoseconds, lengths, [0.0] * 3, [5.0] * 3)))
+    status = []
+    drive.create_subscription(String, 'trajectory_generator/status', status.append, LATCHED)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(drive)
+    proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        def state():
+            return yaml.safe_load(status[-1].data)['robot_state'] if status else None
+        assert _spin_until(executor, lambda: state() == 'known' or proc.poll() is not None,
+                           60.0), 'the generator never knew the robot'
+        assert state() == 'known', proc.poll()
+        first = yaml.safe_load(status[0].data)
+        detail = yaml.safe_load(status[-1].data)['robot_state_detail']
+        assert detail.startswith('the robot rests where the generator says'), detail
+        assert first['robot_state'] in ('unknown', 'known')
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
+        executor.shutdown()
+        drive.destroy_node()
+        rclpy.shutdown(context=context)
+    lines = out.splitlines()
+    loud = [line for line in lines if any(k in line for k in ('WARN', 'ERROR', 'FATAL'))]
+    assert not loud, '\n'.join(lines)
+    for needle in (']: up: /cspr/trajectory_generator', ']: robot: anchors', ']: topics: ',
+                   'robot state known: the robot rests where the generator says'):
+        assert any(needle in line for line in lines), (needle, lines)
+    assert proc.returncode == 0

@@ -11,11 +11,18 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped, Point, PointStamped, TwistStamped
 import numpy as np
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 CABLE_NAMES = ('cable_1', 'cable_2', 'cable_3')
+# cable_trajectory: reliable, so a follower gets each trajectory whole; volatile, because a
+# trajectory is a command for the moment it was sent: a follower that joins late must not be
+# handed an old one (its plan may have been replaced since), it gets the next one within a
+# trajectory period.
+TRAJECTORY_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.VOLATILE)
 
 
 def stamp(nanoseconds: int) -> Time:
@@ -56,6 +63,28 @@ def reference(nanoseconds: int, frame_id: str, p: Sequence[float], v: Sequence[f
     accel = AccelStamped(header=h)
     accel.accel.linear.x, accel.accel.linear.y, accel.accel.linear.z = (float(x) for x in a)
     return position, velocity, accel
+
+
+def cable_trajectory(stamp_ns: int, frame_id: str, t_ns: np.ndarray, rho: np.ndarray,
+                     rho_dot: np.ndarray, rho_ddot: np.ndarray, tau: np.ndarray) -> bytes:
+    """
+    Return the CDR bytes of a JointTrajectory of cable_1..3 (see trajectory_cdr.encode).
+
+    Parameters
+    ----------
+    stamp_ns : int
+        ``header.stamp`` [ns]: the absolute time of the first point.
+    frame_id : str
+        ``header.frame_id``.
+    t_ns : array of int, shape (n,)
+        ``time_from_start`` of each point [ns], the first 0.
+    rho, rho_dot, rho_ddot, tau : arrays, shape (n, 3)
+        Lengths [m], rates [m/s], their derivatives [m/s^2] and tensions [N] (positions,
+        velocities, accelerations, effort).
+
+    """
+    from .trajectory_cdr import encode
+    return encode(stamp_ns, frame_id, CABLE_NAMES, t_ns, rho, rho_dot, rho_ddot, tau)
 
 
 def float_array(values: Iterable[float]) -> Float64MultiArray:

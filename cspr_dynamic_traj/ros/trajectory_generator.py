@@ -1,10 +1,11 @@
 """
-Node ``trajectory_generator``: ellipse and transition requests in, setpoints out.
+Node ``trajectory_generator``: ellipse and transition requests in, cable commands out.
 
-A thin adapter over ``cspr_dynamic_traj.generator.Generator``: it reads the ``request.*``
-parameters at each Trigger call, answers with the generator's verdict, and streams cable
-setpoints computed from the plan at the time they are for, on an absolute grid of the
-control rate (a late tick skips a point; it never drifts). Contract: msg_docs/interfaces.md.
+A thin adapter: ``generator.Generator`` plans (ROS-free), ``stream.Stream`` decides what to
+send when (the control grid, look-ahead trajectories with their stop tails, the lapse rule)
+and ``state_watch.RobotStateWatch`` decides when the robot's state allows streaming. This
+node declares the parameters, reads ``request.*`` at each Trigger call, subscribes to
+``joint_states`` and publishes. Contract: msg_docs/interfaces.md.
 """
 
 import math
@@ -12,7 +13,7 @@ import os
 import sys
 import threading
 import time
-from typing import Optional
+from typing import List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import AccelStamped, PointStamped, TwistStamped
@@ -26,32 +27,36 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 import yaml
 
 from . import messages
-from .params import declare_robot_parameters
+from .params import declare, declare_robot_parameters
 from .spin import spin_events
-from ..core.dynamics import position_from_lengths
+from ..core.dynamics import default_rest_position, position_from_lengths
 from ..core.errors import InvalidInput
 from ..core.transitions import Options
-from ..generator import Generator, KINDS, plain_data, request_from_values, Verdict
+from ..generator import Generator, KINDS, plain_data, Request, request_from_values, Verdict
+from ..state_watch import Change, RobotStateWatch
+from ..stream import Lapse, SetpointBuffer, Stream, Trajectory
 
 STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-STATE_SPEED_TOL = 5e-3   # m/s: below this the robot counts as at rest
-STATE_POSITION_TOL = 0.01   # m: how far the measured rest may be from the commanded one
-STATE_REST_DWELL = 0.5   # s: a robot is adopted only after it stayed at rest this long
 REQUEST_KEYS = ('center', 'amplitude', 'phase', 'semi_axes', 'normal', 'major_axis', 'omega',
                 'factor', 'duration')
 REQUEST_SIZES = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'normal': 3,
                  'major_axis': 3}
+HORIZON_MAX = 10.0  # s
+TRAJECTORY_RATE_RANGE = (1.0, 200.0)  # Hz
+STAMP_OFFSET_MAX = 3600.0  # s
+NS = 1_000_000_000
 
 
 class TrajectoryGenerator(Node):
-    """Plans ellipse requests with the analytic core and streams cable setpoints."""
+    """Plans ellipse requests with the analytic core and streams cable commands."""
 
     def __init__(self, **kwargs) -> None:
         kwargs.setdefault('namespace', 'cspr')
@@ -67,24 +72,34 @@ class TrajectoryGenerator(Node):
                         'for planning while the stream goes on', read_only=True)).value
         self.core = Generator(self.robot, options, rest, lead=max(float(lead), 2.0 / self.rate))
         self.origin_ns = self.get_clock().now().nanoseconds
-        self.last_index = -1
+        self.stream = self._declare_stream()
         self.last_phase = None
         self.published = 0
-        self.late = 0
-        self.lateness = LatenessStats()
-        self.subscribers_seen = 0
-        # The stream may run in its own thread: plan swaps and block refills share a lock,
-        # and while a request is planned the stream may not pass the request's start time.
+        self.trajectories_published = 0
+        self.last_trajectory: Optional[Trajectory] = None
+        self.lapses: List[Lapse] = []
+        self.on_tail = False  # the plan in force is a tail adopted after a lapse
+        self.subscribers_seen = {'cable_setpoints': 0, 'cable_trajectory': 0}
+        self._manual_now = 0.0
+        # The stream may run in its own thread: plan swaps, lapses and block refills share a
+        # lock; while a request is planned the stream commits nothing beyond its start.
         self._cond = threading.Condition()
-        self._barrier = math.inf
-        self._buffer = SetpointBuffer(self.core.sample, self.rate)
         self._out = StreamMessages(self.frame_id)
         if not self._out.raw:
             self.get_logger().warning(messages.FALLBACK_WARNING)
-        self._declare_state_watch()
+        self.watch = self._declare_state_watch(rest)
+        self._logged_state = self.watch.state
         self._make_interfaces()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.stream_mode = self._declare_stream_mode()
+        self._log_start_up()
+        self._start_stream()
+        self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
+        self.publish_status()
+        self.publish_markers()
+
+    def _start_stream(self) -> None:
+        """Start the stream thread or timer (manual mode: neither)."""
         self._streaming = False
         self._thread = None
         if self.stream_mode == 'timer':
@@ -94,9 +109,6 @@ class TrajectoryGenerator(Node):
             self._thread = threading.Thread(target=self._stream_loop, daemon=True,
                                             name='cspr_setpoint_stream')
             self._thread.start()
-        self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
-        self.publish_status()
-        self.publish_markers()
 
     def destroy_node(self) -> None:
         """Stop the stream thread before the node goes."""
@@ -147,119 +159,48 @@ class TrajectoryGenerator(Node):
             description='Float64MultiArray topic for tensions [N]; empty = off',
             read_only=True))
 
-    def _declare_state_watch(self) -> None:
+    def _declare_stream(self) -> Stream:
+        """Declare catch_up, horizon, trajectory_rate and stamp_offset; return the stream."""
+        catch_up = float(self.declare_parameter('catch_up', 0.02, ParameterDescriptor(
+            description='a stream this late [s] still sends every missed grid point (a burst); '
+                        'later points are skipped as stale. Raise it for consumers that go '
+                        'by the stamps (a lockstep simulator): late is harmless, lost is not',
+            read_only=True)).value)
+        self.catch_up_periods = max(1, int(round(catch_up * self.rate)))
+        rate = declare(self, 'trajectory_rate', 20.0, 'cable_trajectory messages per second',
+                       'Hz', *TRAJECTORY_RATE_RANGE, read_only=True)
+        horizon = declare(self, 'horizon', 0.5, 'plan time each cable_trajectory covers on '
+                          'the control grid before its stop tail', 's', 0.0, HORIZON_MAX,
+                          read_only=True, constraints='at least 2 trajectory periods')
+        if horizon < 2.0 / rate:
+            raise InvalidInput('parameter horizon', f'got {horizon:g} s, shorter than 2 '
+                               f'trajectory periods (2 / trajectory_rate = {2.0 / rate:g} s)',
+                               f'a value in [{2.0 / rate:g}, {HORIZON_MAX:g}] [s]')
+        offset = declare(self, 'stamp_offset', 0.0, 'test hook: added to the stamps of '
+                         'everything streamed (an off-clock generator)', 's',
+                         -STAMP_OFFSET_MAX, STAMP_OFFSET_MAX, read_only=True)
+        self.offset_ns = int(round(offset * NS))
+        return Stream(self.core, self.rate, self.catch_up_periods, horizon, rate)
+
+    def _declare_state_watch(self, rest: np.ndarray) -> RobotStateWatch:
         require = ParameterDescriptor(
             description='refuse motion until joint_states show the robot; a generator '
                         'started while the robot rests elsewhere adopts that rest point, and '
                         'streams nothing while the robot moves without a plan', read_only=True)
-        self.require_state = bool(self.declare_parameter('require_state', True, require).value)
+        required = bool(self.declare_parameter('require_state', True, require).value)
         timeout = ParameterDescriptor(
             description='seconds to listen for joint_states, counted from the last time a '
-                        'cable_setpoints subscriber or joint_states publisher appeared, before '
+                        'stream subscriber or joint_states publisher appeared, before '
                         'assuming a fresh robot at rest_position [s]', read_only=True)
-        self.state_timeout = float(self.declare_parameter('state_timeout', 3.0, timeout).value)
-        self.state = 'unknown'
-        self.state_detail = 'no joint_states received yet'
-        self.streamed = False
-        self._heard = False  # a usable joint_states message came in
-        self._peers = (0, 0)  # cable_setpoints subscribers, joint_states publishers
-        self._silent_since_ns = self.get_clock().now().nanoseconds
-        self._rest_since_ns = None
-        self._rest_point = None
-
-    def may_stream(self) -> bool:
-        """
-        Whether setpoints may go out: the robot's state is known, or no robot spoke up.
-
-        No robot spoke up: someone subscribes to cable_setpoints, no usable joint_states
-        came in, and for state_timeout no subscriber or joint_states publisher appeared.
-        Discovery on a loaded machine can take seconds; a running robot found late must not
-        get the rest setpoints meant for a fresh one (the first one would yank it there).
-        """
-        if not self.require_state or self.state == 'known' or self.streamed:
-            return True
-        if self.state != 'unknown' or self._heard:
-            return False
-        now = self.get_clock().now().nanoseconds
-        peers = (self.setpoint_pub.get_subscription_count(), self._state_sub.get_publisher_count())
-        if peers != self._peers:
-            self._peers, self._silent_since_ns = peers, now
-        return peers[0] > 0 and now - self._silent_since_ns > self.state_timeout * 1e9
-
-    def _on_joint_states(self, msg: JointState) -> None:
-        """Learn the robot's state from measured lengths and rates (cable_1..3)."""
-        if self.state == 'known' or not self.require_state:
-            return
-        measured = _measured(msg)
-        if measured is None:
-            return
-        lengths, rates = measured
-        try:
-            point = position_from_lengths(self.robot, lengths)
-        except ValueError:
-            return
-        self._heard = True
-        speed = float(np.max(np.abs(rates)))
-        with self._cond:
-            self._learn_state(point, speed, self.get_clock().now().nanoseconds)
-
-    def _learn_state(self, point: np.ndarray, speed: float, now_ns: int) -> None:
-        rest = self.core.plan.segments[0].center0
-        if self.streamed:
-            # Our own rest setpoints went out first: the robot must be where they say.
-            if np.linalg.norm(point - rest) <= STATE_POSITION_TOL:
-                self._set_state('known', 'the robot rests where the generator says')
-            else:
-                self._set_state('unsafe', f'the robot is at {np.round(point, 4).tolist()} m, '
-                                f'not at the commanded rest {np.round(rest, 4).tolist()} m')
-            return
-        if speed > STATE_SPEED_TOL:
-            self._rest_since_ns = None
-            self._set_state('unsafe', f'the robot moves (cable speed {speed:.3g} m/s) with no '
-                            'plan: streaming nothing until it is at rest')
-        elif not bool(self.robot.in_static_workspace(point)):
-            self._rest_since_ns = None
-            self._set_state('unsafe', f'the robot rests at {np.round(point, 4).tolist()} m, '
-                            'outside the static workspace')
-        else:
-            # One slow sample is no rest: a swinging robot passes a turning point.
-            if self._rest_since_ns is None or \
-                    np.linalg.norm(point - self._rest_point) > STATE_POSITION_TOL:
-                self._rest_since_ns, self._rest_point = now_ns, point
-            if now_ns - self._rest_since_ns < STATE_REST_DWELL * 1e9:
-                return
-            self.core = Generator(self.robot, self.core.options, point, self.core.lead)
-            self._buffer = SetpointBuffer(self.core.sample, self.rate)
-            self._set_state('known', f'adopted the robot at rest at '
-                            f'{np.round(point, 4).tolist()} m')
-
-    def _set_state(self, state: str, detail: str) -> None:
-        if (state, detail) == (self.state, self.state_detail):
-            return
-        changed = state != self.state
-        self.state, self.state_detail = state, detail
-        if state == 'known':
-            self.get_logger().info(f'robot state known: {detail}')
-            # From here on joint_states would only take the GIL from the stream (1 kHz).
-            self._drop_timer = self.create_timer(0.0, self._drop_state_watch)
-        elif changed:
-            self.get_logger().error(f'robot state {state}: {detail}')
-        else:
-            # The detail carries live numbers that change with every joint_states message.
-            self.get_logger().error(f'robot state {state}: {detail}', throttle_duration_sec=1.0)
-
-    def _drop_state_watch(self) -> None:
-        """Unsubscribe joint_states once the state is known (outside its own callback)."""
-        self.destroy_timer(self._drop_timer)
-        if self._state_sub is not None:
-            self.destroy_subscription(self._state_sub)
-            self._state_sub = None
+        seconds = float(self.declare_parameter('state_timeout', 3.0, timeout).value)
+        return RobotStateWatch(self.robot, rest, required, seconds, self._clock_s())
 
     def _declare_stream_mode(self) -> str:
         mode = self.declare_parameter('stream_mode', 'thread', ParameterDescriptor(
             description='thread: a dedicated thread publishes on the control grid; timer: an '
                         'executor timer does (used with use_sim_time); manual: only '
-                        'publish_at() calls do (deterministic tests)', read_only=True)).value
+                        'publish_at() / publish_trajectory() calls do (deterministic tests)',
+            read_only=True)).value
         self.declare_parameter('stream_priority', 0, ParameterDescriptor(
             description='SCHED_FIFO priority of the stream thread (1-99; 0 = normal '
                         'scheduling); needs CAP_SYS_NICE, falls back with a warning',
@@ -271,7 +212,7 @@ class TrajectoryGenerator(Node):
         return mode
 
     def _declare_rest_position(self) -> np.ndarray:
-        default = _default_rest(self.robot.anchors)
+        default = default_rest_position(self.robot.anchors)
         value = self.declare_parameter('rest_position', default.tolist(), ParameterDescriptor(
             description='where the end effector rests at start-up [m] (x, y, z)',
             read_only=True)).value
@@ -283,16 +224,12 @@ class TrajectoryGenerator(Node):
         return rest
 
     def _make_interfaces(self) -> None:
-        catch_up = float(self.declare_parameter('catch_up', 0.02, ParameterDescriptor(
-            description='a stream this late [s] still sends every missed grid point (a burst); '
-                        'later points are skipped as stale. Raise it for consumers that go '
-                        'by the stamps (a lockstep simulator): late is harmless, lost is not',
-            read_only=True)).value)
-        self.catch_up_periods = max(1, int(round(catch_up * self.rate)))
         # The writer keeps a burst's worth of samples, so a burst is not overwritten.
         burst_qos = QoSProfile(depth=max(10, self.catch_up_periods + 10),
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.VOLATILE)
+        self.trajectory_pub = self.create_publisher(JointTrajectory, 'cable_trajectory',
+                                                    messages.TRAJECTORY_QOS)
         self.setpoint_pub = self.create_publisher(JointState, 'cable_setpoints', burst_qos)
         self.position_pub = self.create_publisher(PointStamped, 'reference/position',
                                                   STREAM_QOS)
@@ -315,76 +252,196 @@ class TrajectoryGenerator(Node):
         topic = self.get_parameter(parameter).value
         return self.create_publisher(Float64MultiArray, topic, STREAM_QOS) if topic else None
 
+    def _log_start_up(self) -> None:
+        """Say that the node is up, at what rates, on which robot, on which topics."""
+        log = self.get_logger()
+        r = self.robot.to_dict()
+        limits = ', '.join(f'{k} {"none" if r[k] is None else f"{r[k]:g}"}'
+                           for k in ('tension_min', 'tension_max', 'cable_speed_max'))
+        trajectories = self.stream.trajectories
+        log.info(f'up: {self.get_fully_qualified_name()}, stream_mode {self.stream_mode}, '
+                 f'control_rate {self.rate:g} Hz, trajectory_rate '
+                 f'{1.0 / self.stream.trajectory_period:g} Hz, horizon '
+                 f'{trajectories.horizon:g} s')
+        log.info(f'robot: anchors {np.round(self.robot.anchors, 4).tolist()} m, mass '
+                 f'{r["mass"]:g} kg, gravity {r["gravity"]:g} m/s^2, {limits}; rest at '
+                 f'{np.round(self.watch.rest, 4).tolist()} m')
+        names = [self.trajectory_pub, self.setpoint_pub, self.position_pub,
+                 self.velocity_pub, self.accel_pub, self.length_pub, self.tension_pub,
+                 self.status_pub, self.marker_pub, self.diag_pub]
+        log.info(f'topics: publishing {", ".join(p.topic_name for p in names if p)}; '
+                 f'subscribed to {self._state_sub.topic_name}; services '
+                 f'{self.get_fully_qualified_name()}/{{{",".join(("check",) + KINDS)}}}')
+        if self.watch.require:
+            log.info(f'waiting for {self._state_sub.topic_name} to learn the state of the '
+                     f'robot (state_timeout {self.watch.timeout:g} s)')
+
+    # ------------------------------------------------------------------ robot state
+
+    @property
+    def state(self) -> str:
+        """Return the robot state: unknown, known or unsafe."""
+        return self.watch.state
+
+    @property
+    def state_detail(self) -> str:
+        """Return why the robot state is what it is."""
+        return self.watch.detail
+
+    def may_stream(self) -> bool:
+        """Whether anything may go out: the robot's state is known, or no robot spoke up."""
+        def peers() -> tuple:
+            subscribers = self.setpoint_pub.get_subscription_count() + \
+                self.trajectory_pub.get_subscription_count()
+            publishers = self._state_sub.get_publisher_count() if self._state_sub else 0
+            return subscribers, publishers
+        allowed, change = self.watch.may_stream(self._clock_s(), peers)
+        if change is not None:
+            self._state_changed(change)
+        return allowed
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        """Learn the robot's state from measured lengths and rates (cable_1..3)."""
+        if self.watch.known:
+            return
+        measured = _measured(msg)
+        if measured is None:
+            return
+        lengths, rates = measured
+        try:
+            point = position_from_lengths(self.robot, lengths)
+        except ValueError:
+            point = None
+        speed = float(np.max(np.abs(rates)))
+        with self._cond:
+            change = self.watch.observe(point, speed, self._clock_s())
+            if change is not None:
+                self._state_changed(change)
+
+    def _state_changed(self, change: Change) -> None:
+        """Log a new robot state, adopt a rest point, republish the status."""
+        log = self.get_logger()
+        if change.adopt is not None:
+            self.core.rest_at(change.adopt)
+            self.stream.buffer.invalidate()
+        text = f'robot state {change.state}: {change.detail}'
+        if change.level == 'info':
+            log.info(text)
+            # From here on joint_states would only take the GIL from the stream (1 kHz).
+            self._drop_timer = self.create_timer(0.0, self._drop_state_watch)
+        elif change.level == 'warn':
+            log.warning(text)
+        elif change.state != self._logged_state:
+            log.error(text)
+        else:
+            # The detail carries live numbers that change with every joint_states message.
+            log.error(text, throttle_duration_sec=1.0)
+        if change.state != self._logged_state or change.level != 'error':
+            self._logged_state = change.state
+            self.publish_status()
+
+    def _drop_state_watch(self) -> None:
+        """Unsubscribe joint_states once the state is known (outside its own callback)."""
+        self.destroy_timer(self._drop_timer)
+        if self._state_sub is not None:
+            self.destroy_subscription(self._state_sub)
+            self._state_sub = None
+
     # ------------------------------------------------------------------ time
+
+    def _clock_s(self) -> float:
+        """Return the node clock's time in seconds (the state watch's clock)."""
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def plan_time(self) -> float:
         """
         Seconds since the generator started (the plan's timeline).
 
-        In manual mode the stream's own time rules: the next grid point to be published.
+        In manual mode the stream's own time rules: the next grid point to be published,
+        or the time of the last publish_trajectory() call if later.
         """
         if self.stream_mode == 'manual':
-            return (self.last_index + 1) / self.rate
+            return max((self.last_index + 1) / self.rate, self._manual_now)
         return (self.get_clock().now().nanoseconds - self.origin_ns) * 1e-9
 
+    def stamp_ns(self, t: float) -> int:
+        """Return the stamp of plan time t [s]: the stamp clock's ns, stamp_offset added."""
+        return self.origin_ns + self.offset_ns + int(round(t * NS))
+
+    @property
+    def last_index(self) -> int:
+        """Return the last control-grid index sent (a test may move it to skip points)."""
+        return self.stream.last_index
+
+    @last_index.setter
+    def last_index(self, index: int) -> None:
+        self.stream.last_index = index
+
+    @property
+    def _buffer(self) -> SetpointBuffer:
+        return self.stream.buffer
+
+    @_buffer.setter
+    def _buffer(self, buffer: SetpointBuffer) -> None:
+        self.stream.buffer = buffer
+
+    @property
+    def late(self) -> int:
+        """Return how many times the setpoint stream skipped ahead (stale points)."""
+        return self.stream.skipped
+
     def tick(self) -> None:
-        """Publish the setpoint of the current control-grid time, once per grid point."""
-        index = int(round(self.plan_time() * self.rate))
-        if index > self.last_index and self.may_stream():
-            with self._cond:
-                self.publish_at(index)
+        """Send what is due now (timer mode: a timer a little early still sends its point)."""
+        with self._cond:
+            self.stream.step(self.plan_time(), self, early=0.5 / self.rate)
 
     def _stream_loop(self) -> None:
-        """Publish each grid point at its time; a late stream skips ahead, never floods."""
+        """Send each grid point at its time and each trajectory at its; a late stream skips."""
         _realtime(self.get_parameter('stream_priority').value, self.get_logger())
-        period_ns = 1e9 / self.rate
         # The thread runs only without sim time (the parameter callback keeps it so): the
         # node clock is then the system clock, read here without building a Time each call.
-        now_ns = time.time_ns
+        origin, now_ns = self.origin_ns, time.time_ns
         context = self.context
         while self._streaming:
-            index = self.last_index + 1
-            now = now_ns()
-            # Behind by up to catch_up: send the missed points at once (a consumer that
-            # goes by the stamps loses nothing); further behind, they are stale: skip them.
-            if now - self.origin_ns > (index + self.catch_up_periods) * period_ns:
-                index = int((now - self.origin_ns) / period_ns)
-                self.late += 1
-            target = self.origin_ns + index * period_ns
-            delay = (target - now) * 1e-9
-            if delay > 0.0:
-                time.sleep(delay)
-            if not self.may_stream():
-                # Nothing goes out until the robot's state allows; the plan rests meanwhile.
-                time.sleep(0.01)
-                self.last_index = int((now_ns() - self.origin_ns) / period_ns)
-                continue
             with self._cond:
-                while self._streaming and index / self.rate >= self._barrier:
-                    self._cond.wait(0.05)
                 if not self._streaming or not context.ok():
                     break
-                self.lateness.add(now_ns() - target)
                 try:
-                    self.publish_at(index)
+                    wake = self.stream.step((now_ns() - origin) * 1e-9, self)
                 except RuntimeError:  # rclpy's RCLError
                     if context.ok():
                         raise
                     break  # the context went down under us (Ctrl-C): stop quietly
-                # The next block is evaluated now, in this period's slack, not at the next
-                # grid time: evaluating 50 points takes 0.2-1 ms on a loaded machine.
-                self._buffer.prefetch(index + 1)
+            delay = wake - (now_ns() - origin) * 1e-9
+            if delay > 0.0:
+                time.sleep(delay)
 
     def publish_at(self, index: int) -> None:
-        """Publish the setpoint for grid time index / control_rate (also used by tests)."""
-        self.last_index = index
+        """Publish the setpoint for grid time index / control_rate (manual mode, tests)."""
+        with self._cond:
+            self.stream.send_setpoint(index, index / self.rate, self)
+
+    def publish_trajectory(self, now: Optional[float] = None) -> Optional[Trajectory]:
+        """Publish the trajectory of plan time now (default plan_time(); manual mode, tests)."""
+        with self._cond:
+            t = self.plan_time() if now is None else now
+            self._manual_now = max(self._manual_now, t)
+            return self.stream.send_trajectory(t, self)
+
+    # ------------------------------------------------------------------ stream outbox
+
+    def allowed(self) -> bool:
+        """Return whether the stream may send (the robot's state allows it)."""
+        return self.may_stream()
+
+    def setpoint(self, index: int, row: Optional[tuple]) -> None:
+        """Publish grid point index: cable setpoints, references, ros2_control arrays."""
         t = index / self.rate
-        row = self._buffer.get(index)
         if row is None:
             self.get_logger().error(f'non-finite setpoint at t = {t:.6f} s: not published')
             return
         p, v, a, rho, rho_dot, tau = row
-        ns = self.origin_ns + int(round(t * 1e9))
+        ns = self.stamp_ns(t)
         out = self._out
         self.setpoint_pub.publish(out.setpoint.pack(ns, rho, rho_dot, tau))
         self.position_pub.publish(out.position.pack(ns, p))
@@ -395,11 +452,42 @@ class TrajectoryGenerator(Node):
         if self.tension_pub:
             self.tension_pub.publish(out.array.pack(0, tau))
         self.published += 1
-        self.streamed = True
+        self.watch.streamed = True
         phase = self.core.phase(t)
         if phase != self.last_phase:
+            if self.last_phase is not None:
+                self.get_logger().info(f'phase {self.last_phase} -> {phase} at t = {t:.3f} s')
             self.last_phase = phase
             self.publish_status()
+
+    def trajectory(self, trajectory: Trajectory) -> bool:
+        """Publish one cable_trajectory as CDR bytes; return False if a value is not finite."""
+        arrays = (trajectory.rho, trajectory.rho_dot, trajectory.rho_ddot, trajectory.tau)
+        if not all(np.isfinite(x).all() for x in arrays):
+            self.get_logger().error(f'non-finite trajectory at t = {trajectory.t[0]:.6f} s: '
+                                    'not published', throttle_duration_sec=1.0)
+            return False
+        t_ns = np.round(trajectory.t * NS).astype(np.int64)
+        stamp = self.stamp_ns(0.0) + int(t_ns[0])
+        self.trajectory_pub.publish(messages.cable_trajectory(
+            stamp, self.frame_id, t_ns - t_ns[0], *arrays))
+        self.trajectories_published += 1
+        self.last_trajectory = trajectory
+        self.watch.streamed = True
+        return True
+
+    def lapsed(self, lapse: Lapse) -> None:
+        """Report a lapse: the robot stops on the last tail, and so does the plan."""
+        self.lapses.append(lapse)
+        self.on_tail = True
+        self.get_logger().warning(_lapse_text(lapse, self.stream.trajectories.horizon))
+        self.publish_status()
+        self.publish_diagnostics()
+
+    def trajectory_failed(self, reason: str) -> None:
+        """Log that no trajectory could be built (the follower stays on the last tail)."""
+        self.get_logger().error(f'cable_trajectory not published: {reason}',
+                                throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ services
 
@@ -409,24 +497,35 @@ class TrajectoryGenerator(Node):
 
     def _trigger(self, kind: str):
         def callback(request: Trigger.Request, response: Trigger.Response):
-            with self._cond:
-                self._barrier = self.plan_time() + self.core.lead
-            try:
-                verdict = self._with_request(
-                    lambda req: self.core.handle(kind, req, self.plan_time()), kind)
-            finally:
-                with self._cond:
-                    self._buffer.invalidate()
-                    self._barrier = math.inf
-                    self._cond.notify_all()
+            verdict = self._with_request(lambda req: self._plan_request(kind, req), kind)
             if verdict.success:
                 self.publish_status()
                 self.publish_markers()
             return self._respond(verdict, response)
         return callback
 
+    def _plan_request(self, kind: str, request: Request) -> Verdict:
+        """Plan a request while the stream goes on, then commit it unless the stream lapsed."""
+        try:
+            with self._cond:
+                now = self.plan_time()
+                self.stream.check_lapse(now, self)
+                earliest = self.stream.trajectories.committed
+                self.stream.barrier = max(now + self.core.lead, earliest)
+            proposal = self.core.propose(kind, request, now, earliest)
+            with self._cond:
+                verdict = self.core.commit(proposal)
+                if verdict.success:
+                    self.stream.buffer.invalidate()
+                    self.on_tail = False
+        finally:
+            with self._cond:
+                self.stream.barrier = math.inf
+                self._cond.notify_all()
+        return verdict
+
     def _with_request(self, action, kind: str) -> Verdict:
-        if kind != 'check' and self.require_state and self.state != 'known':
+        if kind != 'check' and not self.watch.known:
             return Verdict(False, f"rejected {kind}: the robot's state is not known "
                            f'({self.state}: {self.state_detail}); refusing to move',
                            {'request': kind, 'state': self.state})
@@ -470,18 +569,43 @@ class TrajectoryGenerator(Node):
 
     # ------------------------------------------------------------------ status
 
+    def _status_time(self) -> float:
+        return max(self.last_index, 0) / self.rate
+
+    def stream_status(self) -> dict:
+        """Return the stream's part of the status: horizon, rates and the last lapse."""
+        trajectories = self.stream.trajectories
+        out = {'horizon': trajectories.horizon,
+               'trajectory_rate': 1.0 / self.stream.trajectory_period,
+               'stamp_offset': self.offset_ns / NS, 'lapsed': self.on_tail,
+               'lapses': len(self.lapses), 'last_lapse': None}
+        if self.lapses:
+            lapse = self.lapses[-1]
+            out['last_lapse'] = {
+                'message': _lapse_text(lapse, trajectories.horizon),
+                'sent_at': lapse.sent_at, 'tail_from': lapse.horizon_end,
+                'tail_from_stamp_ns': self.stamp_ns(lapse.horizon_end),
+                'detected_at': lapse.detected_at,
+                'detected_stamp_ns': self.stamp_ns(lapse.detected_at),
+                'stop_at': lapse.stop_at if math.isfinite(lapse.stop_at) else None,
+                'rest_at': lapse.rest_at}
+        return out
+
     def publish_status(self) -> None:
-        """Publish the latched status: phase, active and pending segments."""
-        status = self.core.status(max(self.last_index, 0) / self.rate)
+        """Publish the latched status: phase, segments, robot state, stream and lapses."""
+        status = self.core.status(self._status_time())
         # Plan time 0 on the stamp clock: lets a reader align plan times and stamps exactly.
-        status['origin_stamp_ns'] = self.origin_ns
+        status['origin_stamp_ns'] = self.stamp_ns(0.0)
+        status['robot_state'] = self.watch.state
+        status['robot_state_detail'] = self.watch.detail
+        status['stream'] = self.stream_status()
         text = yaml.safe_dump(plain_data(status), sort_keys=False, default_flow_style=None)
         self.status_pub.publish(String(data=text))
 
     def publish_markers(self) -> None:
         """Publish anchors, cables and the planned path (latched)."""
         plan = self.core.plan
-        t0 = max(self.last_index, 0) / self.rate
+        t0 = self._status_time()
         t1 = max(plan.end_time, t0) + (2 * math.pi / 1.0 if plan.open_ended else 0.0)
         sample = self.core.sample(np.linspace(t0, t1, 400))
         ns = self.get_clock().now().nanoseconds
@@ -489,45 +613,49 @@ class TrajectoryGenerator(Node):
                                                  sample.p[0], sample.p))
 
     def publish_diagnostics(self) -> None:
-        """Publish generator health; warn when the setpoint stream lost its subscriber."""
-        subscribers = self.setpoint_pub.get_subscription_count()
-        self.subscribers_seen = max(self.subscribers_seen, subscribers)
+        """Publish generator health: lapses, lost subscribers, the robot state."""
+        counts = {'cable_setpoints': self.setpoint_pub.get_subscription_count(),
+                  'cable_trajectory': self.trajectory_pub.get_subscription_count()}
         level, text = DiagnosticStatus.OK, 'streaming'
-        if subscribers == 0 and self.subscribers_seen:
-            level, text = DiagnosticStatus.WARN, 'cable_setpoints lost its subscriber'
-        if self.require_state and self.state == 'unsafe':
-            level, text = DiagnosticStatus.ERROR, f'robot state unsafe: {self.state_detail}'
-        t = max(self.last_index, 0) / self.rate
+        for topic, count in counts.items():
+            self.subscribers_seen[topic] = max(self.subscribers_seen[topic], count)
+            if count == 0 and self.subscribers_seen[topic]:
+                level, text = DiagnosticStatus.WARN, f'{topic} lost its subscriber'
+        if self.on_tail:
+            level = DiagnosticStatus.WARN
+            text = _lapse_text(self.lapses[-1], self.stream.trajectories.horizon)
+        if self.watch.require and self.watch.state == 'unsafe':
+            level, text = DiagnosticStatus.ERROR, f'robot state unsafe: {self.watch.detail}'
+        t = self._status_time()
+        last = self.last_trajectory
+        lapse = self.lapses[-1] if self.lapses else None
         status = messages.diagnostic(
             f'{self.get_name()}: generator', self.get_fully_qualified_name(), level, text,
             {'phase': self.core.phase(t), 'plan_time': t, 'setpoints_published':
-             self.published, 'subscribers': subscribers, 'control_rate': self.rate,
-             'skipped_ahead': self.late, 'robot_state': self.state,
-             'robot_state_detail': self.state_detail, **self.lateness.to_dict()})
+             self.published, 'subscribers': counts['cable_setpoints'],
+             'trajectory_subscribers': counts['cable_trajectory'],
+             'control_rate': self.rate, 'skipped_ahead': self.late,
+             'robot_state': self.watch.state, 'robot_state_detail': self.watch.detail,
+             'trajectories_published': self.trajectories_published,
+             'trajectory_points': 0 if last is None else last.t.size,
+             'tail_spacing_ms': 0.0 if last is None else 1e3 * last.spacing,
+             'stream_lapsed': self.on_tail, 'stream_lapses': len(self.lapses),
+             'last_lapse_time': math.nan if lapse is None else lapse.horizon_end,
+             'last_lapse_stamp_ns': 0 if lapse is None else self.stamp_ns(lapse.horizon_end),
+             **self.stream.lateness.to_dict()})
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
 
 
-class LatenessStats:
-    """Publish lateness against the grid time [ns]: counts within 0.5 ms, worst case."""
-
-    def __init__(self) -> None:
-        self.count = 0
-        self.on_time = 0
-        self.worst = 0
-
-    def add(self, late_ns: float) -> None:
-        """Record one publish."""
-        self.count += 1
-        self.on_time += late_ns <= 500_000
-        self.worst = max(self.worst, late_ns)
-
-    def to_dict(self) -> dict:
-        """Plain numbers for diagnostics."""
-        fraction = self.on_time / self.count if self.count else 1.0
-        return {'published': self.count, 'on_time_fraction': fraction,
-                'worst_lateness_ms': self.worst * 1e-6}
+def _lapse_text(lapse: Lapse, horizon: float) -> str:
+    """Say what a lapse did: when, for how long, and where the robot stops."""
+    stop = (f'its ramp-down from t = {lapse.stop_at:.3f} s' if math.isfinite(lapse.stop_at)
+            else 'the stop it was already on')
+    return (f'the stream lapsed: nothing went out from t = {lapse.sent_at:.3f} s to '
+            f'{lapse.detected_at:.3f} s, longer than the horizon ({horizon:g} s); the robot '
+            f'stops on the last tail ({stop}, at rest from t = {lapse.rest_at:.3f} s), which is '
+            'now the plan: nothing moves until a new request')
 
 
 class StreamMessages:
@@ -564,51 +692,6 @@ def _own_header(msg):
     """Give a message a header of its own (reference() shares one among three)."""
     msg.header = messages.header(0, msg.header.frame_id)
     return msg
-
-
-class SetpointBuffer:
-    """
-    Setpoints of the control grid evaluated a block at a time (numpy pays per call).
-
-    Each block becomes plain Python lists once, and its finiteness is checked once: get()
-    then costs a list index per period. A row with a non-finite number is None.
-    """
-
-    BLOCK = 50
-
-    def __init__(self, sample, rate: float) -> None:
-        self._sample = sample
-        self._rate = rate
-        self._start = 0
-        self._rows = None
-
-    def invalidate(self) -> None:
-        """Forget the block: the plan changed."""
-        self._rows = None
-
-    def prefetch(self, index: int) -> None:
-        """Evaluate the block that starts at grid index now if get(index) would."""
-        if self._rows is None or not 0 <= index - self._start < self.BLOCK:
-            self._fill(index)
-
-    def get(self, index: int) -> Optional[tuple]:
-        """Return p, v, a, rho, rho_dot, tau (lists) at grid index, or None if non-finite."""
-        k = index - self._start
-        if self._rows is None or not 0 <= k < self.BLOCK:
-            self._fill(index)
-            k = 0
-        return self._rows[k]
-
-    def _fill(self, index: int) -> None:
-        t = (index + np.arange(self.BLOCK)) / self._rate
-        s = self._sample(t)
-        arrays = (s.p, s.v, s.a, s.rho, s.rho_dot, s.tau)
-        rows = list(zip(*(x.tolist() for x in arrays)))
-        if not all(np.isfinite(x).all() for x in arrays):
-            finite = np.logical_and.reduce([np.isfinite(x).all(axis=1) for x in arrays])
-            rows = [row if ok else None for row, ok in zip(rows, finite.tolist())]
-        self._rows = rows
-        self._start = index
 
 
 def _measured(msg: JointState) -> Optional[tuple]:
@@ -656,33 +739,28 @@ def _realtime(priority: int, logger) -> None:
         logger.warning(f'stream_priority {priority} not applied ({err}); normal scheduling')
 
 
-def _default_rest(anchors: np.ndarray) -> np.ndarray:
-    """Rest 1 m below the anchors' centroid, a point every sane robot can hold."""
-    point = anchors.mean(axis=0)
-    point[2] = anchors[:, 2].min() - 1.0
-    return point
-
-
-def main(args=None) -> None:
-    """Run the node until Ctrl-C (ros2/demos style)."""
+def main(args: Optional[List[str]] = None) -> int:
+    """Run the node until Ctrl-C or shutdown; return 1 if its parameters are refused."""
     # The stream thread must get the GIL back quickly while a request is being planned (a
-    # start or change plans for 20-60 ms in Python; the default 5 ms interval would make
-    # the stream wait up to 5 ms at a time). Uncontended, the interval costs nothing.
+    # start or change plans for 0.1-0.3 s in Python, its stops included; the default 5 ms
+    # interval would make the stream wait up to 5 ms at a time). Uncontended, it costs nothing.
     sys.setswitchinterval(2e-4)
     rclpy.init(args=args)
-    node = None
     try:
         node = TrajectoryGenerator()
+    except InvalidInput as err:
+        rclpy.logging.get_logger('trajectory_generator').fatal(f'refusing to start: {err}')
+        rclpy.try_shutdown()
+        return 1
+    try:
         spin_events(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except InvalidInput as err:
-        print(f'trajectory_generator: refusing to start: {err}')
     finally:
-        if node is not None:
-            node.destroy_node()
+        node.destroy_node()
         rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())
