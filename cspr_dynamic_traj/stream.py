@@ -34,10 +34,12 @@ from .generator import Generator, Tail
 from .interpolation import between
 
 # Tail point spacings tried, coarsest first [s]; rounded to whole control periods.
-TAIL_SPACINGS = (0.2, 0.1, 0.05, 0.025, 0.01, 0.005, 0.002)
+TAIL_SPACINGS = (0.2, 0.1, 0.05, 0.04, 0.03, 0.025, 0.02, 0.01, 0.005, 0.002)
 # Where between two tail points the interpolation is compared with the plan (fractions of
-# the interval): both errors are smooth and vanish at the points, largest near the middle.
+# the interval): both errors are smooth and vanish at the points, largest near the middle;
+# CHECK_MARGIN of the tolerance covers a peak that falls between the checked fractions.
 CHECK_FRACTIONS = np.array([0.25, 0.5, 0.75])
+CHECK_MARGIN = 0.9
 
 
 class Tolerance(NamedTuple):
@@ -372,30 +374,30 @@ def tail_points(plan: Plan, t_from: float, t_end: float, rate: float, tolerance:
     period = 1.0 / rate
     bounds = np.array(sorted({s.t_start for s in plan.segments if t_from < s.t_start <= t_end}
                              | {t_end}))
-    ladder = _spacings(period)
+    ladder = spacings(period)
     k = 0 if hint is None else int(np.argmin(np.abs(np.array(ladder) - hint)))
     start = max(k - 1, 0)
     passed = None
     for spacing in ladder[start:]:
-        points = check_points(plan, t_from, _tail_grid(t_from, t_end, spacing, bounds),
+        points = check_points(plan, t_from, tail_grid(t_from, t_end, spacing, bounds),
                               tolerance)
         if points is not None:
             passed = (spacing, points)
             break
     if passed is None:
-        grid = _tail_grid(t_from, t_end, period, bounds)
+        grid = tail_grid(t_from, t_end, period, bounds)
         s = plan.sample(grid)
         return TailPoints(grid, s.rho, s.rho_dot, s.rho_ddot, s.tau, period)
     spacing, (t, rho, rho_dot, rho_ddot, tau) = passed
     return TailPoints(t, rho, rho_dot, rho_ddot, tau, spacing)
 
 
-def _spacings(period: float) -> List[float]:
+def spacings(period: float) -> List[float]:
     """Return the spacings to try, whole periods, coarsest first."""
     return sorted({max(1, round(s / period)) * period for s in TAIL_SPACINGS}, reverse=True)
 
 
-def _tail_grid(t_from: float, t_end: float, spacing: float, bounds: np.ndarray) -> np.ndarray:
+def tail_grid(t_from: float, t_end: float, spacing: float, bounds: np.ndarray) -> np.ndarray:
     """Return t_from + k spacing up to t_end, merged with the boundaries (near ones drop)."""
     count = int(math.floor((t_end - t_from) / spacing + 1e-9))
     grid = t_from + spacing * np.arange(1, count + 1)
@@ -415,7 +417,7 @@ def check_points(plan: Plan, t_from: float, times: np.ndarray,
     ``times`` is compared with the plan at ``CHECK_FRACTIONS`` of every interval (one
     sample of the plan for the points and the checks): lengths within
     ``tolerance.length``, tensions within ``tolerance.tension`` of the plan's tension
-    there. None if they do not.
+    there (each with ``CHECK_MARGIN``). None if they do not.
     """
     knots = np.concatenate(([t_from], times))
     gaps = np.diff(knots)
@@ -423,7 +425,9 @@ def check_points(plan: Plan, t_from: float, times: np.ndarray,
     s = plan.sample(np.concatenate((knots, checks)))
     n = knots.size
     model = between(checks, knots, s.rho[:n], s.rho_dot[:n], s.rho_ddot[:n], s.tau[:n])
-    if not (np.all(np.abs(model.position - s.rho[n:]) <= tolerance.length) and
-            np.all(np.abs(model.effort - s.tau[n:]) <= tolerance.tension * np.abs(s.tau[n:]))):
+    length = CHECK_MARGIN * tolerance.length
+    tension = CHECK_MARGIN * tolerance.tension * np.abs(s.tau[n:])
+    if not (np.all(np.abs(model.position - s.rho[n:]) <= length) and
+            np.all(np.abs(model.effort - s.tau[n:]) <= tension)):
         return None
     return knots[1:], s.rho[1:n], s.rho_dot[1:n], s.rho_ddot[1:n], s.tau[1:n]

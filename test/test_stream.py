@@ -6,7 +6,8 @@ from cspr_dynamic_traj.core.transitions import Options
 from cspr_dynamic_traj.generator import Generator, request_from_values
 from cspr_dynamic_traj.interpolation import between, quintic_hermite
 from cspr_dynamic_traj.requests import robot_from_file
-from cspr_dynamic_traj.stream import check_points, ControlGrid, Stream, Tolerance
+from cspr_dynamic_traj.stream import check_points, ControlGrid, spacings, Stream, tail_grid
+from cspr_dynamic_traj.stream import Tolerance
 import numpy as np
 import pytest
 
@@ -142,13 +143,15 @@ def test_tail_spacing_meets_the_interpolation_tolerance(rig, offset):
     got = between(dense, knots, m.rho[tail], m.rho_dot[tail], m.rho_ddot[tail], m.tau[tail])
     assert np.max(np.abs(got.position - truth.rho)) <= TOLERANCE.length
     assert np.max(np.abs(got.effort - truth.tau) / truth.tau) <= TOLERANCE.tension
-    # the spacing is the coarsest that passes: twice it (rounded to periods) does not
-    coarser = 2 * m.spacing
-    grid = knots[0] + coarser * np.arange(1, int((knots[-1] - knots[0]) / coarser) + 1)
-    bounds = [s.t_start for s in m.tail.plan.segments if knots[0] < s.t_start] + [knots[-1]]
-    if m.spacing < 0.2:
-        assert check_points(m.tail.plan, knots[0], np.union1d(grid, bounds), TOLERANCE) \
-            is None
+    # the spacing is the coarsest of the ladder that passes: the next coarser does not
+    ladder = spacings(1.0 / RATE)
+    assert m.spacing in ladder
+    if m.spacing < ladder[0]:
+        coarser = ladder[ladder.index(m.spacing) - 1]
+        bounds = np.array([s.t_start for s in m.tail.plan.segments if knots[0] < s.t_start
+                           <= knots[-1]] + [knots[-1]])
+        grid = tail_grid(knots[0], knots[-1], coarser, np.unique(bounds))
+        assert check_points(m.tail.plan, knots[0], grid, TOLERANCE) is None
     print(f'offset {offset} s: {m.t.size} points, {m.t.size - m.tail_from} in the tail '
           f'({m.t[-1] - m.horizon_end:.2f} s) at {1e3 * m.spacing:g} ms; worst length '
           f'error {1e6 * np.max(np.abs(got.position - truth.rho)):.2f} um, tension '
