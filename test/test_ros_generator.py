@@ -712,3 +712,80 @@ def test_a_normal_start_next_to_a_drive_at_rest_logs_no_warning():
                    'robot state known: the robot rests where the generator says'):
         assert any(needle in line for line in lines), (needle, lines)
     assert proc.returncode == 0
+
+
+@pytest.mark.slow
+def test_a_stopped_generator_process_adopts_the_tail_it_sent():
+    """SIGSTOP 0.2 s: nothing changes; 1.2 s: the lapse, the tail adopted as sent, a restart."""
+    import signal
+    import subprocess
+    from cspr_dynamic_traj.interpolation import between
+    from cspr_dynamic_traj.ros import trajectory_cdr
+    from trajectory_msgs.msg import JointTrajectory
+    env, command = _process_env()
+    command += ['-p', 'require_state:=false', '-p', 'rest_position:=[0.0, 0.0, 1.5]']
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
+    node = rclpy.create_node('follower', context=context)
+    got, status = [], []
+    node.create_subscription(JointTrajectory, '/cspr/cable_trajectory',
+                             lambda data: got.append(trajectory_cdr.decode(data)), 10,
+                             raw=True)
+    node.create_subscription(String, '/cspr/trajectory_generator/status', status.append,
+                             LATCHED)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+
+    def commanded(msgs, t_ns):
+        """Return the lengths a follower of these messages commands at stamp t_ns."""
+        m = [x for x in msgs if x.stamp_ns <= t_ns][-1]
+        times = m.time_from_start_ns * 1e-9
+        t = min((t_ns - m.stamp_ns) * 1e-9, times[-1])
+        return between(np.array([t]), times, m.positions, m.velocities, m.accelerations,
+                       m.effort).position[0]
+
+    def latest():
+        return yaml.safe_load(status[-1].data) if status else {}
+
+    try:
+        client = GeneratorClient(node, executor=executor)
+        assert client.wait(60.0)
+        ok, message = client.request('start', omega=2.26, **ELLIPSE)
+        assert ok, message
+        assert _spin_until(executor, lambda: latest().get('phase') == 'PERIODIC', 30.0)
+        for pause, lapses in ((0.2, 0), (1.2, 1)):
+            _spin_until(executor, lambda: False, 1.0)
+            before = len(got)
+            last = got[-1]
+            proc.send_signal(signal.SIGSTOP)
+            time.sleep(pause)
+            proc.send_signal(signal.SIGCONT)
+            assert _spin_until(executor, lambda: len(got) > before + 5, 10.0)
+            _spin_until(executor, lambda: latest()['stream']['lapses'] == lapses, 5.0)
+            assert latest()['stream']['lapses'] == lapses, latest()['stream']
+            # the first message after the pause agrees with what the follower was on
+            first = got[before]
+            for k in (0, first.time_from_start_ns.size // 2, -1):
+                t_ns = first.stamp_ns + int(first.time_from_start_ns[k])
+                if t_ns <= last.stamp_ns + int(last.time_from_start_ns[-1]):
+                    np.testing.assert_allclose(commanded([last], t_ns), first.positions[k],
+                                               atol=5e-5)
+        lapse = latest()['stream']['last_lapse']
+        assert latest()['stream']['lapsed'] and 'stops on the last tail' in lapse['message']
+        assert lapse['detected_at'] - lapse['tail_from'] > 0.0
+        assert _spin_until(executor, lambda: latest().get('phase') == 'REST', 15.0)
+        ok, message = client.request('start', omega=2.26, **ELLIPSE)
+        assert ok, message
+    finally:
+        proc.send_signal(signal.SIGCONT)
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
