@@ -789,3 +789,21 @@ def test_a_stopped_generator_process_adopts_the_tail_it_sent():
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def test_a_lapse_while_a_request_is_planned_refuses_it(manual, monkeypatch):
+    """The clock passes the horizon sent while planning: the tail is the plan, no commit."""
+    gen = manual.gen
+    assert manual.client.request('start', omega=2.6, **ELLIPSE)[0]
+    manual.advance(gen.core.plan.segments[-1].t_start + 1.0)
+    sent = gen.publish_trajectory()
+    propose = gen.core.propose
+
+    def slow_propose(*args, **kwargs):
+        proposal = propose(*args, **kwargs)
+        gen._manual_now = sent.horizon_end + 1.0  # the planning outlasted the horizon
+        return proposal
+    monkeypatch.setattr(gen.core, 'propose', slow_propose)
+    ok, message = manual.client.request('change_frequency', omega=2.3)
+    assert not ok and 'the stream lapsed' in message, message
+    assert gen.core.plan is sent.tail.plan and len(gen.lapses) == 1

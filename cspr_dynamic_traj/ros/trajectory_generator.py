@@ -514,6 +514,9 @@ class TrajectoryGenerator(Node):
                 self.stream.barrier = max(now + self.core.lead, earliest)
             proposal = self.core.propose(kind, request, now, earliest)
             with self._cond:
+                # Planning took long, or the process stalled: if the robot went onto the
+                # last tail meanwhile, that tail is the plan now and the commit is refused.
+                self.stream.check_lapse(self.plan_time(), self)
                 verdict = self.core.commit(proposal)
                 if verdict.success:
                     self.stream.buffer.invalidate()
