@@ -432,7 +432,8 @@ class TrajectoryGenerator(Node):
 
     def allowed(self) -> bool:
         """Return whether the stream may send (the robot's state allows it)."""
-        return self.may_stream()
+        # Asked every control period: once streaming, no clock read, no graph query.
+        return self.watch.known or self.watch.streamed or self.may_stream()
 
     def setpoint(self, index: int, row: Optional[tuple]) -> None:
         """Publish grid point index: cable setpoints, references, ros2_control arrays."""
