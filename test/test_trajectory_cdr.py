@@ -51,7 +51,9 @@ def test_encode_is_what_rclpy_serialises(n, names, frame_id):
     # Every byte but rclpy's unwritten padding: zero ours where rclpy's differ, compare again.
     diff = [k for k in range(len(ours)) if ours[k] != theirs[k]]
     assert all(ours[k] == 0 for k in diff)
-    assert len(diff) <= 4 * (4 * n + 1)
+    # At most 3 pad bytes after each string (frame_id, every name) and 4 before each
+    # 8-aligned sequence and point time: the most rclpy's padding can differ in.
+    assert len(diff) <= 3 * (1 + len(names)) + 4 * (4 * n + 1)
 
 
 @pytest.mark.parametrize('n, names, frame_id', CASES)
