@@ -140,7 +140,7 @@ def _assert_c2(plan, t0, t1):
 
 def test_every_instant_of_an_accepted_motion_has_a_verified_stop(gen):
     """At any time of start, hold, frequency change, hold: a stop tail to rest, C2, taut."""
-    from cspr_dynamic_traj.generator import STOP_PHASES
+    from cspr_dynamic_traj.stops import STOP_PHASES
     verdict = gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.6}), 0.0)
     assert verdict.report['stops_verified'] == {'transition_ends': 1, 'hold_phases': 36}
     t = gen.plan.segments[-1].t_start + 1.3
