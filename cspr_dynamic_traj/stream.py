@@ -245,16 +245,16 @@ class TrajectoryStream:
 
         Lapsed: now is past the end of the last horizon sent, so a follower is on its tail.
         Returns the lapse when the plan moved after that horizon (the robot's motion
-        changed), None otherwise (also when the plan was at rest anyway: adopted silently).
+        changed), None otherwise: a plan at rest from there on is its own tail, and stays
+        (a request being planned meanwhile may still be committed).
         """
         last = self.last
         if last is None or now <= last.horizon_end:
             return None
-        moving = _moves_after(self.generator.plan, last.horizon_end)
-        self.generator.adopt(last.tail)
         self.last = None
-        if not moving:
+        if not _moves_after(self.generator.plan, last.horizon_end):
             return None
+        self.generator.adopt(last.tail)
         return Lapse(last.built_at, last.horizon_end, now, last.tail.stop_at,
                      last.tail.plan.end_time)
 

@@ -349,3 +349,20 @@ def test_trajectory_bytes_round_trip_through_trajectory_cdr_and_rclpy(rig):
     for name, array in (('positions', m.rho), ('velocities', m.rho_dot),
                         ('accelerations', m.rho_ddot), ('effort', m.tau)):
         np.testing.assert_array_equal(getattr(back, name), array)
+
+
+def test_a_stall_at_rest_changes_no_plan(rig):
+    """At rest with nothing pending, the plan is its own tail: kept, no lapse reported."""
+    robot = rig[0].robot
+    gen = Generator(robot, Options(), ELLIPSE['center'], lead=0.004)
+    stream, out = Stream(gen, RATE, 10, HORIZON, 20.0), Recorder()
+    plan = gen.plan
+    now = run(stream, out, 0.0, 1.0)
+    run(stream, out, now + 2.0, now + 2.5)
+    assert gen.plan is plan and not out.lapses
+    # but a start accepted and never sent is dropped by the lapse: the robot never saw it
+    now = run(stream, out, now + 2.5, now + 3.0)
+    assert gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.2}), now,
+                      stream.trajectories.committed).success
+    run(stream, out, now + 2.0, now + 2.1)
+    assert len(out.lapses) == 1 and [s.kind for s in gen.plan.segments] == ['rest']
