@@ -218,7 +218,16 @@ class Generator:
         k = self.plan.index_at(t)
         running = self.plan.segments[k]
         if running.scale1 == 0.0:
-            raise Infeasible('the robot is already at rest')
+            if not any(math.isfinite(s.duration) for s in self.plan.segments[k + 1:]):
+                raise Infeasible('the robot is already at rest')
+            # A request waits after a rest (a start not begun yet): the stop cancels it.
+            trial = _copy_plan(self.plan)
+            _truncate(trial, k + 1)
+            trial.segments[k] = running.with_duration(math.inf) if running.kind == 'rest' \
+                else running
+            if running.kind != 'rest':
+                trial.append([], open_end=True)
+            return trial, t, trial.segments[k:]
         if request.duration is None and _stopping(self.plan, k):
             raise Infeasible('the robot is already stopping: it is at rest at t = '
                              f'{self.plan.end_time:.3f} s')
@@ -412,6 +421,8 @@ def _accepted_summary(kind: str, segments: List[Segment]) -> str:
                      f', paper {fmt(r.get("bound_paper"), "", 3)}, exact '
                      f'{fmt(r.get("exact"), "", 3)}), min tension '
                      f'{fmt(r.get("min_tension"), "N", 3)}')
+    if not parts:  # a stop that cancels a request not begun yet
+        return f'accepted {kind}: the pending request is cancelled; the robot stays at rest'
     return f'accepted {kind}: ' + '; '.join(parts)
 
 

@@ -265,3 +265,15 @@ def test_a_request_starts_after_the_streamed_horizon(gen):
     verdict = gen.handle('change_frequency', request_from_values({'omega': 2.3}), t,
                          earliest=t + 0.5)
     assert verdict.success and verdict.report['starts_at'] == t + 0.5
+
+
+def test_a_stop_before_a_pending_start_begins_cancels_it(gen):
+    """A stop replaces a pending request, also a start not begun yet: nothing moves."""
+    assert gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.6}), 0.0,
+                      earliest=1.0).success
+    verdict = gen.handle('stop', request_from_values({}), 0.3)
+    assert verdict.success and 'cancelled' in verdict.summary, verdict.summary
+    assert [s.kind for s in gen.plan.segments] == ['rest']
+    np.testing.assert_array_equal(_future(gen, 0.0, 10.0).v, 0.0)
+    again = gen.handle('stop', request_from_values({}), 0.4)
+    assert not again.success and 'already at rest' in again.summary

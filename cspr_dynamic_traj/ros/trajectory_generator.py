@@ -52,6 +52,7 @@ REQUEST_SIZES = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'norma
 HORIZON_MAX = 10.0  # s
 TRAJECTORY_RATE_RANGE = (1.0, 200.0)  # Hz
 STAMP_OFFSET_MAX = 3600.0  # s
+REST_PLANNING = 1.0  # s: a request from rest starts at least this long after its call
 NS = 1_000_000_000
 
 
@@ -512,20 +513,37 @@ class TrajectoryGenerator(Node):
                 now = self.plan_time()
                 self.stream.check_lapse(now, self)
                 earliest = self.stream.trajectories.committed
+                if _rests_for_good(self.core.plan, now):
+                    # Nothing waits on a robot at rest: give planning (a start verifies 37
+                    # stops) time, so that its start is still ahead when it is committed.
+                    earliest = max(earliest, now + REST_PLANNING)
                 self.stream.barrier = max(now + self.core.lead, earliest)
             proposal = self.core.propose(kind, request, now, earliest)
             with self._cond:
                 # Planning took long, or the process stalled: if the robot went onto the
                 # last tail meanwhile, that tail is the plan now and the commit is refused.
                 self.stream.check_lapse(self.plan_time(), self)
-                verdict = self.core.commit(proposal)
-                if verdict.success:
-                    self.stream.buffer.invalidate()
-                    self.on_tail = False
+                verdict = self._commit(kind, proposal)
         finally:
             with self._cond:
                 self.stream.barrier = math.inf
                 self._cond.notify_all()
+        return verdict
+
+    def _commit(self, kind: str, proposal) -> Verdict:
+        """Commit a proposal whose start a trajectory can still announce; else refuse it."""
+        ahead = self.plan_time() + self.stream.trajectory_period
+        if proposal.plan is not None and proposal.base is self.core.plan and \
+                proposal.start < ahead:
+            reason = (f'planning took too long: the request would start at t = '
+                      f'{proposal.start:.3f} s, before the next trajectory could announce it '
+                      f'(t = {ahead:.3f} s); nothing changed: call again')
+            return Verdict(False, f'rejected {kind}: {reason}', {'request': kind,
+                                                                 'reason': reason})
+        verdict = self.core.commit(proposal)
+        if verdict.success:
+            self.stream.buffer.invalidate()
+            self.on_tail = False
         return verdict
 
     def _with_request(self, action, kind: str) -> Verdict:
@@ -650,6 +668,13 @@ class TrajectoryGenerator(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
+
+
+def _rests_for_good(plan, t: float) -> bool:
+    """Whether the plan rests from time t on with nothing pending."""
+    last = plan.segments[-1]
+    return last.kind == 'rest' and math.isinf(last.duration) and plan.index_at(t) == \
+        len(plan.segments) - 1
 
 
 def _lapse_text(lapse: Lapse, horizon: float) -> str:
