@@ -14,8 +14,8 @@ cspr_dynamic_traj.bench_trajectory [--window S] [--json]``):
 * ``generator_cpu(robot_file, window_s)``: the generator as a real process at 1 kHz
   (thread mode, lab ellipse started through its service), both ``cable_setpoints`` and
   ``cable_trajectory`` subscribed raw by this process; the generator's CPU over the window
-  from ``/proc/<pid>/stat``, with the messages received and the largest gap between
-  trajectories.
+  from ``/proc/<pid>/stat``, with the messages received, the largest gap between
+  trajectories as received here and the generator's own count of stream lapses.
 """
 
 import argparse
@@ -144,10 +144,13 @@ def generator_cpu(robot_file: str, window_s: float = 20.0,
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
     from trajectory_msgs.msg import JointTrajectory
+    import yaml
 
     from .client import GeneratorClient
     from .ros.messages import TRAJECTORY_QOS
+    from .ros.trajectory_generator import LATCHED_QOS
     domain = domain_id or new_domain_id()
     rest = ', '.join(f'{x:.1f}' for x in ELLIPSE['center'])
     with tempfile.TemporaryDirectory(prefix='cspr_bench_trajectory_') as log_dir:
@@ -165,6 +168,9 @@ def generator_cpu(robot_file: str, window_s: float = 20.0,
             node.create_subscription(JointTrajectory, '/cspr/cable_trajectory',
                                      lambda d: arrivals['trajectories'].append(
                                          time.monotonic()), TRAJECTORY_QOS, raw=True)
+            status = []
+            node.create_subscription(String, '/cspr/trajectory_generator/status',
+                                     status.append, LATCHED_QOS)
             executor = SingleThreadedExecutor(context=context)
             executor.add_node(node)
             client = GeneratorClient(node, executor=executor)
@@ -180,7 +186,9 @@ def generator_cpu(robot_file: str, window_s: float = 20.0,
             _spin(executor, window_s)
             cpu1, wall1 = process_cpu_s(proc.pid), time.monotonic()
             gaps = np.diff(arrivals['trajectories'])
-            return {'cpu_percent': 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
+            stream = yaml.safe_load(status[-1].data)['stream'] if status else {}
+            return {'lapses': stream.get('lapses', math.nan),
+                    'cpu_percent': 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
                     'window_s': wall1 - wall0, 'setpoints_per_s':
                     len(arrivals['setpoints']) / (wall1 - wall0),
                     'trajectories_per_s': len(arrivals['trajectories']) / (wall1 - wall0),

@@ -8,7 +8,9 @@ import pytest
 
 @pytest.mark.parametrize('module', ['cspr_dynamic_traj.core', 'cspr_dynamic_traj.core.plan',
                                     'cspr_dynamic_traj.generator', 'cspr_dynamic_traj.sim',
-                                    'cspr_dynamic_traj.requests'])
+                                    'cspr_dynamic_traj.requests', 'cspr_dynamic_traj.stops',
+                                    'cspr_dynamic_traj.stream', 'cspr_dynamic_traj.state_watch',
+                                    'cspr_dynamic_traj.interpolation'])
 def test_importing_does_not_import_rclpy(module):
     """A fresh interpreter imports the module without pulling in rclpy or any rosidl code."""
     code = (f'import sys, {module}; bad = [m for m in sys.modules if m.startswith("rclpy") '
