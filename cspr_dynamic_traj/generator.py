@@ -27,14 +27,14 @@ from .core import transitions as tr
 from .core.ellipse import Ellipse, ellipse_from_mapping
 from .core.errors import InvalidInput
 from .core.feasibility import full_check
-from .core.plan import Plan, plan_step, Sample
+from .core.plan import hold, Plan, plan_step, Sample
 from .core.robot import Robot
 from .core.segments import Segment
 from .core.transitions import choose_duration, end_state, Infeasible, MAX_DURATION, Options
 from .core.transitions import plan_start
 from .core.validate import MAX_LENGTH, optional_positive, vector
 from .report import fmt
-from .stops import STOP_PHASES, StopBook
+from .stops import shifted, STOP_PHASES, StopBook
 
 KINDS = ('start', 'change_frequency', 'rescale', 'move_center', 'stop')
 
@@ -109,6 +109,7 @@ class Proposal(NamedTuple):
     stops: Optional[StopBook]
     start: float
     verdict: Verdict
+    first: int = 0  # where the new segments begin in plan
 
 
 class Tail(NamedTuple):
@@ -173,6 +174,7 @@ class Generator:
                 new = trial.segments[before:]
                 stops = self.stops.kept_for(trial)
                 stops.verify(self.robot, new, self.options)
+            first = len(trial.segments) - len(new)
         except (Infeasible, InvalidInput) as err:
             verdict = Verdict(False, f'rejected {kind}: {err}', {'request': kind,
                                                                  'reason': str(err)})
@@ -183,7 +185,65 @@ class Generator:
             report['stops_verified'] = {'transition_ends': stops.ends_in(new),
                                         'hold_phases': STOP_PHASES}
         return Proposal(kind, self.plan, trial, stops, t_switch,
-                        Verdict(True, _accepted_summary(kind, new), report))
+                        Verdict(True, _accepted_summary(kind, new), report), first)
+
+    def waiting(self, t: float) -> tuple:
+        """
+        Return when a request made for time t can start at the earliest, and how it moves.
+
+        The second value is the period [s] by which the request could start later with the
+        same segments (``delayed``): a periodic hold's period, 0.0 at rest (any time), None
+        when what runs then does not last (a transition ends into something else).
+        """
+        segment = self.plan.segments[self.plan.index_at(t)]
+        start = t if segment.kind in ('hold', 'rest') else segment.t_end
+        waits = self.plan.segments[self.plan.index_at(start)]
+        if not math.isinf(waits.duration):
+            return start, None
+        return start, 2.0 * math.pi / waits.omega0 if waits.kind == 'hold' else 0.0
+
+    def delayed(self, proposal: Proposal, dt: float) -> Optional[Proposal]:
+        """
+        Return the proposal started dt [s] later, or None if its start state does not last.
+
+        Planning may outlast the time a request was planned to start at. Where the plan
+        holds an ellipse from there on the same state comes back every period, and a rest
+        never changes: moved by whole periods (or, at rest, by any time) the request's
+        segments and their verified stops are the same, later. A request that starts at the
+        end of a transition followed by anything but the open hold or rest cannot move.
+        """
+        if proposal.plan is None or dt <= 0.0:
+            return proposal
+        new = proposal.plan.segments[proposal.first:]
+        if all(s.kind == 'rest' for s in new):  # a stop that cancels a start: nothing moves
+            return proposal._replace(start=proposal.start + dt)
+        base = proposal.base
+        waits = base.segments[base.index_at(proposal.start)]
+        if not (math.isinf(waits.duration) and waits.kind in ('hold', 'rest')):
+            return None
+        turns = 0
+        if waits.kind == 'hold':
+            period = 2.0 * math.pi / waits.omega0
+            turns = round(dt / period)
+            if abs(turns * period - dt) > 1e-9 * max(1.0, dt):
+                return None
+        dpsi = 2.0 * math.pi * turns
+        moved = [shifted(s, dt, dpsi) for s in new]
+        plan = _copy_plan(proposal.plan)
+        _truncate(plan, proposal.first)
+        last = plan.segments[-1]
+        if last.kind == waits.kind and last.t_start == waits.t_start:
+            plan.segments[-1] = last.with_duration(last.duration + dt)
+        else:  # a transition ran up to the start: its hold (or rest) fills the delay
+            plan.append([hold(plan, dt)], open_end=False)
+        plan.append(moved, open_end=False)
+        # the base's entries hold the stops of a hold that now fills the delay
+        stops = self.stops.union(proposal.stops).moved(new, dt, dpsi).kept_for(plan)
+        report = dict(proposal.verdict.report, starts_at=proposal.start + dt,
+                      segments=[segment_dict(s) for s in moved])
+        verdict = Verdict(True, proposal.verdict.summary, report)
+        return proposal._replace(plan=plan, stops=stops, start=proposal.start + dt,
+                                 verdict=verdict)
 
     def commit(self, proposal: Proposal) -> Verdict:
         """Put an accepted proposal in force, unless the plan changed since it was made."""

@@ -44,6 +44,10 @@ class StopBook:
         keys = {_key(s) for s in plan.segments}
         return StopBook({k: v for k, v in self._entries.items() if k in keys})
 
+    def union(self, other: 'StopBook') -> 'StopBook':
+        """Return a book with the entries of both (other's where both have one)."""
+        return StopBook({**self._entries, **other._entries})
+
     def verify(self, robot: Robot, segments: List[Segment], options: Options) -> None:
         """Plan and verify the stops of new segments; Infeasible names the first missing."""
         for segment in segments:
@@ -81,8 +85,22 @@ class StopBook:
         turns, phase = divmod(int(round((t_stop - hold.t_start) / step)), STOP_PHASES)
         stop = self._entries[key][phase]
         dt = t_stop - stop[0].t_start
-        return [_shifted(s, t_stop if i == 0 else s.t_start + dt, dt, 2.0 * math.pi * turns)
+        return [shifted(s, dt, 2.0 * math.pi * turns, t_stop if i == 0 else None)
                 for i, s in enumerate(stop)]
+
+    def moved(self, segments: List[Segment], dt: float, dpsi: float) -> 'StopBook':
+        """Return a book with these segments' entries also under the segments moved by dt."""
+        out = StopBook(self._entries)
+        for segment in segments:
+            entry = self._entries.get(_key(segment))
+            if entry is None:
+                continue
+            if segment.kind == 'hold':
+                value = tuple(tuple(shifted(s, dt, dpsi) for s in stop) for stop in entry)
+            else:
+                value = tuple(shifted(s, dt, dpsi) for s in entry)
+            out._entries[(segment.kind, segment.t_start + dt)] = value
+        return out
 
 
 def _key(segment: Segment) -> tuple:
@@ -116,10 +134,17 @@ def _hold_stops(robot: Robot, hold: Segment, options: Options) -> tuple:
     return tuple(out)
 
 
-def _shifted(segment: Segment, t_start: float, dt: float, dpsi: float) -> Segment:
-    """Return a stop segment moved by dt [s] and whole turns dpsi [rad] of its phase."""
+def shifted(segment: Segment, dt: float, dpsi: float,
+            t_start: Optional[float] = None) -> Segment:
+    """
+    Return a segment moved by dt [s] and whole turns dpsi [rad] of its phase.
+
+    The motion is the same, later: kinematics depend on the time since the segment's start
+    and on its phase only through sin and cos. ``t_start`` overrides the moved start (to
+    land exactly on a time computed elsewhere).
+    """
     report = dict(segment.report)
     if isinstance(report.get('min_tension_time'), float):
         report['min_tension_time'] += dt
-    return dataclasses.replace(segment, t_start=t_start, psi0=segment.psi0 + dpsi,
-                               report=report)
+    start = segment.t_start + dt if t_start is None else t_start
+    return dataclasses.replace(segment, t_start=start, psi0=segment.psi0 + dpsi, report=report)

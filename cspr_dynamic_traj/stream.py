@@ -266,7 +266,9 @@ class Stream:
     Setpoints go out on the control grid, trajectories every trajectory period (on their
     own absolute grid: after a stall, one goes out at once, then the grid resumes). Before
     anything goes out the lapse rule is applied. ``barrier`` is the start of a request being
-    planned: setpoints wait before it, and trajectories commit nothing beyond it.
+    planned: setpoints wait before it, and trajectories commit nothing beyond it; where the
+    request's start state lasts (``barrier_step``) the barrier moves on instead, and the
+    request is started that much later when it is committed (``Generator.delayed``).
     """
 
     def __init__(self, generator: Generator, rate: float, catch_up_periods: int,
@@ -280,6 +282,9 @@ class Stream:
         self.last_index = -1
         self.next_trajectory = -math.inf
         self.barrier = math.inf
+        # While a request is planned: how its start may move (generator.waiting), so that
+        # slow planning does not clip the horizon: a hold's period, 0.0 at rest, None fixed.
+        self.barrier_step: Optional[float] = None
         self.skipped = 0
         self.lateness = LatenessStats()
 
@@ -302,9 +307,18 @@ class Stream:
         # time: evaluating 50 points takes 0.2-1 ms on a loaded machine.
         self.buffer.prefetch(index + 1)
 
+    def advance_barrier(self, now: float) -> None:
+        """Keep a movable barrier a horizon and a trajectory period ahead of now."""
+        step = self.barrier_step
+        need = now + self.trajectories.horizon + self.trajectory_period - self.barrier
+        if step is None or need <= 0.0 or not math.isfinite(self.barrier):
+            return
+        self.barrier += need if step == 0.0 else math.ceil(need / step) * step
+
     def send_trajectory(self, now: float, out: Outbox) -> Optional[Trajectory]:
         """Build and send the trajectory of plan time now (the lapse rule first)."""
         self.check_lapse(now, out)
+        self.advance_barrier(now)
         try:
             trajectory = self.trajectories.build(now, self.barrier)
         except Infeasible as err:

@@ -277,3 +277,56 @@ def test_a_stop_before_a_pending_start_begins_cancels_it(gen):
     np.testing.assert_array_equal(_future(gen, 0.0, 10.0).v, 0.0)
     again = gen.handle('stop', request_from_values({}), 0.4)
     assert not again.success and 'already at rest' in again.summary
+
+
+@pytest.mark.parametrize('case', ['hold', 'rest', 'after_transition', 'stop'])
+def test_a_delayed_request_is_the_request_planned_later(gen, case):
+    """Moved by whole periods (or, at rest, any time): the same as planning it then."""
+    if case != 'rest':
+        assert gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.6}), 0.0).success
+    hold = gen.plan.segments[-1]
+    period = 2 * math.pi / hold.omega0 if case != 'rest' else 1.0
+    now = {'hold': hold.t_start + 1.1, 'rest': 0.5, 'after_transition': 0.5,
+           'stop': hold.t_start + 1.1}[case]
+    kind, values = {'hold': ('change_frequency', {'omega': 2.3}),
+                    'rest': ('start', {**ELLIPSE, 'omega': 2.6}),
+                    'after_transition': ('rescale', {'factor': 0.9}),
+                    'stop': ('stop', {})}[case]
+    if case == 'rest':
+        dt = 0.7371
+    else:
+        dt = 3 * period
+    early = gen.propose(kind, request_from_values(values), now)
+    assert early.verdict.success, early.verdict.summary
+    late = gen.delayed(early, dt)
+    assert late.start == pytest.approx(early.start + dt, abs=1e-12)
+    # planning at the later time from the plan as it would be then gives the same motion
+    # (a hair early: a stop phase computed as start + 3 periods may round past itself)
+    fresh = gen.propose(kind, request_from_values(values), now,
+                        earliest=early.start + dt - 1e-12)
+    assert fresh.start == pytest.approx(late.start, abs=1e-9)
+    times = np.linspace(0.0, late.plan.end_time + 3.0, 4000)
+    a, b = late.plan.sample(times), fresh.plan.sample(times)
+    np.testing.assert_allclose(a.p, b.p, atol=1e-9)
+    np.testing.assert_allclose(a.tau, b.tau, rtol=1e-7)
+    _assert_c2(late.plan, 0.0, late.plan.end_time + 1.0)
+    # the stops verified for the request moved with it: every tail is a lookup, none planned
+    gen.commit(late)
+    before = dict(gen.stops._entries)
+    for t in np.linspace(now, gen.plan.end_time + 2.0, 15):
+        gen.stop_tail(t)
+    assert gen.stops._entries.keys() == before.keys()
+
+
+def test_a_request_at_the_end_of_a_transition_followed_by_another_cannot_move(gen):
+    """A start state that does not last (a pending frequency change follows): None."""
+    gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.6}), 0.0)
+    t = gen.plan.segments[-1].t_start + 1.0
+    gen.handle('change_frequency', request_from_values({'omega': 2.3}), t)
+    stop = gen.propose('stop', request_from_values({}), t)  # replaces nothing: it runs
+    assert stop.verdict.success
+    change = gen.plan.segments[-2]
+    assert stop.start == change.t_end
+    assert gen.delayed(stop, 2 * math.pi / 2.3) is not None  # after it: the open hold
+    period = 2 * math.pi / 2.3
+    assert gen.delayed(stop, 0.37 * period) is None  # not a whole period of that hold

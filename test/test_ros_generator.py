@@ -1,5 +1,6 @@
 """Node trajectory_generator: services, parameters, setpoint stream, latched status."""
 
+import math
 import time
 
 from cspr_dynamic_traj.client import GeneratorClient
@@ -807,3 +808,28 @@ def test_a_lapse_while_a_request_is_planned_refuses_it(manual, monkeypatch):
     ok, message = manual.client.request('change_frequency', omega=2.3)
     assert not ok and 'the stream lapsed' in message, message
     assert gen.core.plan is sent.tail.plan and len(gen.lapses) == 1
+
+
+def test_planning_that_outlasts_the_horizon_starts_the_request_periods_later(
+        manual, monkeypatch):
+    """The stream goes on while a request is planned; it starts later, on the same state."""
+    gen = manual.gen
+    assert manual.client.request('start', omega=2.6, **ELLIPSE)[0]
+    manual.advance(gen.core.plan.segments[-1].t_start + 1.0)
+    sent = gen.publish_trajectory()
+    period = 2 * math.pi / 2.6
+    propose = gen.core.propose
+
+    def slow_propose(*args, **kwargs):
+        proposal = propose(*args, **kwargs)
+        for k in range(1, 41):  # 2 s of the stream thread, 20 Hz
+            gen.publish_trajectory(sent.built_at + 0.05 * k)
+        return proposal
+    monkeypatch.setattr(gen.core, 'propose', slow_propose)
+    ok, message = manual.client.request('change_frequency', omega=2.3)
+    assert ok, message
+    starts = yaml.safe_load(message.split('\n', 1)[1])['starts_at']
+    assert starts >= gen.stream.trajectories.committed
+    turns = (starts - sent.horizon_end) / period
+    assert turns > 0.9 and abs(turns - round(turns)) < 1e-6  # one period is 2.42 s
+    assert not gen.lapses

@@ -366,3 +366,34 @@ def test_a_stall_at_rest_changes_no_plan(rig):
                       stream.trajectories.committed).success
     run(stream, out, now + 2.0, now + 2.1)
     assert len(out.lapses) == 1 and [s.kind for s in gen.plan.segments] == ['rest']
+
+
+def test_slow_planning_moves_the_request_by_whole_periods_and_nothing_jumps(rig):
+    """2 s of planning in a hold: the barrier moves on by periods, the request follows it."""
+    gen, stream, out = rig
+    hold = gen.plan.segments[-1]
+    period = 2 * math.pi / hold.omega0
+    now = run(stream, out, 0.0, hold.t_start + 1.0)
+    committed = stream.trajectories.committed
+    planned, stream.barrier_step = gen.waiting(max(now + gen.lead, committed))
+    assert stream.barrier_step == pytest.approx(period)
+    stream.barrier = planned
+    proposal = gen.propose('change_frequency', request_from_values({'omega': 2.5}), now,
+                           committed)
+    now = run(stream, out, now, now + 2.0)  # the stream goes on while planning takes 2 s
+    moved = stream.barrier - planned
+    assert moved > 1.5 and abs(moved / period - round(moved / period)) < 1e-9
+    assert all(m.horizon_end <= stream.barrier for m in out.trajectories)
+    assert min(m.t[m.tail_from - 1] - m.built_at for m in out.trajectories[-30:]) \
+        >= HORIZON - 1 / RATE  # no horizon was clipped
+    late = gen.delayed(proposal, moved)
+    assert late.start >= stream.trajectories.committed
+    assert gen.commit(late).success
+    stream.barrier, stream.barrier_step = math.inf, None
+    stream.buffer.invalidate()
+    end = run(stream, out, now, late.start + 3.0)
+    times = np.arange(0.1, end, 1e-3)
+    rho, tau = follow(out.trajectories, times)
+    s = gen.plan.sample(times)
+    assert np.max(np.abs(rho - s.rho)) <= TOLERANCE.length  # the robot's path is the plan
+    assert gen.phase(late.start + 0.01) == 'FREQUENCY_CHANGE' and not out.lapses

@@ -52,7 +52,6 @@ REQUEST_SIZES = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'norma
 HORIZON_MAX = 10.0  # s
 TRAJECTORY_RATE_RANGE = (1.0, 200.0)  # Hz
 STAMP_OFFSET_MAX = 3600.0  # s
-REST_PLANNING = 1.0  # s: a request from rest starts at least this long after its call
 NS = 1_000_000_000
 
 
@@ -508,25 +507,26 @@ class TrajectoryGenerator(Node):
 
     def _plan_request(self, kind: str, request: Request) -> Verdict:
         """Plan a request while the stream goes on, then commit it unless the stream lapsed."""
+        stream = self.stream
         try:
             with self._cond:
                 now = self.plan_time()
-                self.stream.check_lapse(now, self)
-                earliest = self.stream.trajectories.committed
-                if _rests_for_good(self.core.plan, now):
-                    # Nothing waits on a robot at rest: give planning (a start verifies 37
-                    # stops) time, so that its start is still ahead when it is committed.
-                    earliest = max(earliest, now + REST_PLANNING)
-                self.stream.barrier = max(now + self.core.lead, earliest)
+                stream.check_lapse(now, self)
+                earliest = stream.trajectories.committed
+                start, stream.barrier_step = self.core.waiting(max(now + self.core.lead,
+                                                                   earliest))
+                stream.barrier = planned = start
             proposal = self.core.propose(kind, request, now, earliest)
             with self._cond:
                 # Planning took long, or the process stalled: if the robot went onto the
                 # last tail meanwhile, that tail is the plan now and the commit is refused.
-                self.stream.check_lapse(self.plan_time(), self)
-                verdict = self._commit(kind, proposal)
+                stream.check_lapse(self.plan_time(), self)
+                # Planning outlasted the barrier, which moved on: start that much later.
+                moved = self.core.delayed(proposal, stream.barrier - planned)
+                verdict = self._commit(kind, proposal if moved is None else moved)
         finally:
             with self._cond:
-                self.stream.barrier = math.inf
+                stream.barrier, stream.barrier_step = math.inf, None
                 self._cond.notify_all()
         return verdict
 
@@ -668,13 +668,6 @@ class TrajectoryGenerator(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
-
-
-def _rests_for_good(plan, t: float) -> bool:
-    """Whether the plan rests from time t on with nothing pending."""
-    last = plan.segments[-1]
-    return last.kind == 'rest' and math.isinf(last.duration) and plan.index_at(t) == \
-        len(plan.segments) - 1
 
 
 def _lapse_text(lapse: Lapse, horizon: float) -> str:
