@@ -40,6 +40,8 @@ TAIL_SPACINGS = (0.2, 0.1, 0.05, 0.04, 0.03, 0.025, 0.02, 0.01, 0.005, 0.002)
 # CHECK_MARGIN of the tolerance covers a peak that falls between the checked fractions.
 CHECK_FRACTIONS = np.array([0.25, 0.5, 0.75])
 CHECK_MARGIN = 0.9
+# One trajectory in PROBE_EVERY also tries a coarser tail spacing than the last one's.
+PROBE_EVERY = 10
 
 
 class Tolerance(NamedTuple):
@@ -203,6 +205,8 @@ class TrajectoryStream:
         self.tolerance = tolerance
         self.last: Optional[Trajectory] = None
         self._spacing: Optional[float] = None
+        self._built = 0
+        self._cache: Optional[tuple] = None
 
     @property
     def committed(self) -> float:
@@ -224,16 +228,40 @@ class TrajectoryStream:
         horizon = np.arange(first, last + 1) / self.rate
         t_h = float(horizon[-1])
         tail = self.generator.stop_tail(t_h)
-        s = tail.plan.sample(horizon)
-        arrays = [s.rho, s.rho_dot, s.rho_ddot, s.tau]
+        # The tail's plan is the generator's up to t_h: the horizon is the generator's plan.
+        arrays = self._horizon(first, last)
         spacing = 0.0
         if tail.moving:
+            self._built += 1
             points = tail_points(tail.plan, t_h, tail.plan.end_time, self.rate, self.tolerance,
-                                 self._spacing)
-            horizon = np.concatenate((horizon, points.t))
+                                 self._spacing, probe=self._built % PROBE_EVERY == 1)
             arrays = [np.concatenate((a, b)) for a, b in zip(arrays, points[1:5])]
             spacing = self._spacing = points.spacing
-        return Trajectory(horizon, *arrays, t_h, s.t.size, tail, spacing, now)
+            horizon = np.concatenate((horizon, points.t))
+        return Trajectory(horizon, *arrays, t_h, last - first + 1, tail, spacing, now)
+
+    def _horizon(self, first: int, last: int) -> List[np.ndarray]:
+        """
+        Return rho, rho_dot, rho_ddot, tau of the plan at grid points first..last.
+
+        Successive trajectories share most of their horizon: the rows of the last one are
+        kept while the plan is the same object, and only the new grid points are sampled.
+        """
+        plan = self.generator.plan
+        cached = self._cache
+        if cached is not None and cached[0] is plan and cached[1] <= first <= cached[2] + 1:
+            kept = [a[first - cached[1]:last - cached[1] + 1] for a in cached[3]]
+            start = cached[2] + 1
+        else:
+            kept, start = None, first
+        if start <= last:
+            s = plan.sample(np.arange(start, last + 1) / self.rate)
+            new = [s.rho, s.rho_dot, s.rho_ddot, s.tau]
+            arrays = new if kept is None else [np.concatenate(x) for x in zip(kept, new)]
+        else:
+            arrays = kept
+        self._cache = (plan, first, last, arrays)
+        return arrays
 
     def sent(self, trajectory: Trajectory) -> None:
         """Record a trajectory as sent: the robot follows it from now on."""
@@ -290,6 +318,9 @@ class Stream:
 
     def check_lapse(self, now: float, out: Outbox) -> Optional[Lapse]:
         """Apply the lapse rule at plan time now; report a lapse that changed the motion."""
+        last = self.trajectories.last
+        if last is None or now <= last.horizon_end:  # every period: the common case first
+            return None
         before = self.generator.plan
         lapse = self.trajectories.check_lapse(now)
         if self.generator.plan is not before:
@@ -375,22 +406,22 @@ class TailPoints(NamedTuple):
 
 
 def tail_points(plan: Plan, t_from: float, t_end: float, rate: float, tolerance: Tolerance,
-                hint: Optional[float] = None) -> TailPoints:
+                hint: Optional[float] = None, probe: bool = True) -> TailPoints:
     """
     Return the tail's points after t_from, up to t_end (where rest begins).
 
     The coarsest of ``TAIL_SPACINGS`` (whole control periods from t_from on; the plan's
     segment boundaries are points too) whose points a JTC-style follower interpolates
     within the tolerance of the plan (``check_points``); the control grid if none does.
-    The search starts at ``hint`` (the last tail's spacing): one coarser is tried, and finer
-    ones until one passes.
+    The search starts at ``hint`` (the last tail's spacing; with ``probe``, one coarser)
+    and goes finer until one passes: every tail sent is checked.
     """
     period = 1.0 / rate
     bounds = np.array(sorted({s.t_start for s in plan.segments if t_from < s.t_start <= t_end}
                              | {t_end}))
     ladder = spacings(period)
     k = 0 if hint is None else int(np.argmin(np.abs(np.array(ladder) - hint)))
-    start = max(k - 1, 0)
+    start = max(k - 1, 0) if probe or hint is None else k
     passed = None
     for spacing in ladder[start:]:
         points = check_points(plan, t_from, tail_grid(t_from, t_end, spacing, bounds),
