@@ -397,3 +397,21 @@ def test_slow_planning_moves_the_request_by_whole_periods_and_nothing_jumps(rig)
     s = gen.plan.sample(times)
     assert np.max(np.abs(rho - s.rho)) <= TOLERANCE.length  # the robot's path is the plan
     assert gen.phase(late.start + 0.01) == 'FREQUENCY_CHANGE' and not out.lapses
+
+
+def test_horizon_rows_reused_from_the_last_trajectory_are_the_plans(rig):
+    """Successive messages share rows; each is still exactly the plan, also after a change."""
+    gen, stream, _ = rig
+    hold = gen.plan.segments[-1].t_start
+    for k in range(6):
+        now = hold + 0.3 + 0.05 * k
+        if k == 3:
+            assert gen.handle('change_frequency', request_from_values({'omega': 2.5}), now,
+                              stream.trajectories.committed).success
+        if k == 5:  # a plan that differs everywhere, the cached rows too
+            gen.rest_at([0.05, 0.0, 1.5])
+        m = stream.trajectories.build(now)
+        s = gen.plan.sample(m.t[:m.tail_from])
+        for name in ('rho', 'rho_dot', 'rho_ddot', 'tau'):
+            np.testing.assert_array_equal(getattr(m, name)[:m.tail_from], getattr(s, name))
+        stream.trajectories.sent(m)
