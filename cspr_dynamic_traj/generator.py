@@ -7,26 +7,34 @@ request is planned on a copy of the plan and committed only when it is feasible,
 rejected request never changes the motion. A request made while a transition runs starts
 from the exact state at the end of that transition; at most one request may be pending,
 except ``stop``, which is always allowed and replaces a pending request.
+
+Every accepted motion can be stopped at every instant: a request is accepted only when the
+stop from the end of each of its transitions and from every stop phase of the periodic hold
+it ends in are planned and verified (``StopBook``). A stop, requested or the stream's stop
+tail (``stop_tail``), takes one of those: a transition runs to its end, a hold to its next
+stop phase, then the verified stop.
 """
 
 import copy
 from dataclasses import dataclass, field
 import math
-from typing import Any, List, Optional
+from typing import Any, List, NamedTuple, Optional
 
 import numpy as np
 import yaml
 
+from .core import transitions as tr
 from .core.ellipse import Ellipse, ellipse_from_mapping
 from .core.errors import InvalidInput
 from .core.feasibility import full_check
-from .core.plan import Plan, plan_step, Sample
+from .core.plan import hold, Plan, plan_step, Sample
 from .core.robot import Robot
 from .core.segments import Segment
 from .core.transitions import choose_duration, end_state, held_margin, Infeasible, Options
 from .core.transitions import MAX_DURATION, plan_start
 from .core.validate import MAX_LENGTH, MAX_OMEGA, omega_value, optional_positive, vector
 from .report import fmt
+from .stops import shifted, STOP_PHASES, StopBook
 
 KINDS = ('start', 'change_frequency', 'rescale', 'move_center', 'stop')
 
@@ -95,6 +103,33 @@ def _positive(field_name: str, value: Any) -> Optional[float]:
     return optional_positive(field_name, value, 'a finite number > 0 (0 = not set)')
 
 
+class Proposal(NamedTuple):
+    """A planned request, not yet in force: the plan and stops it would bring, or why not."""
+
+    kind: str
+    base: Plan
+    plan: Optional[Plan]
+    stops: Optional[StopBook]
+    start: float
+    verdict: Verdict
+    first: int = 0  # where the new segments begin in plan
+
+
+class Tail(NamedTuple):
+    """
+    The plan a stop requested for time t gives: what the robot does if nothing else comes.
+
+    ``plan`` is the generator's plan up to t, then the running segment finished (a periodic
+    hold runs on to its next verified stop phase), the stop, and rest; ``stop_at`` is when
+    the plan leaves the generator's (inf when nothing would change: at rest, or already on
+    the way there); ``moving`` is False when the robot rests from t on.
+    """
+
+    plan: Plan
+    stop_at: float
+    moving: bool
+
+
 class Generator:
     """Plans requests on one timeline and evaluates setpoints at any time."""
 
@@ -103,6 +138,7 @@ class Generator:
         self.options = options
         self.lead = lead
         self.plan = Plan(robot, rest_at, options, 0.0)
+        self.stops = StopBook()
 
     # ------------------------------------------------------------------ requests
 
@@ -114,26 +150,119 @@ class Generator:
         report = full_check(self.robot, request.ellipse, request.omega)
         return Verdict(bool(report['feasible']), _check_summary(report), report)
 
-    def handle(self, kind: str, request: Request, now: float) -> Verdict:
-        """Plan a start/change_frequency/rescale/move_center/stop request made at time now."""
+    def handle(self, kind: str, request: Request, now: float,
+               earliest: float = -math.inf) -> Verdict:
+        """Plan a start/change_frequency/rescale/move_center/stop request and commit it."""
+        return self.commit(self.propose(kind, request, now, earliest))
+
+    def propose(self, kind: str, request: Request, now: float,
+                earliest: float = -math.inf) -> Proposal:
+        """
+        Plan a request made at time now on a copy of the plan; nothing changes until commit.
+
+        The request starts at now + lead or at ``earliest`` (the end of the horizon already
+        streamed), whichever is later, and after the running transition. It is accepted only
+        if a feasible stop is verified from the end of each of its segments and from every
+        stop phase of the periodic hold it ends in (``StopBook``).
+        """
+        t = max(now + self.lead, earliest)
         try:
-            trial, t_switch = self._trial(kind, now)
-            before = len(trial.segments)
-            segments = self._plan(kind, trial, request)
-            trial.append(segments, open_end=True)
+            if kind == 'stop':
+                trial, t_switch, new = self._stop_trial(t, request)
+                stops = self.stops.kept_for(trial)
+            else:
+                trial, t_switch = self._trial(kind, t)
+                before = len(trial.segments)
+                trial.append(self._plan(kind, trial, request), open_end=True)
+                new = trial.segments[before:]
+                stops = self.stops.kept_for(trial)
+                stops.verify(self.robot, new, self.options)
+            first = len(trial.segments) - len(new)
         except (Infeasible, InvalidInput) as err:
-            return Verdict(False, f'rejected {kind}: {err}', {'request': kind,
-                                                              'reason': str(err)})
-        self.plan = trial
-        new = trial.segments[before:]
+            verdict = Verdict(False, f'rejected {kind}: {err}', {'request': kind,
+                                                                 'reason': str(err)})
+            return Proposal(kind, self.plan, None, None, math.nan, verdict)
         report = {'request': kind, 'requested_at': now, 'starts_at': t_switch,
                   'segments': [segment_dict(s) for s in new]}
-        return Verdict(True, _accepted_summary(kind, new), report)
+        if kind != 'stop':
+            report['stops_verified'] = {'transition_ends': stops.ends_in(new),
+                                        'hold_phases': STOP_PHASES}
+        return Proposal(kind, self.plan, trial, stops, t_switch,
+                        Verdict(True, _accepted_summary(kind, new), report), first)
 
-    def _trial(self, kind: str, now: float) -> tuple:
-        """Return a copy of the plan cut where the new request may start, and that time."""
+    def waiting(self, t: float) -> tuple:
+        """
+        Return when a request made for time t can start at the earliest, and how it moves.
+
+        The second value is the period [s] by which the request could start later with the
+        same segments (``delayed``): a periodic hold's period, 0.0 at rest (any time), None
+        when what runs then does not last (a transition ends into something else).
+        """
+        segment = self.plan.segments[self.plan.index_at(t)]
+        start = t if segment.kind in ('hold', 'rest') else segment.t_end
+        waits = self.plan.segments[self.plan.index_at(start)]
+        if not math.isinf(waits.duration):
+            return start, None
+        return start, 2.0 * math.pi / waits.omega0 if waits.kind == 'hold' else 0.0
+
+    def delayed(self, proposal: Proposal, dt: float) -> Optional[Proposal]:
+        """
+        Return the proposal started dt [s] later, or None if its start state does not last.
+
+        Planning may outlast the time a request was planned to start at. Where the plan
+        holds an ellipse from there on the same state comes back every period, and a rest
+        never changes: moved by whole periods (or, at rest, by any time) the request's
+        segments and their verified stops are the same, later. A request that starts at the
+        end of a transition followed by anything but the open hold or rest cannot move.
+        """
+        if proposal.plan is None or dt <= 0.0:
+            return proposal
+        new = proposal.plan.segments[proposal.first:]
+        if all(s.kind == 'rest' for s in new):  # a stop that cancels a start: nothing moves
+            return proposal._replace(start=proposal.start + dt)
+        base = proposal.base
+        waits = base.segments[base.index_at(proposal.start)]
+        if not (math.isinf(waits.duration) and waits.kind in ('hold', 'rest')):
+            return None
+        turns = 0
+        if waits.kind == 'hold':
+            period = 2.0 * math.pi / waits.omega0
+            turns = round(dt / period)
+            if abs(turns * period - dt) > 1e-9 * max(1.0, dt):
+                return None
+        dpsi = 2.0 * math.pi * turns
+        moved = [shifted(s, dt, dpsi) for s in new]
+        plan = _copy_plan(proposal.plan)
+        _truncate(plan, proposal.first)
+        last = plan.segments[-1]
+        if last.kind == waits.kind and last.t_start == waits.t_start:
+            plan.segments[-1] = last.with_duration(last.duration + dt)
+        else:  # a transition ran up to the start: its hold (or rest) fills the delay
+            plan.append([hold(plan, dt)], open_end=False)
+        plan.append(moved, open_end=False)
+        # the base's entries hold the stops of a hold that now fills the delay
+        stops = self.stops.union(proposal.stops).moved(new, dt, dpsi).kept_for(plan)
+        report = dict(proposal.verdict.report, starts_at=proposal.start + dt,
+                      segments=[segment_dict(s) for s in moved])
+        verdict = Verdict(True, proposal.verdict.summary, report)
+        return proposal._replace(plan=plan, stops=stops, start=proposal.start + dt,
+                                 verdict=verdict)
+
+    def commit(self, proposal: Proposal) -> Verdict:
+        """Put an accepted proposal in force, unless the plan changed since it was made."""
+        if proposal.plan is None:
+            return proposal.verdict
+        if self.plan is not proposal.base:
+            reason = ('the plan changed while this request was planned (the stream lapsed '
+                      'and the robot stops on its last tail); nothing changed: call again')
+            return Verdict(False, f'rejected {proposal.kind}: {reason}',
+                           {'request': proposal.kind, 'reason': reason})
+        self.plan, self.stops = proposal.plan, proposal.stops
+        return proposal.verdict
+
+    def _trial(self, kind: str, t: float) -> tuple:
+        """Return a copy of the plan cut where a request made for time t starts, and then."""
         trial = _copy_plan(self.plan)
-        t = now + self.lead
         k = trial.index_at(t)
         running = trial.segments[k]
         if math.isinf(running.duration):
@@ -147,14 +276,68 @@ class Generator:
         _truncate(trial, k + 1)
         return trial, running.t_end
 
+    def _stop_trial(self, t: float, request: Request) -> tuple:
+        """Return the plan of a stop requested for time t, when it starts and its segments."""
+        k = self.plan.index_at(t)
+        running = self.plan.segments[k]
+        if running.scale1 == 0.0:
+            if not any(math.isfinite(s.duration) for s in self.plan.segments[k + 1:]):
+                raise Infeasible('the robot is already at rest')
+            # A request waits after a rest (a start not begun yet): the stop cancels it.
+            trial = _copy_plan(self.plan)
+            _truncate(trial, k + 1)
+            trial.segments[k] = running.with_duration(math.inf) if running.kind == 'rest' \
+                else running
+            if running.kind != 'rest':
+                trial.append([], open_end=True)
+            return trial, t, trial.segments[k:]
+        if request.duration is None and _stopping(self.plan, k):
+            raise Infeasible('the robot is already stopping: it is at rest at t = '
+                             f'{self.plan.end_time:.3f} s')
+        trial, t_switch, stop = _stopped(self, t, request.duration)
+        before = len(trial.segments)
+        trial.append(stop, open_end=True)
+        return trial, t_switch, trial.segments[before:]
+
+    def stop_tail(self, t: float) -> Tail:
+        """
+        Return what a stop requested for time t gives: the stream's stop tail.
+
+        The same code path as a ``stop`` request (``_stopped``): the running transition
+        finished, or a periodic hold run on to its next verified stop phase, then the stop
+        planned and verified when the motion was accepted. Raises Infeasible only if no
+        stop was verified for that state (the stream then sends nothing: see stream.py).
+        """
+        k = self.plan.index_at(t)
+        running = self.plan.segments[k]
+        if running.scale1 == 0.0 or _stopping(self.plan, k):
+            trial = _copy_plan(self.plan)
+            if running.kind == 'rest':
+                _truncate(trial, k + 1)
+                trial.segments[k] = running.with_duration(math.inf)
+                return Tail(trial, math.inf, False)
+            last = _rest_index(trial, k)
+            _truncate(trial, last + 1)
+            trial.append([], open_end=True)
+            return Tail(trial, math.inf, True)
+        trial, t_switch, stop = _stopped(self, t, None)
+        trial.append(stop, open_end=True)
+        return Tail(trial, t_switch, True)
+
+    def rest_at(self, point: Any) -> None:
+        """Start over at rest at a point [m] (a robot found resting there, nothing sent)."""
+        self.plan = Plan(self.robot, point, self.options, 0.0)
+        self.stops = StopBook()
+
+    def adopt(self, tail: Tail) -> None:
+        """Make a stop tail the plan: the robot follows it since the stream lapsed."""
+        self.plan = tail.plan
+        self.stops = self.stops.kept_for(tail.plan)
+
     def _plan(self, kind: str, trial: Plan, request: Request) -> List[Segment]:
         if kind not in KINDS:
             raise InvalidInput('request', f'unknown kind {kind!r}', ', '.join(KINDS))
         state = trial.end_state()
-        if kind == 'stop':
-            if not state.moving:
-                raise Infeasible('the robot is already at rest')
-            return plan_step(trial, 'stop', _params(request, ()))
         if kind == 'start':
             return self._start(trial, request)
         if not state.moving:
@@ -204,6 +387,48 @@ class Generator:
         return {'time': t, 'phase': segments[k].phase, 'robot': self.robot.to_dict(),
                 'active': segment_dict(segments[k]),
                 'pending': [segment_dict(s) for s in segments[k + 1:]]}
+
+
+def _rest_index(plan: Plan, k: int) -> Optional[int]:
+    """Return where the plan comes to rest from segment k on without holding, or None."""
+    for i in range(k, len(plan.segments)):
+        segment = plan.segments[i]
+        if segment.scale1 == 0.0:
+            return i
+        if math.isinf(segment.duration) or (i > k and segment.kind == 'hold'):
+            return None
+    return None
+
+
+def _stopping(plan: Plan, k: int) -> bool:
+    """Whether the robot, moving in segment k, is already on its way to rest."""
+    return plan.segments[k].scale1 != 0.0 and _rest_index(plan, k) is not None
+
+
+def _stopped(gen: Generator, t: float, duration: Optional[float]) -> tuple:
+    """
+    Return a copy of the plan cut where a stop for time t starts, that time, and the stop.
+
+    A periodic hold runs on to its next verified stop phase; any other segment finishes.
+    Without a duration the stop is the one verified when the motion was accepted.
+    """
+    trial = _copy_plan(gen.plan)
+    k = trial.index_at(t)
+    running = trial.segments[k]
+    if running.kind == 'hold':
+        t_stop = gen.stops.next_phase(running, t)
+        cut = running.with_duration(t_stop - running.t_start)
+    else:
+        t_stop, cut = running.t_end, running
+    _truncate(trial, k + 1)
+    trial.segments[k] = cut
+    if duration is not None:
+        stop = tr.stop_segments(gen.robot, end_state(cut), gen.options, duration)
+    elif running.kind == 'hold':
+        stop = gen.stops.from_hold(gen.robot, running, t_stop, gen.options)
+    else:
+        stop = gen.stops.from_end(gen.robot, running, gen.options)
+    return trial, t_stop, stop
 
 
 def segment_dict(segment: Segment) -> dict:
@@ -260,6 +485,8 @@ def _accepted_summary(kind: str, segments: List[Segment]) -> str:
                      f', paper {fmt(r.get("bound_paper"), "", 3)}, exact {exact}), min '
                      f'tension {fmt(r.get("min_tension"), "N", 3)}, margin held '
                      f'{fmt(r.get("margin_held"), "N", 3)}')
+    if not parts:  # a stop that cancels a request not begun yet
+        return f'accepted {kind}: the pending request is cancelled; the robot stays at rest'
     return f'accepted {kind}: ' + '; '.join(parts)
 
 

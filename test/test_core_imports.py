@@ -12,7 +12,9 @@ import pytest
                                     'cspr_dynamic_traj.sim.drive',
                                     'cspr_dynamic_traj.sim.setpoint_scheduler',
                                     'cspr_dynamic_traj.sim.lockstep',
-                                    'cspr_dynamic_traj.requests'])
+                                    'cspr_dynamic_traj.requests', 'cspr_dynamic_traj.stops',
+                                    'cspr_dynamic_traj.stream', 'cspr_dynamic_traj.state_watch',
+                                    'cspr_dynamic_traj.interpolation'])
 def test_importing_does_not_import_rclpy(module):
     """A fresh interpreter imports the module without pulling in rclpy or any rosidl code."""
     code = (f'import sys, {module}; bad = [m for m in sys.modules if m.startswith("rclpy") '

@@ -190,8 +190,20 @@ def _sub(u: Vec, v: Vec) -> Vec:
 
 
 def default_rest_position(anchors: Any) -> np.ndarray:
-    """Return the default rest [m]: 1 m below the lowest anchor, under the anchors' centroid."""
-    a = np.asarray(anchors, dtype=float)
-    point = a.mean(axis=0)
-    point[2] = a[:, 2].min() - 1.0
+    """
+    Return the rest point both nodes assume by default [m], shape (3,).
+
+    Under the anchors' centroid, 1 m below the lowest anchor: a point every sane robot can
+    hold at rest (the generator's ``rest_position`` and the simulator's ``initial_position``
+    default to it, so a fresh pair agrees on where the robot is).
+
+    Parameters
+    ----------
+    anchors : array_like, shape (3, 3)
+        The anchors a_i row by row [m] (z up).
+
+    """
+    anchors = np.asarray(anchors, dtype=float)
+    point = anchors.mean(axis=0)
+    point[2] = anchors[:, 2].min() - 1.0
     return point
