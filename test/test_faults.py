@@ -135,18 +135,19 @@ if kind == 'simulator':
 else:
     from cspr_dynamic_traj.ros import trajectory_generator as module
     cls = module.TrajectoryGenerator
-    publish = cls.publish_at
+    send = cls.setpoint
 
-    def publish_at(self, index):
+    def setpoint(self, index, row):
+        # Stream.step hands every grid point it sends to the node's setpoint().
         self._probe_runs.add(index)
-        publish(self, index)
-    cls.publish_at = publish_at
+        send(self, index, row)
+    cls.setpoint = setpoint
 
     def final(node):
         runs = node._probe_runs
         return {'published': node.published, 'origin_ns': node.origin_ns, 'rate': node.rate,
                 'skip_events': node.late, 'run_first': list(runs.first),
-                'run_count': list(runs.count), **node.lateness.to_dict()}
+                'run_count': list(runs.count), **node.stream.lateness.to_dict()}
 init = cls.__init__
 
 
