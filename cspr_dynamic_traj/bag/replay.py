@@ -45,9 +45,12 @@ REPLAY_NODE_PATTERN = re.compile(rf'^({REPLAY_NODE_PREFIX}(_\w*)?|rosbag2_player
 GRAPH_TOPICS = ('/rosout', '/parameter_events')
 # The graph a new participant sees fills in over discovery: watch it at least this long,
 # until it stayed unchanged for GRAPH_QUIET_S, but no longer than GRAPH_WAIT_MAX_S.
-# On a loaded machine (load average 6 on 2 cores) a new participant saw no other node at
-# all for its first 1.5 s: a live graph may look empty that long.
-GRAPH_WAIT_MIN_S = 2.5
+# A live participant that missed the new one's initial announcements (5 in its first
+# 0.5 s) is seen at its next periodic one, every 3 s (Fast DDS's default): at load 6 on 2
+# cores the live pair showed up 2.4-2.5 s after the replay's node was made, and a replay
+# watching 2.5 s published into it. The minimum covers a whole period and a loaded
+# scheduler.
+GRAPH_WAIT_MIN_S = 4.0
 GRAPH_QUIET_S = 1.0
 GRAPH_WAIT_MAX_S = 8.0
 # A graph with no other node is trusted only after this long: under load, discovery of a
