@@ -40,6 +40,7 @@ class StopSignals:
     def __init__(self, on_stop: Optional[Callable[[], None]] = None,
                  interrupt: bool = False) -> None:
         self.requested = threading.Event()
+        self.signal_name = ''  # the first signal's name (SIGINT, SIGTERM), once one came
         self._on_stop = on_stop
         self._interrupt = interrupt
         self._previous: dict = {}
@@ -54,6 +55,8 @@ class StopSignals:
 
     def _handle(self, signum: int, frame: Any) -> None:
         first = not self.requested.is_set()
+        if first:
+            self.signal_name = signal.Signals(signum).name
         self.requested.set()
         if self._interrupt and first:
             raise KeyboardInterrupt

@@ -31,7 +31,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 import yaml
 
-from . import messages
+from . import messages, stop_signals
 from .params import declare, declare_robot_parameters
 from .spin import spin_events
 from ..core.dynamics import position_from_lengths
@@ -285,6 +285,16 @@ class TrajectoryGenerator(Node):
         if self.watch.require:
             log.info(f'waiting for {self._state_sub.topic_name} to learn the state of the '
                      f'robot (state_timeout {self.watch.timeout:g} s)')
+
+    def log_shutdown(self, reason: str) -> None:
+        """Say that the node shuts down, why, and where the plan is (before the context goes)."""
+        t = self.plan_time()
+        phase = self.core.phase(t)
+        robot = ('' if phase == 'REST' else
+                 ": the robot stops on the last cable_trajectory's stop tail")
+        self.get_logger().info(f'shutting down ({reason}) at t = {t:.3f} s in phase {phase}, '
+                               f'after {self.trajectories_published} trajectories and '
+                               f'{self.published} setpoints{robot}')
 
     # ------------------------------------------------------------------ robot state
 
@@ -772,25 +782,32 @@ def _realtime(priority: int, logger) -> None:
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Run the node until Ctrl-C or shutdown; return 1 if its parameters are refused."""
+    """Run the node until Ctrl-C, SIGTERM or shutdown; return 1 if its parameters are refused."""
     # The stream thread must get the GIL back quickly while a request is being planned (a
     # start or change plans for 0.1-0.3 s in Python, its stops included; the default 5 ms
     # interval would make the stream wait up to 5 ms at a time). Uncontended, it costs nothing.
     sys.setswitchinterval(2e-4)
-    rclpy.init(args=args)
-    try:
-        node = TrajectoryGenerator()
-    except InvalidInput as err:
-        rclpy.logging.get_logger('trajectory_generator').fatal(f'refusing to start: {err}')
-        rclpy.try_shutdown()
-        return 1
-    try:
-        spin_events(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # rclpy's own handlers shut the context down inside the signal handler: the stream
+    # thread then publishes into a dead context and the node cannot say that it stops.
+    # Here a signal only ends the spin; the node logs, stops its stream and is destroyed
+    # while the context is valid (ros/stop_signals.py).
+    with stop_signals.StopSignals() as signals:
+        stop_signals.init(args)
+        try:
+            node = TrajectoryGenerator()
+        except InvalidInput as err:
+            rclpy.logging.get_logger('trajectory_generator').fatal(f'refusing to start: {err}')
+            rclpy.try_shutdown()
+            return 1
+        try:
+            spin_events(node, stop=signals.requested.is_set)
+        except ExternalShutdownException:
+            pass
+        finally:
+            if node.context.ok():
+                node.log_shutdown(signals.signal_name or 'shutdown requested')
+            node.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 

@@ -125,6 +125,14 @@ class WinchSimulatorNode(Node):
             f'{self.drive.substep * 1e6:.1f} us')
         self._publish_state(self.drive.rest.rho)
 
+    def log_shutdown(self, reason: str) -> None:
+        """Say that the node shuts down, why, and what it saw (before the context goes)."""
+        st = self.drive.sim.stats
+        self.get_logger().info(
+            f'shutting down ({reason}) at sim time {st.time:.3f} s, {self._state_text()}: '
+            f'{self.commands_accepted} commands accepted, {self.bad.count} bad, '
+            f'{st.slack_event_count} slack events, {self.watchdog_trips} watchdog trips')
+
     # ------------------------------------------------------------------ set-up
     def _declare(self) -> None:
         self.robot: Robot = declare_robot_parameters(self)
@@ -720,8 +728,8 @@ def main(args: Optional[List[str]] = None) -> int:
     # whose next clock read or publish then fails with a FATAL line: here the signals only
     # ask the spin loop to stop between callbacks (ros/stop_signals.py), and the node is
     # destroyed before the context goes.
-    stop_signals.init(args)
     with stop_signals.StopSignals() as signals:
+        stop_signals.init(args)
         try:
             node = WinchSimulatorNode()
         except InvalidInput as err:
@@ -733,6 +741,8 @@ def main(args: Optional[List[str]] = None) -> int:
         except ExternalShutdownException:
             pass
         finally:
+            if node.context.ok():
+                node.log_shutdown(signals.signal_name or 'shutdown requested')
             node.destroy_node()
             rclpy.try_shutdown()
     return 0
