@@ -710,9 +710,10 @@ def test_a_normal_start_next_to_a_drive_at_rest_logs_no_warning():
     lines = out.splitlines()
     loud = [line for line in lines if any(k in line for k in ('WARN', 'ERROR', 'FATAL'))]
     assert not loud, '\n'.join(lines)
-    for needle in (']: up: /cspr/trajectory_generator', ']: robot: anchors', ']: topics: ',
-                   'robot state known: the robot rests where the generator says'):
-        assert any(needle in line for line in lines), (needle, lines)
+    up = [line for line in lines if ']: up: /cspr/trajectory_generator at ' in line]
+    assert len(up) == 1 and '; robot: anchors ' in up[0] and '; topics: ' in up[0], lines
+    assert any('robot state known: the robot rests where the generator says' in line
+               for line in lines), lines
     assert proc.returncode == 0
 
 

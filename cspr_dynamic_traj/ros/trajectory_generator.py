@@ -263,28 +263,28 @@ class TrajectoryGenerator(Node):
         return self.create_publisher(Float64MultiArray, topic, STREAM_QOS) if topic else None
 
     def _log_start_up(self) -> None:
-        """Say that the node is up, at what rates, on which robot, on which topics."""
-        log = self.get_logger()
+        """Say in one line that the node is up: its rates, its robot, its topics."""
         r = self.robot.to_dict()
-        limits = ', '.join(f'{k} {"none" if r[k] is None else f"{r[k]:g}"}'
-                           for k in ('tension_min', 'tension_max', 'cable_speed_max'))
-        trajectories = self.stream.trajectories
-        log.info(f'up: {self.get_fully_qualified_name()}, stream_mode {self.stream_mode}, '
-                 f'control_rate {self.rate:g} Hz, trajectory_rate '
-                 f'{1.0 / self.stream.trajectory_period:g} Hz, horizon '
-                 f'{trajectories.horizon:g} s')
-        log.info(f'robot: anchors {np.round(self.robot.anchors, 4).tolist()} m, mass '
-                 f'{r["mass"]:g} kg, gravity {r["gravity"]:g} m/s^2, {limits}; rest at '
-                 f'{np.round(self.watch.rest, 4).tolist()} m')
-        names = [self.trajectory_pub, self.setpoint_pub, self.position_pub,
-                 self.velocity_pub, self.accel_pub, self.length_pub, self.tension_pub,
-                 self.status_pub, self.marker_pub, self.diag_pub]
-        log.info(f'topics: publishing {", ".join(p.topic_name for p in names if p)}; '
-                 f'subscribed to {self._state_sub.topic_name}; services '
-                 f'{self.get_fully_qualified_name()}/{{{",".join(("check",) + KINDS)}}}')
-        if self.watch.require:
-            log.info(f'waiting for {self._state_sub.topic_name} to learn the state of the '
-                     f'robot (state_timeout {self.watch.timeout:g} s)')
+        units = {'tension_min': 'N', 'tension_max': 'N', 'cable_speed_max': 'm/s',
+                 'accel_max': 'm/s^2'}
+        limits = ', '.join(f'{k} {"none" if r[k] is None else f"{r[k]:g} {unit}"}'
+                           for k, unit in units.items())
+        outputs = [self.trajectory_pub, self.setpoint_pub, self.position_pub,
+                   self.velocity_pub, self.accel_pub, self.length_pub, self.tension_pub,
+                   self.status_pub, self.marker_pub, self.diag_pub]
+        name, state = self.get_fully_qualified_name(), self._state_sub.topic_name
+        waits = (f'robot state unknown until {state} shows it (state_timeout '
+                 f'{self.watch.timeout:g} s)' if self.watch.require else
+                 'require_state false: motion allowed before the robot is seen')
+        self.get_logger().info(
+            f'up: {name} at {self.rate:g} Hz (cable_trajectory '
+            f'{1.0 / self.stream.trajectory_period:g} Hz, horizon '
+            f'{self.stream.trajectories.horizon:g} s, stream {self.stream_mode}); robot: '
+            f'anchors {np.round(self.robot.anchors, 4).tolist()} m, mass {r["mass"]:g} kg, '
+            f'gravity {r["gravity"]:g} m/s^2, {limits}, rest at '
+            f'{np.round(self.watch.rest, 4).tolist()} m; topics: publishing '
+            f'{", ".join(p.topic_name for p in outputs if p)}, subscribed to {state}, '
+            f'services {name}/{{{",".join(("check",) + KINDS)}}}; {waits}')
 
     def log_shutdown(self, reason: str) -> None:
         """Say that the node shuts down, why, and where the plan is (before the context goes)."""

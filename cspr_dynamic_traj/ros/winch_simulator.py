@@ -118,12 +118,29 @@ class WinchSimulatorNode(Node):
             self.destroy_node()
             raise
         self._make_interfaces()
-        self.get_logger().info(
-            f'{"lockstep" if self.lockstep else "wall-clock"} mode at {self.control_rate:g} '
-            f'Hz on {self._command_sub.topic_name}; at rest at '
-            f'{np.round(self.drive.start_position, 4).tolist()} m, physics substep '
-            f'{self.drive.substep * 1e6:.1f} us')
+        self._log_start_up()
         self._publish_state(self.drive.rest.rho)
+
+    def _log_start_up(self) -> None:
+        """Say in one line that the node is up: its rate and mode, its robot, its topics."""
+        if self.trajectory:
+            timing = f'trajectory_timeout {self.trajectory_timeout:g} s'
+        else:
+            timing = f'watchdog {self.watchdog_periods:g} periods'
+            timing += '' if self.lockstep else f', stream_delay {self.stream_delay:g} s'
+        if not self.lockstep:
+            timing += f', stamp_tolerance {self.stamp_tolerance:g} s'
+        outputs = (self._joint_pub, self._point_pub, self._error_pub, self._slack_pub,
+                   self._diag_pub)
+        self.get_logger().info(
+            f'up: {self.get_fully_qualified_name()} at {self.control_rate:g} Hz, '
+            f'{"lockstep" if self.lockstep else "wall clock"}, commands on '
+            f'{self._command_sub.topic_name} ({timing}); robot: anchors '
+            f'{np.round(self.robot.anchors, 4).tolist()} m, mass {self.robot.mass:g} kg, '
+            f'cable EA {self.cable.ea:g} N, damping {self.cable.damping:g} N s/m, at rest at '
+            f'{np.round(self.drive.start_position, 4).tolist()} m, physics substep '
+            f'{self.drive.substep * 1e6:.1f} us ({self.integrator}); topics: publishing '
+            f'{", ".join(p.topic_name for p in outputs)}')
 
     def log_shutdown(self, reason: str) -> None:
         """Say that the node shuts down, why, and what it saw (before the context goes)."""
