@@ -509,9 +509,13 @@ class WinchSimulatorNode(Node):
         self._check_watchdog(self.drive.sim_time_ns)
 
     def _skip(self, span_ns: int) -> None:
-        """Move the simulated time over a span it cannot simulate, and say so."""
-        self.clock_jumps += 1
+        """Move the simulated time over a span it cannot simulate, and say so once running."""
         self.drive.skip(span_ns)
+        if not self.running:
+            # Before the first command the robot is held at rest: the span changes nothing,
+            # and a process slow to reach its first tick (1-3 s at load 6) is no fault.
+            return
+        self.clock_jumps += 1
         self.get_logger().warning(f'physics {span_ns * 1e-9:.3f} s behind the clock (a '
                                   'suspended or starved process, or a clock jump): not '
                                   'simulated', throttle_duration_sec=1.0)
