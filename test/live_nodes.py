@@ -18,7 +18,8 @@ from typing import Callable, List, Optional
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT_FILE = str(ROOT / 'config' / 'lab_robot.yaml')
-REST = ['-p', 'rest_position:=[0.0, 0.0, 1.5]']
+# The small ellipse's centre: the tests that run it rest both nodes there.
+REST = [0.0, 0.0, 1.5]
 # The lab's small ellipse: inside the static workspace all the way round.
 SMALL = ['--center', '0', '0', '1.5', '--amplitude', '0.3', '0.3', '0.1',
          '--phase', '0', '1.5707963267948966', '0.6', '--omega', '2.26']
@@ -46,13 +47,14 @@ def env(domain: int) -> dict:
 class Proc:
     """One process: stdout and stderr to files in ``log_dir``."""
 
-    def __init__(self, name: str, args: List[str], domain: int, log_dir: Path) -> None:
+    def __init__(self, name: str, args: List[str], domain: int, log_dir: Path,
+                 cwd: Path = ROOT) -> None:
         self.name = name
         stamp = time.monotonic_ns()
         self.out_path = log_dir / f'{name}_{stamp}.out'
         self.err_path = log_dir / f'{name}_{stamp}.err'
         with open(self.out_path, 'w') as out, open(self.err_path, 'w') as err:
-            self.proc = subprocess.Popen(args, env=env(domain), cwd=ROOT, stdout=out,
+            self.proc = subprocess.Popen(args, env=env(domain), cwd=cwd, stdout=out,
                                          stderr=err, stdin=subprocess.DEVNULL,
                                          preexec_fn=_die_with_parent)
         self.started = time.monotonic()
@@ -118,13 +120,33 @@ def node(kind: str, domain: int, log_dir: Path, *ros_args: str) -> Proc:
                        '--params-file', ROBOT_FILE, *ros_args], domain, log_dir)
 
 
-def start_pair(domain: int, log_dir: Path, *ros_args: str) -> List[Proc]:
-    """Start the generator (resting at the small ellipse's centre) and the simulator."""
-    # The simulator follows this tree's generator stream (cable_setpoints), at rest where
-    # the generator rests.
-    return [node('generator', domain, log_dir, *REST, *ros_args),
-            node('simulator', domain, log_dir, '-p', 'command_topic:=cable_setpoints',
-                 '-p', 'initial_position:=[0.0, 0.0, 1.5]', *ros_args)]
+def console_script(name: str) -> str:
+    """Return the path of an installed console script (beside this Python, as pip puts it)."""
+    path = Path(sys.executable).parent / name
+    assert path.exists(), f'{name} is not installed beside {sys.executable}: pip install -e .'
+    return str(path)
+
+
+def user_node(kind: str, domain: int, log_dir: Path, *ros_args: str) -> Proc:
+    """Start a node as the README does: its console script with config/lab_robot.yaml."""
+    script = {'generator': 'trajectory_generator', 'simulator': 'winch_simulator'}[kind]
+    return Proc(kind, [console_script(script), '--ros-args', '--params-file', ROBOT_FILE,
+                       *ros_args], domain, log_dir)
+
+
+def start_pair(domain: int, log_dir: Path, *ros_args: str,
+               rest: Optional[List[float]] = None) -> List[Proc]:
+    """
+    Start the generator and the simulator as a user does, on the default command stream.
+
+    The simulator follows ``cable_trajectory`` (its default) and both nodes rest at one
+    point: ``rest`` (the generator's ``rest_position`` and the simulator's
+    ``initial_position``), or both at their defaults when it is None.
+    """
+    at = [] if rest is None else ['-p', f'rest_position:={list(map(float, rest))}']
+    start = [] if rest is None else ['-p', f'initial_position:={list(map(float, rest))}']
+    return [node('generator', domain, log_dir, *at, *ros_args),
+            node('simulator', domain, log_dir, *start, *ros_args)]
 
 
 def stop_all(procs: List[Optional[Proc]]) -> None:

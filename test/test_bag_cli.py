@@ -165,11 +165,14 @@ def test_exit_status_of_a_real_process(tmp_path):
 
 # ------------------------------------------------------------- replay next to a live pair
 
-LIVE_TOPICS = ('/cspr/cable_setpoints', '/cspr/joint_states')
+# What a recording of the live pair holds: the generator's two streams, the drive's state.
+TRAJECTORY_TOPIC, SETPOINT_TOPIC = '/cspr/cable_trajectory', '/cspr/cable_setpoints'
+LIVE_TOPICS = (TRAJECTORY_TOPIC, SETPOINT_TOPIC, '/cspr/joint_states')
+TYPES = {TRAJECTORY_TOPIC: 'trajectory_msgs/msg/JointTrajectory'}
 
 
 def _recorded_run(path, seconds=8.0, rate=500.0, topics=LIVE_TOPICS):
-    """Write the setpoints of a start on the lab's small ellipse, recorded an hour ago."""
+    """Write the streams of a start on the lab's small ellipse, recorded an hour ago."""
     import math
     import time
     import numpy as np
@@ -177,26 +180,40 @@ def _recorded_run(path, seconds=8.0, rate=500.0, topics=LIVE_TOPICS):
     from cspr_dynamic_traj.core.transitions import Options
     from cspr_dynamic_traj.generator import Generator, request_from_values
     from cspr_dynamic_traj.requests import robot_from_file
-    from cspr_dynamic_traj.ros.messages import cable_state
+    from cspr_dynamic_traj.ros.messages import cable_state, cable_trajectory
+    from cspr_dynamic_traj.stream import TrajectoryStream
     gen = Generator(robot_from_file(live_nodes.ROBOT_FILE), Options(frequency_law='quintic'),
-                    [0.0, 0.0, 1.5], 0.1)
-    small = {'center': [0.0, 0.0, 1.5], 'amplitude': [0.3, 0.3, 0.1],
+                    live_nodes.REST, 0.1)
+    small = {'center': live_nodes.REST, 'amplitude': [0.3, 0.3, 0.1],
              'phase': [0.0, math.pi / 2, 0.6], 'omega': 2.26}
     assert gen.handle('start', request_from_values(small), 0.0).success
     t = np.arange(0.0, seconds, 1.0 / rate)
     sample = gen.sample(t)
     origin = time.time_ns() - 3600 * 10**9
+    messages = []  # (stamp, topic, CDR bytes)
+    for k, tk in enumerate(t):
+        stamp = origin + int(round(tk * 1e9))
+        data = serialize_message(cable_state(stamp, sample.rho[k], sample.rho_dot[k],
+                                             sample.tau[k], 'world'))
+        messages += [(stamp, topic, data) for topic in topics if topic != TRAJECTORY_TOPIC]
+    if TRAJECTORY_TOPIC in topics:
+        # The generator's look-ahead trajectories at its 20 Hz, stop tails included.
+        stream = TrajectoryStream(gen, rate, 0.5)
+        for now in np.arange(0.0, seconds, 0.05):
+            sent = stream.build(float(now))
+            stream.sent(sent)
+            t_ns = np.round(sent.t * 1e9).astype(np.int64)
+            stamp = origin + int(t_ns[0])
+            messages.append((stamp, TRAJECTORY_TOPIC, cable_trajectory(
+                stamp, 'world', t_ns - t_ns[0], sent.rho, sent.rho_dot, sent.rho_ddot,
+                sent.tau)))
     with BagWriter(path) as writer:
         for topic in topics:
-            writer.add_topic(topic, 'sensor_msgs/msg/JointState',
+            writer.add_topic(topic, TYPES.get(topic, 'sensor_msgs/msg/JointState'),
                              bag_qos.to_yaml([bag_qos.make_profile()]))
-        for k, tk in enumerate(t):
-            stamp = origin + int(round(tk * 1e9))
-            data = serialize_message(cable_state(stamp, sample.rho[k], sample.rho_dot[k],
-                                                 sample.tau[k], 'world'))
-            for topic in topics:
-                writer.write(topic, data, stamp)
-    return path, len(t)
+        for stamp, topic, data in sorted(messages, key=lambda m: m[0]):
+            writer.write(topic, data, stamp)
+    return path, len(messages)
 
 
 def _wait_for_the_pair(watcher):
@@ -213,16 +230,18 @@ def test_replay_next_to_a_live_pair_is_refused_or_goes_under_a_prefix(tmp_path):
     procs, watcher = [], live_nodes.Watcher(domain)
     try:
         # 100 Hz: what is tested is the graph, and the shared machine is spared the load.
-        procs = live_nodes.start_pair(domain, tmp_path, '-p', 'control_rate:=100.0')
+        procs = live_nodes.start_pair(domain, tmp_path, '-p', 'control_rate:=100.0',
+                                      rest=live_nodes.REST)
         _wait_for_the_pair(watcher)
         refused = live_nodes.run_cli(['replay', str(bag)], domain, tmp_path)
         assert refused.proc.returncode == 3, refused.logs()
         # Which live topic is named first depends on what discovery showed first.
         lines = refused.err.splitlines()
         assert len(lines) == 1 and re.fullmatch(
-            r'cspr-traj replay: error: /cspr/(cable_setpoints|joint_states) already has a '
-            r'publisher that is not a replay, node /cspr/(trajectory_generator|winch_simulator)'
-            r'( \(and 1 more topic\))?: refusing to publish into a live system; '
+            r'cspr-traj replay: error: /cspr/(cable_trajectory|cable_setpoints|joint_states) '
+            r'already has a publisher that is not a replay, node '
+            r'/cspr/(trajectory_generator|winch_simulator)'
+            r'( \(and (1 more topic|2 more topics)\))?: refusing to publish into a live system; '
             r'--remap-prefix NS publishes under another namespace, --force publishes anyway',
             lines[0]), refused.logs()
         assert refused.out == ''
@@ -238,10 +257,11 @@ def test_replay_next_to_a_live_pair_is_refused_or_goes_under_a_prefix(tmp_path):
         second = live_nodes.cli('replay', ['replay', str(bag), '--rate', '4',
                                            '--remap-prefix', 'replay'], domain, tmp_path)
         assert watcher.spin_while(second, 60) == 0, second.logs()
-        assert f'published {count * len(LIVE_TOPICS)} messages' in second.err
-        assert set(watcher.publishers('/cspr/cable_setpoints')) == {'/cspr/trajectory_generator'}
-        replays = watcher.publishers('/replay/cspr/cable_setpoints')
-        assert len(replays) == 1 and replays[0].startswith('/cspr_bag_replay_'), replays
+        assert f'published {count} messages' in second.err
+        for topic in (TRAJECTORY_TOPIC, SETPOINT_TOPIC):
+            assert set(watcher.publishers(topic)) == {'/cspr/trajectory_generator'}
+            replays = watcher.publishers(f'/replay{topic}')
+            assert len(replays) == 1 and replays[0].startswith('/cspr_bag_replay_'), replays
         assert looping.stop() == 0 and live_nodes.bad_lines(looping.err) == []
     finally:
         live_nodes.stop_all(procs)
@@ -268,13 +288,27 @@ def _reports_second_publisher(status):
     return False
 
 
+def _refused_by_stamp(statuses) -> int:
+    """Return how many commands the simulator's last status says it refused by their stamps."""
+    for status in reversed(statuses):
+        match = re.search(r'\bstamp: (\d+)', status.get('bad commands by kind', ''))
+        if match:
+            return int(match[1])
+    return 0
+
+
 @pytest.mark.slow
 def test_forced_replay_leaves_the_robot_on_its_plan(tmp_path):
-    """--force next to a running pair: 0 slack events, on the plan, second publisher seen."""
+    """
+    --force next to a running pair: 0 slack events, on the plan, second publisher seen.
+
+    The bag holds both of an hour-old run's command streams: the trajectories the simulator
+    follows (refused by their stamps) and the setpoints it does not subscribe to.
+    """
     import numpy as np
     from geometry_msgs.msg import PointStamped
     domain = new_domain_id()
-    bag, _ = _recorded_run(tmp_path / 'run', topics=LIVE_TOPICS[:1])
+    bag, _ = _recorded_run(tmp_path / 'run', topics=(TRAJECTORY_TOPIC, SETPOINT_TOPIC))
     procs, watcher = [], live_nodes.Watcher(domain)
     try:
         statuses = _simulator_statuses(watcher)
@@ -287,14 +321,19 @@ def test_forced_replay_leaves_the_robot_on_its_plan(tmp_path):
                                          point(refs), 1000)
         watcher.node.create_subscription(PointStamped, '/cspr/winch_simulator/end_effector',
                                          point(actual), 1000)
-        procs = live_nodes.start_pair(domain, tmp_path)
+        procs = live_nodes.start_pair(domain, tmp_path, rest=live_nodes.REST)
         start = live_nodes.cli('call', ['call', 'start', *live_nodes.SMALL], domain, tmp_path)
         assert watcher.spin_while(start, 60) == 0, start.logs()
         watcher.spin_until(lambda: len(refs) > 1500, 30, '3 s of the ellipse')  # periodic
         first_ns = refs[-1][0]
-        replay = live_nodes.cli('replay', ['replay', str(bag), '--force', '--rate', '4'],
-                                domain, tmp_path)
-        assert watcher.spin_while(replay, 60) == 0, replay.logs()
+        # Looped until a second of it reached the simulator: --force publishes at once, and
+        # on a loaded machine the simulator may discover the replay seconds later.
+        replay = live_nodes.cli('replay', ['replay', str(bag), '--force', '--rate', '4',
+                                           '--loop'], domain, tmp_path)
+        procs.append(replay)
+        watcher.spin_until(lambda: _refused_by_stamp(statuses) >= 80, 60,
+                           'a second of replayed trajectories refused by their stamps')
+        assert replay.stop() == 0 and live_nodes.bad_lines(replay.err) == [], replay.logs()
         watcher.spin_until(lambda: len(statuses) >= 4 and actual and actual[-1][0] >
                            refs[-1][0] - 200_000_000, 10, 'the simulator after the replay')
     finally:
@@ -302,11 +341,20 @@ def test_forced_replay_leaves_the_robot_on_its_plan(tmp_path):
         watcher.close()
     slack = [int(s['slack events']) for s in statuses if 'slack events' in s]
     assert slack and max(slack) == 0, f'slack events {max(slack)} ({statuses[-1]})'
-    # On its plan: where the robot is against the generator's reference at the same stamp.
+    # On its plan: where the robot is against the generator's reference at the same stamp,
+    # interpolated between neighbouring grid points only (a loaded generator skips stale
+    # points: across a 0.2 s gap a chord of the ellipse is 8 mm off it).
     ref = np.array(refs, dtype=float)
-    during = np.array([a for a in actual if a[0] >= first_ns and ref[0, 0] <= a[0] <=
+    during = np.array([a for a in actual if a[0] >= first_ns and ref[0, 0] < a[0] <
                        ref[-1, 0]], dtype=float)
+    after = np.searchsorted(ref[:, 0], during[:, 0])
+    close = ref[after, 0] - ref[after - 1, 0] <= 2.5 * 2_000_000  # the 500 Hz grid
+    assert np.count_nonzero(close) > 0.5 * len(during), (np.count_nonzero(close), len(during))
+    during = during[close]
     expected = np.stack([np.interp(during[:, 0], ref[:, 0], ref[:, k]) for k in (1, 2, 3)], 1)
     worst = float(np.max(np.linalg.norm(during[:, 1:] - expected, axis=1)))
     assert worst < 0.005, f'{worst * 1e3:.1f} mm off the plan during the replay'
     assert any(_reports_second_publisher(s) for s in statuses), statuses[-1]
+    # Seen by name and marked as a replay.
+    assert any(s['_message'].startswith('2 publishers on /cspr/cable_trajectory: ') and
+               '(a replay)' in s['_message'] for s in statuses), [s['_message'] for s in statuses]

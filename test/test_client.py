@@ -150,9 +150,10 @@ def test_readme_calls_typed_right_after_starting_the_nodes_succeed(tmp_path):
         print(f'\nREADME calls after a cold start of both nodes: {took}; all done '
               f'{time.monotonic() - started:.1f} s after the nodes were started; start said: '
               f'{first.err.strip()!r}')
-        waited = [c for c in calls if c.err]
-        assert waited and all(len(c.err.splitlines()) == 1 and 'waiting up to 10 s for '
-                              '/cspr/trajectory_generator' in c.err for c in waited)
+        # A call that waits says so in one line; one that finds the generator ready (the
+        # pair is ready at once now) says nothing.
+        assert all(len(c.err.splitlines()) == 1 and 'waiting up to 10 s for '
+                   '/cspr/trajectory_generator' in c.err for c in calls if c.err)
         assert all(live_nodes.bad_lines(c.out + c.err) == [] for c in calls)
     finally:
         live_nodes.stop_all(procs)

@@ -184,10 +184,15 @@ def test_status_follows_a_start_stop_sequence_of_the_running_pair(tmp_path):
     try:
         # 100 Hz: the view does not depend on the rate, and the shared 2-core machine is
         # spared four 500 Hz processes' load.
-        procs = live_nodes.start_pair(domain, tmp_path, '-p', 'control_rate:=100.0')
+        procs = live_nodes.start_pair(domain, tmp_path, '-p', 'control_rate:=100.0',
+                                      rest=live_nodes.REST)
         text = live_nodes.cli('status', ['status', '--follow'], domain, tmp_path)
         js = live_nodes.cli('status_json', ['status', '--follow', '--json'], domain, tmp_path)
         procs += [text, js]
+        # Both views are up and show the pair at rest before the sequence begins: the robot
+        # is known at once now, and a start typed meanwhile would be ramping already.
+        for proc, phases in ((text, _phases_in_text), (js, _phases_in_json)):
+            proc.wait_for(lambda: phases(proc.out)[:1] == ['REST'], 60, 'the view at REST')
         start = live_nodes.run_cli(['call', 'start', *live_nodes.SMALL], domain, tmp_path)
         assert start.proc.returncode == 0, start.logs()
         for proc, phases in ((text, _phases_in_text), (js, _phases_in_json)):
