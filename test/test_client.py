@@ -69,15 +69,17 @@ def test_wait_ready_waits_for_the_robot_state_then_a_start_is_accepted(pair):
     assert notes == [missing]  # said once, after WAIT_NOTICE_S
     ok, message = client.request('start', omega=2.26, **SMALL)
     assert not ok and 'refusing to move' in message  # what the wait spares a user
-    # The robot speaks up: the generator adopts it after 0.5 s at rest and republishes its
-    # latched status at once (nothing else publishes it with the stream in manual mode).
+    # The robot speaks up, at rest where the generator rests: known after 3 joint_states,
+    # and the latched status is republished at once (nothing else publishes it with the
+    # stream in manual mode).
     deadline = time.monotonic() + 10.0
     while (client.status or {}).get('robot_state') != 'known':
         assert time.monotonic() < deadline, client.status
         robot.publish(_at_rest())
         executor.spin_once(timeout_sec=0.01)
     assert gen.state == 'known'
-    assert client.status['robot_state_detail'].startswith('adopted the robot at rest')
+    assert client.status['robot_state_detail'] == \
+        'the robot rests where the generator says ([0.0, 0.0, 1.5] m)'
     assert client.wait_ready(1.0) == (True, '')
     ok, message = client.request('start', omega=2.26, **SMALL)
     assert ok, message

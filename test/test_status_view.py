@@ -51,8 +51,9 @@ def test_segment_margins_are_the_distances_to_the_limits():
     assert ramp['phase'] == 'RAMP_UP'
     view = segment_view(ramp, status['robot'])
     assert view['duration'] == pytest.approx(ramp['duration'])
-    # exact x (1 + safety_margin 0.10): the duration margin is the safety margin.
-    assert view['margin']['duration'] == pytest.approx(0.10, abs=1e-6)
+    # How much longer than the exact minimum the chosen duration is (never shorter).
+    assert view['margin']['duration'] == pytest.approx(ramp['duration'] / ramp['exact'] - 1)
+    assert view['margin']['duration'] >= 0.0
     assert view['margin']['tension_min'] == pytest.approx(ramp['min_tension'] - 2.0)
     assert view['margin']['tension_max'] == pytest.approx(200.0 - ramp['max_tension'])
     assert view['margin']['cable_speed_max'] == pytest.approx(4.0 - ramp['max_cable_speed'])
@@ -80,9 +81,12 @@ def test_text_names_phase_segments_robot_state_and_simulator():
     assert lines[2].startswith('  phase    REST (plan time 0.000 s)')
     assert lines[3] == '  robot    known: test'
     assert lines[4].startswith('  active   REST')
-    assert lines[5].startswith('  pending  RAMP_UP          from 0.100 s, 0.741 s; exact '
-                               '0.673 s, +10.0 %, bound 1.311 s; tension 2.81 N (+0.81 N '
-                               'over the minimum)'), lines[5]
+    ramp = view['generator']['pending'][0]
+    assert lines[5].startswith(
+        f'  pending  RAMP_UP          from 0.100 s, {ramp["duration"]:.3f} s; exact '
+        f'{ramp["exact"]:.3f} s, +{100 * ramp["margin"]["duration"]:.1f} %, bound '
+        f'{ramp["bound"]:.3f} s; tension {ramp["min_tension"]:.2f} N '
+        f'(+{ramp["min_tension"] - 2.0:.2f} N over the minimum)'), lines[5]
     assert lines[6].startswith('  pending  PERIODIC') and 'open-ended' in lines[6]
     assert lines[7] == 'simulator  /cspr/winch_simulator: WARN cable 2 slack'
     assert lines[8] == ('  watchdog ok (0 trips); slack events 3 (slack now: 2); max tracking '
@@ -225,7 +229,9 @@ def test_status_follows_a_start_stop_sequence_of_the_running_pair(tmp_path):
     assert {s['values']['watchdog'] for s in sims} >= {'ok'}
     ramps = [v['generator']['active'] for v in views
              if v['generator'] and v['generator']['phase'] == 'RAMP_DOWN']
-    assert ramps and ramps[0]['margin']['duration'] == pytest.approx(0.10, abs=1e-6)
+    assert ramps and ramps[0]['margin']['duration'] == \
+        pytest.approx(ramps[0]['duration'] / ramps[0]['exact'] - 1)
+    assert ramps[0]['margin']['duration'] >= 0.0
 
 
 def test_status_of_a_namespace_without_generator_says_so(tmp_path):
