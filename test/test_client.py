@@ -2,12 +2,18 @@
 GeneratorClient.wait_ready and ``cspr-traj call``: wait until the generator can take a request.
 
 In-process tests drive one executor with spin_once (the generator streams nothing:
-``stream_mode`` manual); the real-process tests start the node pair as a user does and
-type the README's calls at once, without waiting.
+``stream_mode`` manual); the real-process test types the README's "With ROS" block, line by
+line as fast as a script can, nodes and all.
 """
 
 import math
+import os
+from pathlib import Path
+import re
+import shlex
+import signal
 import time
+from typing import List, Tuple
 
 from conftest import new_domain_id
 from cspr_dynamic_traj import cli
@@ -126,36 +132,110 @@ def test_call_without_a_generator_gives_up_after_the_timeout(tmp_path):
     assert proc.out == ''
 
 
-LAB = ['--center', '0', '0', '1.5', '--amplitude', '1.1', '0.9', '0.25',
-       '--phase', '0', '1.5708', '0.6']
-README = [['check', *LAB, '--omega', '2.6'], ['start', *LAB, '--omega', '2.26'],
-          ['change_frequency', '--omega', '2.6'], ['stop']]
+def readme_with_ros() -> List[str]:
+    """Return the lines of the README's "With ROS" block."""
+    text = (live_nodes.ROOT / 'README.md').read_text()
+    block = text.split('\nWith ROS', 1)[1].split('```bash\n', 1)[1].split('\n```', 1)[0]
+    return [line for line in block.splitlines() if line.strip()]
+
+
+def shell_commands(line: str) -> List[Tuple[List[str], bool]]:
+    """Split a shell line at ';' and '&' into (argv, in the background); drop its comment."""
+    lexer = shlex.shlex(line, posix=True, punctuation_chars=';&')
+    lexer.whitespace_split = True
+    lexer.commenters = '#'
+    out, argv = [], []
+    for token in lexer:
+        if token in (';', '&'):
+            out.append((argv, token == '&'))
+            argv = []
+        else:
+            argv.append(token)
+    return out + ([(argv, False)] if argv else [])
+
+
+class Shell:
+    """Types README lines as a shell runs them: jobs in the background, the rest to their end."""
+
+    PROGRAMS = ('trajectory_generator', 'winch_simulator', 'cspr-traj')
+
+    def __init__(self, domain: int, cwd: Path) -> None:
+        self.domain, self.cwd = domain, cwd
+        self.jobs: List[live_nodes.Proc] = []
+        self.ran: List[Tuple[List[str], live_nodes.Proc]] = []
+
+    def run(self, argv: List[str], background: bool) -> None:
+        """Run one command: kill and wait on jobs, or start a program."""
+        if argv[0] == 'kill':
+            sig = signal.Signals['SIG' + argv[1].lstrip('-')]
+            for job in self._jobs(argv[2:]):
+                job.proc.send_signal(sig)
+            return
+        if argv[0] == 'wait':
+            for job in self._jobs(argv[1:]):
+                assert job.wait(60) == 0, job.logs()
+            return
+        assert argv[0] in self.PROGRAMS, argv
+        name = '_'.join(argv[:2])
+        proc = live_nodes.Proc(name, [live_nodes.console_script(argv[0]), *argv[1:]],
+                               self.domain, self.cwd, cwd=self.cwd)
+        self.ran.append((argv, proc))
+        if background:
+            self.jobs.append(proc)
+            return
+        assert proc.wait(120) == 0, f'{" ".join(argv)}:\n{proc.logs()}'
+        proc.took = time.monotonic() - proc.started
+
+    def _jobs(self, specs: List[str]) -> List[live_nodes.Proc]:
+        """Return the jobs of specs such as %1 (all jobs when there are none)."""
+        return [self.jobs[int(spec.lstrip('%')) - 1] for spec in specs] or self.jobs
+
+    def finished(self, program: str, verb: str) -> List[live_nodes.Proc]:
+        """Return the finished runs of ``program verb``."""
+        return [p for argv, p in self.ran if argv[:2] == [program, verb]]
 
 
 @pytest.mark.slow
-def test_readme_calls_typed_right_after_starting_the_nodes_succeed(tmp_path):
-    """The README's "With ROS" calls, each started as soon as the previous one ended."""
-    domain = new_domain_id()
-    procs = []
+def test_the_readme_with_ros_block_typed_as_fast_as_a_script_works(tmp_path):
+    """
+    Every line of the README's "With ROS" block, each started as soon as the one before ended.
+
+    In a directory of its own (the bag and the plots go there) with the repository's
+    config/. Each command must exit with status 0 and print no error or warning.
+    """
+    (tmp_path / 'config').symlink_to(live_nodes.ROOT / 'config')
+    shell = Shell(new_domain_id(), tmp_path)
+    lines = readme_with_ros()
+    assert [line.split()[0] for line in lines[:2]] == ['trajectory_generator', 'winch_simulator']
+    started = time.monotonic()
     try:
-        procs = live_nodes.start_pair(domain, tmp_path)
-        started = time.monotonic()
-        calls = []
-        for args in README:
-            calls.append(live_nodes.run_cli(['call', *args], domain, tmp_path))
-            assert calls[-1].proc.returncode == 0, calls[-1].logs()
-            verdict = calls[-1].out.splitlines()[0]
-            assert verdict.startswith('feasible' if args[0] == 'check' else 'accepted'), \
-                verdict
-        first = calls[1]  # the first call that needs the robot's state
-        took = ', '.join(f'{args[0]} {c.took:.1f} s' for args, c in zip(README, calls))
-        print(f'\nREADME calls after a cold start of both nodes: {took}; all done '
-              f'{time.monotonic() - started:.1f} s after the nodes were started; start said: '
-              f'{first.err.strip()!r}')
-        # A call that waits says so in one line; one that finds the generator ready (the
-        # pair is ready at once now) says nothing.
-        assert all(len(c.err.splitlines()) == 1 and 'waiting up to 10 s for '
-                   '/cspr/trajectory_generator' in c.err for c in calls if c.err)
-        assert all(live_nodes.bad_lines(c.out + c.err) == [] for c in calls)
+        for line in lines:
+            for argv, background in shell_commands(line):
+                shell.run(argv, background)
     finally:
-        live_nodes.stop_all(procs)
+        live_nodes.stop_all(shell.jobs)
+    calls = shell.finished('cspr-traj', 'call')
+    for argv, proc in shell.ran[2:]:
+        assert live_nodes.bad_lines(proc.out + proc.err) == [], f'{" ".join(argv)}:\n{proc.logs()}'
+    verdicts = [c.out.splitlines()[0].split(':')[0] for c in calls]
+    assert verdicts == ['feasible', 'accepted start', 'accepted change_frequency',
+                        'accepted stop'], verdicts
+    # A call that waits says so in one line; one that finds the generator ready says nothing.
+    for call in calls:
+        assert call.err == '' or (len(call.err.splitlines()) == 1 and call.err.startswith(
+            'cspr-traj call: waiting up to 10 s for /cspr/trajectory_generator to have its '
+            'services up')), call.err
+    status = shell.finished('cspr-traj', 'status')[0].out
+    assert '  robot    known: the robot rests where the generator says ([0.0, 0.0, 1.9] m)' \
+        in status, status
+    replayed = shell.finished('cspr-traj', 'replay')[0].err
+    assert re.search(r'published [1-9]\d* messages from run_bag', replayed), replayed
+    plots = shell.finished('cspr-traj', 'plot')[0].out.split()
+    assert {Path(p).name for p in plots} >= {'tensions.png', 'path3d.png', 'lengths.png'}
+    assert all((tmp_path / p).stat().st_size > 0 for p in plots)
+    start = calls[1]
+    print(f'\nREADME "With ROS" block, {len(lines)} lines: an accepted start '
+          f'{start.started + start.took - shell.ran[0][1].started:.1f} s after launching the '
+          f'nodes; all done in {time.monotonic() - started:.1f} s; load average '
+          f'{os.getloadavg()[0]:.2f}; calls: '
+          + ', '.join(f'{c.took:.1f} s' for c in calls))
