@@ -1,6 +1,8 @@
 """
 Clean exits: record, run_recorder, replay, status --follow and call on SIGINT and SIGTERM.
 
+(The two nodes' exits are test_node_logs.py's.)
+
 Each command runs as a real process, is given time to reach its main loop (a marker in its
 output, or its messages arriving), then gets the signal. Its logs must hold no ERROR or
 WARN line, no traceback and none of rcl's complaints about an invalid context; the exit
@@ -133,6 +135,7 @@ def test_stop_signals_set_the_flag_and_absorb_a_second_signal():
         assert stop.requested.wait(5.0)
         os.kill(os.getpid(), signal.SIGINT)  # absorbed while stopping: no KeyboardInterrupt
         assert stop.requested.is_set()  # the handler has run: signals are taken between lines
+        assert stop.signal_name == 'SIGTERM'  # the first one: what the nodes say they stop on
     assert calls == [1]
     assert signal.getsignal(signal.SIGINT) is before
 
