@@ -288,6 +288,9 @@ def _reports_second_publisher(status):
     return False
 
 
+RATE = 100.0  # Hz, the forced replay's pair
+
+
 def _refused_by_stamp(statuses) -> int:
     """Return how many commands the simulator's last status says it refused by their stamps."""
     for status in reversed(statuses):
@@ -321,10 +324,13 @@ def test_forced_replay_leaves_the_robot_on_its_plan(tmp_path):
                                          point(refs), 1000)
         watcher.node.create_subscription(PointStamped, '/cspr/winch_simulator/end_effector',
                                          point(actual), 1000)
-        procs = live_nodes.start_pair(domain, tmp_path, rest=live_nodes.REST)
+        # 100 Hz: this process takes the reference and the robot's position at the control
+        # rate, and at 500 Hz a loaded machine left it only a third of them.
+        procs = live_nodes.start_pair(domain, tmp_path, '-p', f'control_rate:={RATE}',
+                                      rest=live_nodes.REST)
         start = live_nodes.cli('call', ['call', 'start', *live_nodes.SMALL], domain, tmp_path)
         assert watcher.spin_while(start, 60) == 0, start.logs()
-        watcher.spin_until(lambda: len(refs) > 1500, 30, '3 s of the ellipse')  # periodic
+        watcher.spin_until(lambda: len(refs) > 3 * RATE, 30, '3 s of the ellipse')  # periodic
         first_ns = refs[-1][0]
         # Looped until a second of it reached the simulator: --force publishes at once, and
         # on a loaded machine the simulator may discover the replay seconds later.
@@ -348,11 +354,14 @@ def test_forced_replay_leaves_the_robot_on_its_plan(tmp_path):
     during = np.array([a for a in actual if a[0] >= first_ns and ref[0, 0] < a[0] <
                        ref[-1, 0]], dtype=float)
     after = np.searchsorted(ref[:, 0], during[:, 0])
-    close = ref[after, 0] - ref[after - 1, 0] <= 2.5 * 2_000_000  # the 500 Hz grid
+    close = ref[after, 0] - ref[after - 1, 0] <= 2.5e9 / RATE  # neighbours on the grid
     assert np.count_nonzero(close) > 0.5 * len(during), (np.count_nonzero(close), len(during))
     during = during[close]
     expected = np.stack([np.interp(during[:, 0], ref[:, 0], ref[:, k]) for k in (1, 2, 3)], 1)
     worst = float(np.max(np.linalg.norm(during[:, 1:] - expected, axis=1)))
+    print(f'\nforced replay: {_refused_by_stamp(statuses)} commands refused by their stamps, '
+          f'slack events {max(slack)}, worst {worst * 1e3:.3f} mm off the plan over '
+          f'{len(during)} samples')
     assert worst < 0.005, f'{worst * 1e3:.1f} mm off the plan during the replay'
     assert any(_reports_second_publisher(s) for s in statuses), statuses[-1]
     # Seen by name and marked as a replay.
