@@ -389,3 +389,20 @@ def test_the_cost_of_one_message(lab):
           + ', '.join(f'{name} {ms:.2f} ms' for name, ms in median.items())
           + f'; {total:.2f} ms in all, {total / 50.0:.1%} of a core at 20 Hz')
     assert total < 10.0  # a fifth of the 50 ms between messages, on a loaded machine
+
+
+def test_rest_from_a_last_point_that_moves_is_its_own_time(lab):
+    """
+    Points cut while moving rest from their last point; the follower takes them.
+
+    ``validate`` refuses such a message, but ``offer`` alone does not check: it raised
+    IndexError in ``rest_from``.
+    """
+    robot, plan = lab
+    end = plan.segments[1].t_end  # the ramp-up's end, at full speed
+    values = plan_points(robot, plan, message_times(0.0, end, 1000.0, 1.0, None))
+    cut = points(values, NOW)
+    assert fl.rest_from(cut) == int(cut.t_ns[-1])
+    follower = at_rest(robot, plan, NOW)
+    assert follower.offer(cut, NOW) is None
+    assert follower.rest_from_ns == follower.end_ns == int(cut.t_ns[-1])

@@ -205,7 +205,11 @@ def rest_from(points: Points) -> int:
         | np.any(np.abs(points.acc) > REST_ACC, axis=1) \
         | np.any(np.abs(p - last) > REST_DRIFT, axis=1)
     index = np.flatnonzero(moving)
-    return int(points.t_ns[index[-1] + 1] if index.size else points.t_ns[0])
+    if not index.size:
+        return int(points.t_ns[0])
+    # A last point that moves (``validate`` refuses such a message; ``offer`` alone does
+    # not) rests only from where it is held: its own time.
+    return int(points.t_ns[min(index[-1] + 1, points.t_ns.shape[0] - 1)])
 
 
 class Follower:
