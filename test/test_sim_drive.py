@@ -156,3 +156,30 @@ def test_lockstep_steps_by_stamps_and_resynchronises_after_a_jump(lab):
     lockstep.advance(after, step)
     assert drive.sim_time_ns == ORIGIN + 5 * NS + PERIOD
     assert drive.sim.time == pytest.approx(0.003)
+
+
+def test_starved_periods_count_the_periods_a_moving_robot_had_no_trajectory(lab):
+    """
+    A trajectory that ends at rest leaves no starved period; one cut while moving does.
+
+    Starved: a period past the end of the trajectory in force while the mass moves faster
+    than REST_SPEED.  The whole plan (start, stop) ends at rest; the same plan cut where
+    the ramp-up ends, at full speed, ends moving, and the held last point leaves the mass
+    swinging.
+    """
+    robot, plan = lab
+    p0 = plan.segments[0].center0
+    full_speed = plan.segments[1].t_end
+    counts = {}
+    for label, end in (('to rest', plan.end_time), ('cut while moving', full_speed)):
+        values = plan_points(robot, plan, message_times(0.0, end, 1000.0, 1.0, None))
+        drive = drive_at(robot, p0)
+        follower = Follower(drive.rest.rho, drive.rest.tau, ORIGIN, 1e-4)
+        assert follower.offer(points(values, ORIGIN), ORIGIN) is None
+        stop = ORIGIN + round((end + 1.0) * NS)
+        while drive.step_along(follower.sample, stop, 1000, follower.end_ns):
+            pass
+        counts[label] = drive.starved_periods
+    print(f'\nstarved periods: {counts}')
+    assert counts['to rest'] == 0
+    assert counts['cut while moving'] >= 100  # the mass swings for far more than 0.1 s

@@ -328,6 +328,7 @@ class WinchSimulatorNode(Node):
             'watchdog_trips': self.watchdog_trips, 'clock_jumps': self.clock_jumps,
             'setpoints_late': self.scheduler.late,
             'follower': self.follower.state(self.sim_time_ns) if self.trajectory else None,
+            'starved_periods': self.drive.starved_periods,
             **self.latency.to_dict(), 'latency_count': self.latency.count,
             'latency_max_ms': self.latency.max_ns * 1e-6,
             'sim_time': st.time, 'start_position': drive.start_position.tolist(),
@@ -463,7 +464,7 @@ class WinchSimulatorNode(Node):
             # Not simulated (a suspended process, a clock jump): keep stamps on the clock.
             self._skip(behind - self._period_ns)
         periods = max(1, int(CATCH_UP_S * self.control_rate))
-        if drive.step_along(self.follower.sample, now_ns, periods):
+        if drive.step_along(self.follower.sample, now_ns, periods, self.follower.end_ns):
             self._publish_state(self.follower.sample(drive.sim_time_ns).rho)
         self._check_lost(now_ns)
 
@@ -646,6 +647,7 @@ class WinchSimulatorNode(Node):
     def _follower_values(self) -> dict:
         follower, t_ns = self.follower, self.drive.sim_time_ns
         return {'follower': follower.state(t_ns),
+                'starved periods': self.drive.starved_periods,
                 'trajectory end [s]': follower.end_ns * 1e-9,
                 'at rest from [s]': follower.rest_from_ns * 1e-9}
 

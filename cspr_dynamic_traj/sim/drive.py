@@ -13,6 +13,10 @@ of command, whatever brings them (ROS-free):
   physics' winch command is a cubic per period; the Hermite cubic through the quintic's
   values and rates at both ends misses the quintic by at most ``h**4 max|L''''| / 384``, a
   few picometres at 1 kHz on the lab ellipse, so nothing finer would change the physics.
+  A period that ends after the trajectory in force (``covered_ns``) while the mass still
+  moves faster than ``REST_SPEED`` is **starved** (counted in ``starved_periods``): the
+  drive ran out of commands before the robot was at rest.  A follower of a stream whose
+  every message ends at rest, and in time, has none.
 
 The tracking reference is where the commanded lengths meet (trilateration below the anchor
 plane), sampled at the start of each step.
@@ -34,6 +38,8 @@ from ..core.robot import Robot
 Vec3 = Tuple[float, float, float]
 # A slack event closes once the cable has been taut this long (the physics' default).
 SLACK_DWELL_S = 2.0e-3
+# A mass slower than this is at rest (for starved periods; the fault tests' rest criterion).
+REST_SPEED = 1.0e-3  # m/s
 
 
 class Drive:
@@ -63,6 +69,7 @@ class Drive:
         # The reference is where the commanded lengths meet: no reference topic to match.
         self.reference = Trilaterator(robot.anchors, robot.gravity_vector)
         self._along: Optional[Tuple[int, Sample]] = None  # the last period end sampled
+        self.starved_periods = 0
 
     @property
     def sim_time_ns(self) -> int:
@@ -101,13 +108,16 @@ class Drive:
         self.elapsed_ns += end_ns - start_ns
         self._account(began)
 
-    def step_along(self, sample: Callable[[int], Sample], end_ns: int, max_periods: int) -> int:
+    def step_along(self, sample: Callable[[int], Sample], end_ns: int, max_periods: int,
+                   covered_ns: Optional[int] = None) -> int:
         """
         Step whole control periods along ``sample(t_ns)`` while they end by ``end_ns``.
 
         At most ``max_periods`` (the executor stays responsive after a stall); return how
         many.  The sample at a period's end is kept for the next period's start: a new
         trajectory never changes the past, only what lies at or after the present.
+        ``covered_ns``: the end of the trajectory behind ``sample``; a period past it while
+        the mass moves is counted in ``starved_periods``.
         """
         period_ns, period = self.period_ns, self.period_ns * 1e-9
         step, steps = self.sim.step_hermite, 0
@@ -117,6 +127,8 @@ class Drive:
             along = self._along
             a = along[1] if along is not None and along[0] == t_ns else sample(t_ns)
             b = sample(t_ns + period_ns)
+            if covered_ns is not None and t_ns + period_ns > covered_ns and self._moving():
+                self.starved_periods += 1
             step(period, (a.rho, a.rate, a.tau), (b.rho, b.rate, b.tau), self.reference(*a.rho))
             t_ns += period_ns
             self.elapsed_ns += period_ns
@@ -128,6 +140,10 @@ class Drive:
         if steps:
             self._account(began)
         return steps
+
+    def _moving(self) -> bool:
+        """Return whether the mass moves faster than REST_SPEED."""
+        return float(np.linalg.norm(self.sim.velocity)) > REST_SPEED
 
     def _account(self, start: float) -> None:
         """Count the physics time since ``start``; hand on slack events that changed."""
