@@ -459,12 +459,11 @@ class WinchSimulatorNode(Node):
         now_ns = self.get_clock().now().nanoseconds
         self._check_watchdog(now_ns)
         drive = self.drive
-        behind = now_ns - drive.sim_time_ns
-        if behind > MAX_TICK_S * NS:
-            # Not simulated (a suspended process, a clock jump): keep stamps on the clock.
-            self._skip(behind - self._period_ns)
         periods = max(1, int(CATCH_UP_S * self.control_rate))
-        if drive.step_along(self.follower.sample, now_ns, periods, self.follower.end_ns):
+        steps, skipped = drive.follow(self.follower, now_ns, periods, int(MAX_TICK_S * NS))
+        if skipped:
+            self._skipped(skipped)
+        if steps:
             self._publish_state(self.follower.sample(drive.sim_time_ns).rho)
         self._check_lost(now_ns)
 
@@ -486,8 +485,12 @@ class WinchSimulatorNode(Node):
 
     def _skip(self, span_ns: int) -> None:
         """Move the simulated time over a span it cannot simulate, and say so."""
-        self.clock_jumps += 1
         self.drive.skip(span_ns)
+        self._skipped(span_ns)
+
+    def _skipped(self, span_ns: int) -> None:
+        """Count and log a span of the clock the physics did not simulate."""
+        self.clock_jumps += 1
         self.get_logger().warning(f'physics {span_ns * 1e-9:.3f} s behind the clock (a '
                                   'suspended or starved process, or a clock jump): not '
                                   'simulated', throttle_duration_sec=1.0)

@@ -141,6 +141,23 @@ class Drive:
             self._account(began)
         return steps
 
+    def follow(self, follower, now_ns: int, max_periods: int, max_lag_ns: int
+               ) -> Tuple[int, int]:
+        """
+        Advance along the follower's trajectory in force towards ``now_ns``.
+
+        A physics more than ``max_lag_ns`` behind (a suspended or starved process, a clock
+        jump) skips the span, not simulated, to one period behind now. Then at most
+        ``max_periods`` whole periods are stepped. Return (periods stepped, ns skipped).
+        """
+        lag = now_ns - self.sim_time_ns
+        skipped = 0
+        if lag > max_lag_ns:
+            skipped = lag - self.period_ns
+            self.skip(skipped)
+        steps = self.step_along(follower.sample, now_ns, max_periods, follower.end_ns)
+        return steps, skipped
+
     def _moving(self) -> bool:
         """Return whether the mass moves faster than REST_SPEED."""
         return float(np.linalg.norm(self.sim.velocity)) > REST_SPEED
