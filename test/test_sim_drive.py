@@ -183,3 +183,48 @@ def test_starved_periods_count_the_periods_a_moving_robot_had_no_trajectory(lab)
     print(f'\nstarved periods: {counts}')
     assert counts['to rest'] == 0
     assert counts['cut while moving'] >= 100  # the mass swings for far more than 0.1 s
+
+
+def test_a_drive_stalled_mid_motion_catches_up_along_the_trajectory(lab):
+    """
+    A follower's physics 1.5 s behind the clock mid-motion catches up; it skips only at rest.
+
+    On a loaded machine the simulator process itself stalls (the bench saw 1.6 s): skipping
+    that span while the trajectory moves froze the robot mid-motion and put the winches 1.5 s
+    further along the ellipse: every cable went slack. Stepped instead, the stalled drive
+    ends exactly as one that never stalled. A span where the trajectory in force is at rest
+    is still skipped (exact: nothing moves; a clock jump of hours is not simulated).
+    """
+    robot, plan = lab
+    p0 = plan.segments[0].center0
+    values = plan_points(robot, plan, message_times(0.0, plan.end_time, 1000.0, 1.0, None))
+    lag_ns, max_lag_ns = round(1.5 * NS), NS
+    stall_at = ORIGIN + round(plan.segments[1].t_end * NS)  # full speed, outside the workspace
+    drives = {}
+    for label in ('steady', 'stalled'):
+        drive = drive_at(robot, p0)
+        follower = Follower(drive.rest.rho, drive.rest.tau, ORIGIN, 1e-4)
+        assert follower.offer(points(values, ORIGIN), ORIGIN) is None
+        clock, skipped, stall = ORIGIN, 0, label == 'stalled'
+        end = ORIGIN + round((plan.end_time + 1.0) * NS)
+        while clock < end:
+            clock += PERIOD
+            if stall and clock >= stall_at:
+                clock, stall = clock + lag_ns, False  # the process ran nothing for 1.5 s
+            skipped += drive.follow(follower, clock, 100, max_lag_ns)[1]
+        drives[label] = (drive, skipped)
+    (steady, _), (stalled, skipped) = drives['steady'], drives['stalled']
+    a, b = steady.sim.stats, stalled.sim.stats
+    print(f'\nstalled 1.5 s mid-motion: {b.slack_event_count} slack events, tensions '
+          f'{min(b.min_tension):.3f}-{max(b.max_tension):.3f} N, skipped {skipped / NS:.3f} s, '
+          f'largest lag {stalled.max_lag_ns / NS:.3f} s')
+    assert b.slack_event_count == 0 and skipped == 0
+    assert stalled.max_lag_ns >= lag_ns
+    assert np.allclose(stalled.sim.position, steady.sim.position, atol=1e-9)
+    assert np.allclose(b.min_tension, a.min_tension, rtol=1e-9)
+    # At rest, a lag past max_lag is skipped: nothing to simulate.
+    rest = stalled.sim_time_ns
+    follower = Follower(stalled.rest.rho, stalled.rest.tau, ORIGIN, 1e-4)
+    assert follower.offer(points(values, ORIGIN), ORIGIN) is None
+    steps, skipped = stalled.follow(follower, rest + 3 * NS, 100, max_lag_ns)
+    assert skipped == 3 * NS - PERIOD and steps == 1

@@ -72,7 +72,8 @@ HOLD_RAMP_S = 0.1
 # (normally queued long before: stream_delay is 100 periods at 1 kHz), then hold.
 WALL_WAIT_PERIODS = 2
 # Wall clock: a physics further behind the clock than this (a suspended process, a clock
-# jump) is not simulated; a trajectory tick catches up at most CATCH_UP_S per tick.
+# jump) is not simulated (cable_trajectory: only where the trajectory in force is at rest,
+# Drive.follow); a trajectory tick catches up at most CATCH_UP_S per tick.
 MAX_TICK_S = 1.0
 CATCH_UP_S = 0.1
 DIAGNOSTICS_PERIOD_S = 0.5
@@ -329,6 +330,7 @@ class WinchSimulatorNode(Node):
             'setpoints_late': self.scheduler.late,
             'follower': self.follower.state(self.sim_time_ns) if self.trajectory else None,
             'starved_periods': self.drive.starved_periods,
+            'max_physics_lag_s': self.drive.max_lag_ns * 1e-9,
             **self.latency.to_dict(), 'latency_count': self.latency.count,
             'latency_max_ms': self.latency.max_ns * 1e-6,
             'sim_time': st.time, 'start_position': drive.start_position.tolist(),
@@ -651,6 +653,7 @@ class WinchSimulatorNode(Node):
         follower, t_ns = self.follower, self.drive.sim_time_ns
         return {'follower': follower.state(t_ns),
                 'starved periods': self.drive.starved_periods,
+                'max physics lag [s]': self.drive.max_lag_ns * 1e-9,
                 'trajectory end [s]': follower.end_ns * 1e-9,
                 'at rest from [s]': follower.rest_from_ns * 1e-9}
 

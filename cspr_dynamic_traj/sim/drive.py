@@ -70,6 +70,7 @@ class Drive:
         self.reference = Trilaterator(robot.anchors, robot.gravity_vector)
         self._along: Optional[Tuple[int, Sample]] = None  # the last period end sampled
         self.starved_periods = 0
+        self.max_lag_ns = 0  # the largest lag of the physics behind the clock (follow)
 
     @property
     def sim_time_ns(self) -> int:
@@ -146,13 +147,20 @@ class Drive:
         """
         Advance along the follower's trajectory in force towards ``now_ns``.
 
-        A physics more than ``max_lag_ns`` behind (a suspended or starved process, a clock
-        jump) skips the span, not simulated, to one period behind now. Then at most
-        ``max_periods`` whole periods are stepped. Return (periods stepped, ns skipped).
+        At most ``max_periods`` whole periods are stepped a call, so a physics behind the
+        clock (a suspended or starved process) catches up along the trajectory over several
+        calls, however far behind: the trajectory says where the robot goes at every time.
+        Only a span over which the trajectory in force is at rest (from the physics' time on)
+        and that lags more than ``max_lag_ns`` (a clock jump, a long suspension) is skipped,
+        not simulated, to one period behind now: nothing moves there, so that is exact.
+        Skipping a moving span froze the robot mid-motion while the winches went on from a
+        point that far along the path: every cable went slack (a 1.6 s stall of the
+        simulator in the faults bench). Return (periods stepped, ns skipped).
         """
         lag = now_ns - self.sim_time_ns
+        self.max_lag_ns = max(self.max_lag_ns, lag)
         skipped = 0
-        if lag > max_lag_ns:
+        if lag > max_lag_ns and not follower.moving(self.sim_time_ns):
             skipped = lag - self.period_ns
             self.skip(skipped)
         steps = self.step_along(follower.sample, now_ns, max_periods, follower.end_ns)
