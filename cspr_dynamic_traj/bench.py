@@ -866,6 +866,7 @@ SECTIONS: List[Tuple[str, Callable[[Context], dict]]] = [
     ('transitions', bench_transitions),
     ('stream', bench_stream),
     ('hosts', lambda ctx: __import__('cspr_dynamic_traj.bench_hosts').bench_hosts.run(ctx)),
+    ('faults', lambda ctx: __import__('cspr_dynamic_traj.bench_faults').bench_faults.run(ctx)),
 ]
 
 

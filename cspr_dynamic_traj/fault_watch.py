@@ -62,8 +62,14 @@ class FaultWatch:
     """This process's node on a run's domain; see the module docstring."""
 
     def __init__(self, domain_id: int, robot, namespace: str = '/cspr',
-                 robot_outputs: bool = True, trajectories: bool = True) -> None:
-        """Join the domain; ``robot_outputs``: the 500-1000 Hz topics too (tests, demo)."""
+                 robot_outputs: bool = True, trajectories: bool = True,
+                 counted: Sequence[str] = ()) -> None:
+        """
+        Join the domain; ``robot_outputs``: the 500-1000 Hz topics too (tests, demo).
+
+        ``counted``: command topics (``cable_setpoints``, ``cable_trajectory``) subscribed raw
+        and only counted, so that the generator publishes them to a subscriber.
+        """
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -83,10 +89,14 @@ class FaultWatch:
         self.slack: Dict[tuple, dict] = {}
         self.sim: List[DiagnosticSeen] = []
         self.gen: List[DiagnosticSeen] = []
+        self.by_name: Dict[str, List[DiagnosticSeen]] = {}  # every status, by its name
         self.status: Optional[dict] = None
         self.statuses: List[tuple] = []  # (received_ns, status)
         self.trajectories: List[TrajectorySeen] = []
+        self.counts: Dict[str, int] = {}
         self._subscribe(robot_outputs, trajectories)
+        for topic in counted:
+            self._count(topic)
 
     def _subscribe(self, robot_outputs: bool, trajectories: bool) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
@@ -111,6 +121,20 @@ class FaultWatch:
         if trajectories:
             node.create_subscription(JointTrajectory, f'{ns}/cable_trajectory',
                                      self._on_trajectory, TRAJECTORY_QOS, raw=True)
+
+    def _count(self, topic: str) -> None:
+        """Subscribe raw to a command topic and count its messages."""
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory
+
+        from .ros.messages import TRAJECTORY_QOS
+        kind = {'cable_setpoints': JointState, 'cable_trajectory': JointTrajectory}[topic]
+        self.counts[topic] = 0
+
+        def take(data: bytes) -> None:
+            self.counts[topic] += 1
+        depth = TRAJECTORY_QOS if topic == 'cable_trajectory' else 1000
+        self.node.create_subscription(kind, f'{self.ns}/{topic}', take, depth, raw=True)
 
     # ---------------------------------------------------------------- callbacks
     def _on_point(self, msg) -> None:
@@ -142,6 +166,7 @@ class FaultWatch:
             level = status.level if isinstance(status.level, int) else ord(status.level)
             seen = DiagnosticSeen(stamp, level, status.message,
                                   {kv.key: kv.value for kv in status.values})
+            self.by_name.setdefault(status.name, []).append(seen)
             # The simulator names itself by its full name, the generator by hardware_id.
             if status.name.startswith(self.ns + '/') and \
                     status.name.endswith(': simulated cable drive'):

@@ -16,7 +16,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def bench():
     """Run the quick benchmark once for every test of this module."""
     out = subprocess.run([sys.executable, '-m', 'cspr_dynamic_traj.cli', 'bench', '--quick',
-                          '--json'], capture_output=True, text=True, cwd=ROOT, timeout=300)
+                          '--json'], capture_output=True, text=True, cwd=ROOT, timeout=600)
     # Exit 1 only says that a target failed: timing targets are not asserted here.
     assert out.returncode in (0, 1), out.stderr
     assert 'Traceback' not in out.stderr, out.stderr
@@ -49,8 +49,11 @@ def test_top_level(bench):
     for target in report['targets']:
         assert target['section'] in report['sections']
         assert target['op'] in ('<=', '>=') and target['unit']
-        _positive(target['value'], target['name'])
-        _positive(target['limit'], target['name'])
+        if target['unit'] == 'count':  # events that must not happen: 0 is the target
+            assert target['value'] >= 0 and target['limit'] == 0, target
+        else:
+            _positive(target['value'], target['name'])
+            _positive(target['limit'], target['name'])
         assert isinstance(target['pass'], bool)
         expected = (target['value'] <= target['limit'] if target['op'] == '<='
                     else target['value'] >= target['limit'])
@@ -126,3 +129,38 @@ def test_stream_figures(bench):
     lockstep = stream['lockstep']
     assert lockstep['executor'] in ('events', 'single')
     _positive(lockstep['rtf_median'], 'lockstep.rtf_median')
+
+
+def test_faults_figures(bench):
+    """The faults section: both paths under the paused generator, its targets, the costs."""
+    _, report = bench
+    faults = report['sections']['faults']
+    if 'skipped' in faults:
+        pytest.fail(f'the faults section was skipped: {faults["skipped"]}')
+    assert faults['rate_hz'] == 1000.0 and faults['pause_s'] == 0.3 and faults['every_s'] == 3.0
+    assert list(faults['runs']) == ['cable_trajectory', 'cable_setpoints']
+    for path, run in faults['runs'].items():
+        assert run['path'] == path
+        # --quick: a 12 s window holds 3 pauses of 0.3 s, none long enough to lapse.
+        assert run['pauses'] == int((faults['window_s'] - faults['pause_s']) // 3.0)
+        assert 0.9 * 0.3 * run['pauses'] <= run['paused_s'] <= 0.3 * run['pauses'] + 0.5
+        assert run['wall_s'] >= faults['window_s']
+        for key in ('generator_cpu_percent', 'simulator_cpu_percent', 'max_tracking_error_m'):
+            _positive(run[key], f'{path}.{key}')
+        assert run['slack_events'] >= 0 and run['watchdog_trips'] >= 0
+        other = {'cable_trajectory': 'cable_setpoints', 'cable_setpoints': 'cable_trajectory'}
+        assert list(run['other_topic_rate_hz']) == [other[path]]
+        _positive(run['other_topic_rate_hz'][other[path]], f'{path}.other_topic_rate_hz')
+    trajectory = faults['runs']['cable_trajectory']
+    assert trajectory['starved_periods'] >= 0 and trajectory['max_physics_lag_s'] >= 0
+    # Strict JSON: no follower on the setpoint path, so no starved periods (nan -> null).
+    assert faults['runs']['cable_setpoints']['starved_periods'] is None
+    names = {t['name']: t for t in report['targets'] if t['section'] == 'faults'}
+    assert set(names) == {'faults_starved_periods', 'faults_slack_events',
+                          'faults_tracking_error_mm', 'faults_generator_cpu_percent'}
+    assert names['faults_slack_events']['value'] == trajectory['slack_events']
+    costs = faults['costs']
+    for key in ('stop_planning_ms', 'tail_ms', 'build_ms', 'encode_ms', 'publish_ms',
+                'message_ms', 'points_median'):
+        _positive(costs[key], f'costs.{key}')
+    assert costs['message_ms'] >= costs['build_ms']
