@@ -11,11 +11,16 @@ watchdog trip, what did the generator say about a lapse. It spins only in bounde
 ``spin_once`` calls (``until``: a poll with a deadline). The stream fault tests, ``cspr-traj
 demo --faults`` and the ``faults`` bench section share it.
 
+The faults themselves (``pause``, ``kill``: SIGSTOP/SIGCONT or SIGKILL of the generator's
+process right after a trajectory arrived) and the row of the fault table they leave
+(``outcome``) are here too.
+
 Times: ``*_ns`` are the wall clock (``time.time_ns()``, the nodes' clock on this machine):
 the stamps of the robot's outputs, and the receipt time of what has no stamp.
 """
 
 import math
+import os
 import time
 from typing import Callable, Dict, List, NamedTuple, Optional, Sequence
 
@@ -326,6 +331,73 @@ class FaultWatch:
         return seen[-1] if seen else None
 
 
+# ----------------------------------------------------------------------- faults
+
+class Pause(NamedTuple):
+    """One pause of the generator as inflicted, and as the stream saw it."""
+
+    seconds: float
+    stop_ns: int
+    cont_ns: int
+    last: TrajectorySeen  # the last trajectory before the stop
+    first: TrajectorySeen  # the first one stamped after it
+    segments: list  # the plan in force before the stop (status segments)
+    origin_ns: int
+    slack0: int
+    lapses0: int
+
+    @property
+    def gap_ns(self) -> int:
+        """Return how far apart the stamps around the stall are: the stall the stream saw."""
+        return self.first.stamp_ns - self.last.stamp_ns
+
+
+def next_trajectory(watch: 'FaultWatch', check: Callable[[], None]) -> TrajectorySeen:
+    """Wait for the next cable_trajectory and return it."""
+    count = len(watch.trajectories)
+    watch.until(lambda: len(watch.trajectories) > count, 5.0, 'cable_trajectory', check)
+    return watch.trajectories[-1]
+
+
+def pause(watch: 'FaultWatch', generator, seconds: float, check: Callable[[], None],
+          check_paused: Callable[[], None]) -> Pause:
+    """
+    SIGSTOP the generator right after a trajectory arrived, SIGCONT it ``seconds`` later.
+
+    Right after one arrived, so that the stall the stream sees is the pause and the delays
+    of delivery and wake-up, not up to a trajectory period more. ``check`` runs while the
+    generator runs, ``check_paused`` while it is stopped. Returns once a trajectory
+    stamped after the stop has arrived.
+    """
+    segments, origin = watch.segments(), watch.origin_ns()
+    slack0, lapses0 = watch.slack_events(), int(watch.stream().get('lapses', 0))
+    last = next_trajectory(watch, check)
+    stop_ns = generator.suspend()
+    try:
+        watch.for_seconds(seconds, check_paused)
+    finally:
+        cont_ns = generator.resume()
+    watch.until(lambda: any(t.stamp_ns > stop_ns for t in watch.trajectories), 10.0,
+                'a trajectory after SIGCONT', check)
+    first = next(t for t in watch.trajectories if t.stamp_ns > stop_ns)
+    return Pause(seconds, stop_ns, cont_ns, last, first, segments, origin, slack0, lapses0)
+
+
+def kill(watch: 'FaultWatch', generator, check: Callable[[], None]) -> tuple:
+    """SIGKILL the generator right after a trajectory; return (kill time, that trajectory)."""
+    last = next_trajectory(watch, check)
+    return generator.kill(), last
+
+
+def rest_on_tail(watch: 'FaultWatch', after_ns: int, tail_end_ns: int,
+                 check: Callable[[], None], timeout: float = 30.0) -> Optional[int]:
+    """Wait until the tail's end + 1 s has passed and the robot rests; return since when."""
+    deadline = tail_end_ns + NS
+    watch.until(lambda: time.time_ns() > deadline + NS // 5 and watch.at_rest(), timeout,
+                'the robot at rest after the tail', check)
+    return watch.rest_since(after_ns)
+
+
 # ------------------------------------------------------------------ the fault table
 
 class Outcome(NamedTuple):
@@ -350,6 +422,20 @@ def ended_text(watch: 'FaultWatch', center: Sequence[float]) -> str:
         return f'at rest, {off:.2f} mm from the centre'
     where = 'outside' if not bool(watch.robot.in_static_workspace(p)) else 'inside'
     return f'moving at {speed:.2f} m/s, {where} the static workspace'
+
+
+def outcome(watch: 'FaultWatch', fault: str, path: str, t_ns: int, slack0: int,
+            center: Sequence[float], note: str = '') -> Outcome:
+    """Return the table row of a fault that began at t_ns, the machine's load noted."""
+    trip = watch.watchdog_trip(t_ns)
+    stamps, _ = watch.window(t_ns)
+    stall = 1e-6 * float(np.max(np.diff(stamps))) if stamps.size > 1 else math.nan
+    lag = watch.sim_value('max physics lag [s]')
+    sim = f'simulator: {stall:.0f} ms largest output gap' + (
+        f', lagged {float(lag):.3f} s at most' if lag is not None else '')
+    return Outcome(fault, path, watch.slack_events() - slack0, watch.max_tracking(t_ns),
+                   ended_text(watch, center), None if trip is None else (trip - t_ns) / NS,
+                   f'load {os.getloadavg()[0]:.1f}; {sim}' + (f'; {note}' if note else ''))
 
 
 def outcome_table(rows: Sequence[Outcome]) -> str:

@@ -22,12 +22,13 @@ then show the lapse behaviour, is reported as a machine stall, and is tried agai
 import math
 import os
 import time
-from typing import List, NamedTuple, Optional
+from typing import List, Optional
 
 from conftest import new_domain_id
+from cspr_dynamic_traj import fault_watch as fw
 from cspr_dynamic_traj import processes
-from cspr_dynamic_traj.fault_watch import ended_text, FaultWatch, NS, Outcome, outcome_table
-from cspr_dynamic_traj.fault_watch import REST_SPEED, TrajectorySeen
+from cspr_dynamic_traj.fault_watch import FaultWatch, NS, Outcome, outcome_table, Pause
+from cspr_dynamic_traj.fault_watch import REST_SPEED
 from cspr_dynamic_traj.requests import config_dir, robot_from_file
 import numpy as np
 import pytest
@@ -48,25 +49,6 @@ CENTER_LIMIT = 1e-3  # m: "at rest at the centre"
 STARTUP_S = 90.0
 OBSERVE_S = 2.0  # after SIGCONT
 ATTEMPTS = 3  # for a 0.45 s pause the machine may stretch past the horizon
-
-
-class Pause(NamedTuple):
-    """One pause as inflicted and as the stream saw it."""
-
-    seconds: float
-    stop_ns: int
-    cont_ns: int
-    last: TrajectorySeen  # the last trajectory before the stop
-    first: TrajectorySeen  # the first one stamped after it
-    segments: list  # the plan in force before the stop (status segments)
-    origin_ns: int
-    slack0: int
-    lapses0: int
-
-    @property
-    def gap_ns(self) -> int:
-        """Return how far apart the stamps around the stall are: the stall the stream saw."""
-        return self.first.stamp_ns - self.last.stamp_ns
 
 
 class Rig:
@@ -124,63 +106,28 @@ class Rig:
         return self.watch.until(self.watch.mid_ellipse, 60.0, 'robot mid-ellipse (PERIODIC, '
                                 'outside the static workspace)', self.check)
 
-    def next_trajectory(self) -> TrajectorySeen:
-        """Wait for the next cable_trajectory and return it."""
-        count = len(self.watch.trajectories)
-        self.watch.until(lambda: len(self.watch.trajectories) > count, 5.0,
-                         'cable_trajectory', self.check)
-        return self.watch.trajectories[-1]
-
     def pause(self, seconds: float) -> Pause:
         """SIGSTOP the generator right after a trajectory, SIGCONT it ``seconds`` later."""
-        watch = self.watch
-        segments, origin = watch.segments(), watch.origin_ns()
-        slack0, lapses0 = watch.slack_events(), int(watch.stream().get('lapses', 0))
-        last = self.next_trajectory()
-        stop_ns = self.gen.suspend()
-        try:
-            watch.for_seconds(seconds, lambda: self.procs.check_alive('simulator'))
-        finally:
-            cont_ns = self.gen.resume()
-        watch.until(lambda: any(t.stamp_ns > stop_ns for t in watch.trajectories), 10.0,
-                    'a trajectory after SIGCONT', self.check)
-        first = next(t for t in watch.trajectories if t.stamp_ns > stop_ns)
-        return Pause(seconds, stop_ns, cont_ns, last, first, segments, origin, slack0,
-                     lapses0)
+        return fw.pause(self.watch, self.gen, seconds, self.check,
+                        lambda: self.procs.check_alive('simulator'))
 
     def kill(self) -> tuple:
         """SIGKILL the generator right after a trajectory; return (kill time, that trajectory)."""
-        last = self.next_trajectory()
+        killed = fw.kill(self.watch, self.gen, self.check)
         self.running.remove('generator')
-        return self.gen.kill(), last
+        return killed
 
     def rest_on_tail(self, after_ns: int, tail_end_ns: int) -> int:
         """Wait until the tail's end + 1 s has passed with the robot at rest; return since."""
-        deadline = tail_end_ns + NS
-        self.watch.until(lambda: time.time_ns() > deadline + NS // 5 and self.watch.at_rest(),
-                         30.0, 'robot at rest after the tail', self.check)
-        since = self.watch.rest_since(after_ns)
-        assert since is not None and since <= deadline, (
+        since = fw.rest_on_tail(self.watch, after_ns, tail_end_ns, self.check)
+        assert since is not None and since <= tail_end_ns + NS, (
             f'the robot was not at rest within the tail and 1 s: at rest from '
             f'{None if since is None else (since - tail_end_ns) / NS} s after the tail end')
         return since
 
     def outcome(self, fault: str, t_ns: int, slack0: int, note: str = '') -> Outcome:
         """Return the table row of a fault that began at t_ns."""
-        watch = self.watch
-        trip = watch.watchdog_trip(t_ns)
-        load = os.getloadavg()[0]
-        return Outcome(fault, self.path, watch.slack_events() - slack0,
-                       watch.max_tracking(t_ns), ended_text(watch, CENTER),
-                       None if trip is None else (trip - t_ns) / NS,
-                       f'load {load:.1f}; simulator: {self.sim_stall_ms(t_ns):.0f} ms largest '
-                       f'output gap, {watch.sim_value("clock jumps")} clock jumps' +
-                       (f'; {note}' if note else ''))
-
-    def sim_stall_ms(self, t_ns: int) -> float:
-        """Return the simulator's largest gap between outputs since t_ns [ms]: its own stalls."""
-        stamps, _ = self.watch.window(t_ns)
-        return 1e-6 * float(np.max(np.diff(stamps))) if stamps.size > 1 else math.nan
+        return fw.outcome(self.watch, fault, self.path, t_ns, slack0, CENTER, note)
 
     def close(self) -> None:
         """Stop every process, leave the domain."""
