@@ -25,8 +25,6 @@ import math
 import os
 from pathlib import Path
 import random
-import signal
-import subprocess
 import sys
 import time
 from typing import Iterator, List, Optional
@@ -39,6 +37,7 @@ from .requests import config_dir, load_yaml, parse_request, resolve_path
 
 TOPICS = [
     '/cspr/cable_setpoints:sensor_msgs/msg/JointState',
+    '/cspr/cable_trajectory:trajectory_msgs/msg/JointTrajectory',
     '/cspr/reference/position:geometry_msgs/msg/PointStamped',
     '/cspr/reference/velocity:geometry_msgs/msg/TwistStamped',
     '/cspr/reference/acceleration:geometry_msgs/msg/AccelStamped',
@@ -65,6 +64,8 @@ def register_cli(sub: argparse._SubParsersAction) -> None:
     parser.add_argument('--control-rate', type=float, default=500.0, help='setpoint rate [Hz]')
     parser.add_argument('--hosts', action='store_true',
                         help='run across three test hosts (network namespaces; root only)')
+    parser.add_argument('--faults', action='store_true',
+                        help='wall clock on cable_trajectory, with generator pauses and a kill')
     parser.set_defaults(func=run)
 
 
@@ -93,14 +94,19 @@ def run(args: argparse.Namespace) -> int:
         ('move_center', {'center': list(config['shift_center'])}),
         ('stop', {}),
     ]
+    faults = bool(getattr(args, 'faults', False))
     with _test_hosts(on_hosts) as hosts:
         session = Session(config['robot_file'], out / 'bag', args.control_rate,
-                          list(ellipse.center), out, hosts)
+                          list(ellipse.center), out, hosts, wall_clock=faults)
         try:
-            failures = session.run(steps, hold)
+            if faults:
+                from .demo_faults import run_with_faults
+                failures, outcomes = run_with_faults(session, steps, hold)
+            else:
+                failures, outcomes = session.run(steps, hold), None
         finally:
             session.close()
-    return _report(session, out, failures)
+    return _report(session, out, failures, outcomes)
 
 
 def _check_hosts() -> None:
@@ -127,74 +133,96 @@ def _test_hosts(wanted: bool) -> Iterator[Optional[object]]:
 
 
 class Session:
-    """The generator, simulator and recorder processes, and the demo's client node."""
+    """The generator, simulator and recorder processes, and the demo's client (a FaultWatch)."""
 
     def __init__(self, robot_file: str, bag_dir: Path, rate: float, rest: List[float],
-                 log_dir: Path, hosts=None) -> None:
-        import rclpy
+                 log_dir: Path, hosts=None, wall_clock: bool = False) -> None:
+        """
+        Start the recorder, the simulator and the generator, and join their domain.
 
-        from .client import GeneratorClient
+        Lockstep by default (the simulator stepped by the setpoint stamps); ``wall_clock``:
+        the simulator on the wall clock following cable_trajectory (``--faults``).
+        """
+        from .fault_watch import FaultWatch
+        from .processes import node_command, Processes
+        from .requests import robot_from_file
         self.hosts = hosts
-
-        common = ['--ros-args', '--params-file', robot_file, '-p', f'control_rate:={rate}']
-        center = ', '.join(f'{float(x):.9f}' for x in rest)
-        python = [sys.executable, '-m']
+        self.wall_clock = wall_clock
+        self.rest = list(rest)
         self.log_dir = log_dir
-        self.processes: dict = {}
+        self.procs = Processes(str(log_dir))
+        self.running: List[str] = []
+        rate_arg = ('-p', f'control_rate:={rate}')
+        center = ', '.join(f'{float(x):.9f}' for x in rest)
         # The recorder first, so it sees the latched status and the whole stream.
-        self._launch('recorder', python + ['cspr_dynamic_traj.cli', 'record', str(bag_dir),
-                                           '--topics', *TOPICS])
-        # The simulator rests where the generator starts from its first moment (lockstep
-        # follows cable_setpoints).
-        self._launch('simulator', python + ['cspr_dynamic_traj.ros.winch_simulator', *common,
-                                            '-p', 'lockstep:=true',
-                                            '-p', f'initial_position:=[{center}]'])
-        self._launch('generator', python + [
-            'cspr_dynamic_traj.ros.trajectory_generator', *common,
-            '-p', f'rest_position:=[{center}]', '-p', 'catch_up:=1.0'])
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node('cspr_demo_client', context=self.context)
-        self.client = GeneratorClient(self.node)
+        self._launch('recorder', [sys.executable, '-m', 'cspr_dynamic_traj.cli', 'record',
+                                  str(bag_dir), '--topics', *TOPICS])
+        # The simulator rests where the generator starts from its first moment. Lockstep
+        # follows cable_setpoints by the stamps, and the generator then sends late points
+        # instead of skipping them; on the wall clock the drive follows cable_trajectory.
+        follow = ('-p', 'command_topic:=cable_trajectory') if wall_clock else \
+            ('-p', 'lockstep:=true', '-p', 'command_topic:=cable_setpoints')
+        self._launch('simulator', node_command('winch_simulator', robot_file, *rate_arg,
+                                               *follow, '-p', f'initial_position:=[{center}]'))
+        late = () if wall_clock else ('-p', 'catch_up:=1.0')
+        self.generator_command = node_command('trajectory_generator', robot_file, *rate_arg,
+                                              '-p', f'rest_position:=[{center}]', *late)
+        self._launch('generator', self.generator_command)
+        self.watch = FaultWatch(int(os.environ['ROS_DOMAIN_ID']), robot_from_file(robot_file),
+                                robot_outputs=wall_clock, trajectories=wall_clock)
+        self.node, self.client = self.watch.node, self.watch.client
         self.verdicts: List[tuple] = []
 
     def _launch(self, name: str, command: List[str]) -> None:
-        log = open(self.log_dir / f'{name}.log', 'w', encoding='utf-8')
-        prefix, env = [], dict(os.environ)
+        """Start one process (inside its test host with --hosts)."""
+        from .processes import environment
+        prefix, env = (), environment()
         if self.hosts is not None:
             host = HOST_OF[name]
             prefix = self.hosts.exec_prefix(host)
             env = self.hosts.env(host, int(os.environ['ROS_DOMAIN_ID']))
-        self.processes[name] = (subprocess.Popen(prefix + command, stdout=log,
-                                                 stderr=subprocess.STDOUT, env=env), log)
+        self.procs.start(name, command, env, prefix=prefix)
+        if name not in self.running:
+            self.running.append(name)
+
+    @property
+    def generator(self):
+        """Return the generator's process (the last one started)."""
+        return self.procs['generator']
 
     def check_alive(self) -> None:
-        """Raise if a node process has died, naming it and its log."""
-        for name, (proc, _) in self.processes.items():
-            if proc.poll() is not None:
-                raise RuntimeError(f'the {name} process exited with status {proc.returncode}; '
-                                   f'see {self.log_dir / (name + ".log")}')
+        """Raise if a node process that should run has died, naming it and its log."""
+        self.procs.check_alive(*self.running)
 
     def run(self, steps: list, hold_periods: float) -> int:
         """Call each step, wait for it to finish plus hold_periods; return the rejections."""
+        self.wait_ready()
+        failures = 0
+        for kind, values in steps:
+            if not self.step(kind, values, hold_periods):
+                failures += 1
+                break
+        self.watch.for_seconds(0.5, self.check_alive)
+        return failures
+
+    def wait_ready(self) -> None:
+        """Wait for the generator's services and its knowing the robot at rest."""
         if not self.client.wait(30.0):
             self.check_alive()
             raise RuntimeError('the generator did not come up within 30 s')
         self._wait_for_simulator()
-        time.sleep(0.5)
-        failures = 0
-        for kind, values in steps:
-            self.check_alive()
-            ok, message = self.client.request(kind, 60.0, **values)
-            summary = message.splitlines()[0] if message else '(no answer)'
-            print(f'demo: {kind}: {summary}', flush=True)
-            self.verdicts.append((kind, ok, summary))
-            if not ok:
-                failures += 1
-                break
-            time.sleep(_busy_seconds(message, hold_periods))
-        time.sleep(0.5)
-        return failures
+        self.watch.for_seconds(0.5, self.check_alive)
+
+    def step(self, kind: str, values: dict, hold_periods: float) -> bool:
+        """Make one request; on acceptance wait until it ends plus hold_periods periods."""
+        self.check_alive()
+        ok, message = self.client.request(kind, 60.0, **values)
+        summary = message.splitlines()[0] if message else '(no answer)'
+        print(f'demo: {kind}: {summary}', flush=True)
+        self.verdicts.append((kind, ok, summary))
+        if ok:
+            self.watch.for_seconds(_busy_seconds(message, hold_periods), self.check_alive)
+        return ok
 
     def _wait_for_simulator(self) -> None:
         """Wait for the simulator's joint_states and for the generator to know the robot."""
@@ -226,25 +254,10 @@ class Session:
 
     def close(self) -> None:
         """Stop the generator and simulator, then the recorder (it finishes the bag)."""
-        import rclpy
-        for name in ('generator', 'simulator', 'recorder'):
-            if name in self.processes:
-                _stop(*self.processes[name])
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
-def _stop(proc: subprocess.Popen, log) -> None:
-    """SIGINT, then SIGTERM, then SIGKILL: every node gets the chance to finish cleanly."""
-    for sig, wait in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        if proc.poll() is not None:
-            break
-        proc.send_signal(sig)
         try:
-            proc.wait(wait)
-        except subprocess.TimeoutExpired:
-            continue
-    log.close()
+            self.procs.stop('generator', 'simulator', 'recorder')
+        finally:
+            self.watch.close()
 
 
 def _busy_seconds(message: str, hold_periods: float) -> float:
@@ -261,7 +274,8 @@ def _busy_seconds(message: str, hold_periods: float) -> float:
     return max(end - report['requested_at'], 0.0) + extra
 
 
-def _report(session: Session, out: Path, failures: int) -> int:
+def _report(session: Session, out: Path, failures: int, outcomes=None) -> int:
+    from .fault_watch import outcome_table
     from .plots import plot_bag, read_run
     bag = out / 'bag'
     run = read_run(bag)
@@ -272,11 +286,14 @@ def _report(session: Session, out: Path, failures: int) -> int:
     tracking = [r['tracking'] for r in rows if r['tracking'] is not None]
     print(f'\nslack events: {len(events)}; max tracking error '
           f'{1e3 * max(tracking, default=0.0):.2f} mm')
+    if outcomes is not None:
+        print('\nfaults (wall clock, the drive on cable_trajectory):')
+        print(outcome_table(outcomes))
     written = plot_bag(bag, out / 'plots')
     print(f'bag: {bag}')
     for path in written:
         print(f'plot: {path}')
-    print(f'logs: {", ".join(str(out / (n + ".log")) for n in session.processes)}')
+    print(f'logs: {", ".join(str(p.log_path) for p in session.procs.started.values())}')
     if failures or events:
         print(f'demo: FAILED ({failures} rejected step(s), {len(events)} slack event(s))')
         return 1
@@ -333,13 +350,25 @@ def segment_table(run, events: List[dict]) -> List[dict]:
 
 
 def _tracking(reference, actual, t0: float, t1: float) -> Optional[float]:
-    mask = (actual.t >= t0) & (actual.t < t1)
+    """Return the largest |actual - reference| in [t0, t1) where there is a reference."""
+    mask = (actual.t >= t0) & (actual.t < t1) & _covered(reference.t, actual.t)
     if not np.any(mask):
         return None
     ref = np.column_stack([np.interp(actual.t[mask], reference.t,
                                      reference.values['position'][:, k]) for k in range(3)])
     act = actual.values['position'][mask]
     return float(np.max(np.linalg.norm(act - ref, axis=1)))
+
+
+def _covered(ref_t: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Return which times t lie between two reference samples at most 3 periods apart."""
+    if ref_t.size < 2:
+        return np.zeros(t.shape, dtype=bool)
+    # A stalled generator (demo --faults) leaves a gap in the reference: across it an
+    # interpolated reference is no reference at all.
+    period = float(np.median(np.diff(ref_t)))
+    k = np.clip(np.searchsorted(ref_t, t), 1, ref_t.size - 1)
+    return (t >= ref_t[0]) & (t <= ref_t[-1]) & (ref_t[k] - ref_t[k - 1] <= 3.0 * period)
 
 
 def _table(rows: List[dict]) -> str:

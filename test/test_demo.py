@@ -1,10 +1,12 @@
 """The demo, end to end (short holds): every step accepted, no slack, the bag and plots."""
 
 import os
+import re
 import subprocess
 import sys
 
 from cspr_dynamic_traj.bag.reader import open_bag
+import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -27,6 +29,7 @@ def test_demo_short_runs_clean(tmp_path):
         topics = bag.topics
         assert topics['/cspr/cable_setpoints'].count > 1000
         assert topics['/cspr/joint_states'].count > 1000
+        assert topics['/cspr/cable_trajectory'].count > 100  # 20 Hz over the run
         assert '/cspr/trajectory_generator/status' in topics
     names = {p.name for p in (out / 'plots').iterdir()}
     assert {'tensions.png', 'path3d.png', 'lengths.png'} <= names
@@ -42,3 +45,35 @@ def test_demo_refuses_an_unwritable_output(tmp_path):
                           timeout=60)
     assert proc.returncode == 2
     assert '--out' in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_demo_faults_short_runs_through_the_faults(tmp_path):
+    """
+    The wall-clock demo (--faults --short): a 0.3 s and a 2 s pause and a kill, no slack.
+
+    Exit 0 only without slack; the fault table has its three rows, each with 0 slack
+    events; the 0.3 s pause leaves the robot moving on, the 2 s pause and the kill at rest
+    at the centre.
+    """
+    out = tmp_path / 'faults'
+    proc = subprocess.run([sys.executable, '-m', 'cspr_dynamic_traj.cli', 'demo', '--faults',
+                           '--short', '--out', str(out)], capture_output=True, text=True,
+                          cwd=ROOT, timeout=300)
+    print(proc.stdout[-4000:])
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    table = proc.stdout.split('faults (wall clock, the drive on cable_trajectory):')[1]
+    rows = {}
+    for fault in ('SIGSTOP 0.3 s mid-ellipse', 'SIGSTOP 2 s mid-ellipse',
+                  'SIGKILL mid-ellipse'):
+        line = next(x for x in table.splitlines() if x.startswith(fault))
+        rows[fault] = line
+        slack = int(re.split(r'\s{2,}', line)[2])
+        assert slack == 0, line
+    assert 'moving at' in rows['SIGSTOP 0.3 s mid-ellipse']
+    for fault in ('SIGSTOP 2 s mid-ellipse', 'SIGKILL mid-ellipse'):
+        distance = float(re.search(r'at rest, ([0-9.]+) mm from the centre', rows[fault])[1])
+        assert distance <= 1.0, rows[fault]
+    assert 'demo: OK' in proc.stdout
+    with open_bag(out / 'bag') as bag:
+        assert bag.topics['/cspr/cable_trajectory'].count > 100
