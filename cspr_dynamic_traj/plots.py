@@ -5,7 +5,11 @@
 ``msg_docs/interfaces.md``, found under any namespace) and writes PNG figures:
 
 * ``tensions.png``: planned and simulated tensions per cable against time, with the phase
-  boundaries and the preload ``tension_min`` (the paper's Figs. 3 and 5);
+  boundaries and the preload ``tension_min`` (the paper's Figs. 3 and 5); planned is
+  ``cable_setpoints``, or, in a bag without it, the command a follower of
+  ``cable_trajectory`` had in force (each message from its first point on, as a
+  joint_trajectory_controller replaces it, its points only: the tails' coarse points are
+  joined by straight lines);
 * ``path3d.png``: planned and simulated paths, the anchors, the cables at one instant, the
   static workspace (the prism under the anchors' triangle) and the ellipses (Fig. 6);
 * ``lengths.png``: planned and measured cable lengths, and measured minus planned;
@@ -49,6 +53,7 @@ DEFAULT_NAMESPACE = '/cspr'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 POINT_STAMPED = 'geometry_msgs/msg/PointStamped'
 STRING = 'std_msgs/msg/String'
+JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
 # role: (name under the namespace, message type)
 TOPICS = {
     'setpoints': ('cable_setpoints', JOINT_STATE),
@@ -56,6 +61,7 @@ TOPICS = {
     'measured': ('joint_states', JOINT_STATE),
     'actual': ('winch_simulator/end_effector', POINT_STAMPED),
     'status': ('trajectory_generator/status', STRING),
+    'trajectory': ('cable_trajectory', JOINT_TRAJECTORY),
 }
 FIGURES = ('tensions.png', 'path3d.png', 'lengths.png', 'frequency_change_<n>.png')
 
@@ -167,11 +173,17 @@ def read_run(bag_path: str | os.PathLike) -> Run:
     classes = {role: get_message_class(TOPICS[role][1]) for role in roles}
     raw: Dict[str, dict] = {role: {'stamp': [], 'log': [], 'values': []} for role in roles}
     statuses: List[Tuple[int, dict]] = []
+    commands: List[tuple] = []  # cable_trajectory: (times [ns], lengths, tensions) each
     bad: Dict[str, int] = {}
     with bag:
         for record in bag.messages(sorted(by_topic)):
             role = by_topic[record.topic]
             try:
+                if role == 'trajectory':
+                    commands.append(_trajectory_points(record.data))
+                    raw[role]['stamp'].append(int(commands[-1][0][0]))
+                    raw[role]['log'].append(record.log_time_ns)
+                    continue
                 msg = deserialize_message(record.data, classes[role])
                 if role == 'status':
                     status = yaml.safe_load(msg.data)
@@ -191,15 +203,52 @@ def read_run(bag_path: str | os.PathLike) -> Run:
             entry['values'].append(values)
     for topic, count in sorted(bad.items()):
         notes.append(f'warning: {count} message(s) of {topic} could not be decoded; skipped')
-    return _assemble(str(bag_path), roles, raw, statuses, notes)
+    return _assemble(str(bag_path), roles, raw, statuses, notes, commands)
+
+
+def _trajectory_points(data: bytes) -> tuple:
+    """Return a cable_trajectory's absolute times [ns], lengths and tensions, cable order."""
+    from .ros import trajectory_cdr
+    traj = trajectory_cdr.decode(data)
+    names = list(traj.joint_names)
+    if traj.positions is None or not traj.time_from_start_ns.size:
+        raise ValueError('no points with positions')
+    order = [names.index(n) for n in CABLE_NAMES] if all(n in names for n in CABLE_NAMES) \
+        else [0, 1, 2]
+    t_ns = traj.stamp_ns + traj.time_from_start_ns.astype(np.int64)
+    effort = traj.effort[:, order] if traj.effort is not None else \
+        np.full((t_ns.size, 3), math.nan)
+    return t_ns, traj.positions[:, order], effort
+
+
+def commanded(commands: Sequence[tuple]) -> tuple:
+    """
+    Return the command a JTC-style follower had in force: (times [ns], lengths, tensions).
+
+    Each trajectory replaces the one before from its first point on, so of each message
+    only the points before the next message's first point are kept (the last one whole).
+    """
+    ordered = sorted(commands, key=lambda c: int(c[0][0]))
+    parts = []
+    for k, (t_ns, rho, tau) in enumerate(ordered):
+        keep = t_ns < ordered[k + 1][0][0] if k + 1 < len(ordered) else np.ones(t_ns.size, bool)
+        parts.append((t_ns[keep], rho[keep], tau[keep]))
+    return tuple(np.concatenate(x) for x in zip(*parts))
 
 
 def _assemble(path: str, roles: Dict[str, str], raw: Dict[str, dict],
-              statuses: List[Tuple[int, dict]], notes: List[str]) -> Run:
+              statuses: List[Tuple[int, dict]], notes: List[str],
+              commands: Sequence[tuple] = ()) -> Run:
     stamped = {role: entry for role, entry in raw.items() if entry['stamp']}
     origin_ns, label = _time_origin(stamped, statuses)
     run = Run(path, label, notes=notes)
+    if commands:
+        t_ns, rho, tau = commanded(commands)
+        run.streams['trajectory'] = Stream(roles['trajectory'], (t_ns - origin_ns) * 1e-9,
+                                           {'position': rho, 'effort': tau})
     for role, entry in stamped.items():
+        if role == 'trajectory':
+            continue
         stamps = np.array(entry['stamp'], dtype=np.int64)
         order = np.argsort(stamps, kind='stable')
         t = (stamps[order] - origin_ns) * 1e-9
@@ -442,13 +491,21 @@ def _time_range(streams: Sequence[Optional[Stream]]) -> Tuple[float, float]:
     return min(float(t[0]) for t in found), max(float(t[-1]) for t in found)
 
 
+def planned_stream(run: Run, key: str) -> Tuple[Optional[Stream], str]:
+    """Return the plan as sent (cable_setpoints, else cable_trajectory's command), a label."""
+    found = run.stream('setpoints', key)
+    if found is not None:
+        return found, 'planned (cable_setpoints)'
+    return run.stream('trajectory', key), 'commanded (cable_trajectory)'
+
+
 def tensions_figure(run: Run) -> Any:
     """Draw planned and simulated tensions (Figs. 3 and 5), or return why not."""
-    planned = run.stream('setpoints', 'effort')
+    planned, planned_label = planned_stream(run, 'effort')
     simulated = run.stream('measured', 'effort')
     if planned is None and simulated is None:
-        return (f'no tensions: neither {run.topic("setpoints")} nor {run.topic("measured")} '
-                'carries effort values')
+        return (f'no tensions: none of {run.topic("setpoints")}, {run.topic("trajectory")} '
+                f'and {run.topic("measured")} carries effort values')
     from matplotlib.lines import Line2D
 
     fig = _figure(11.0, 5.8)
@@ -465,7 +522,7 @@ def tensions_figure(run: Run) -> Any:
     handles = [Line2D([], [], color=c, lw=2, label=f'cable {i + 1}')
                for i, c in enumerate(CABLE_COLORS)]
     if planned is not None:
-        handles.append(Line2D([], [], color='k', lw=1.4, label='planned (cable_setpoints)'))
+        handles.append(Line2D([], [], color='k', lw=1.4, label=planned_label))
     if simulated is not None:
         handles.append(Line2D([], [], color='k', lw=0.9, ls='--',
                               label='simulated (joint_states)'))
@@ -517,11 +574,12 @@ def tensions_figure(run: Run) -> Any:
 
 def lengths_figure(run: Run) -> Any:
     """Draw planned and measured cable lengths and their difference, or return why not."""
-    planned = run.stream('setpoints', 'position')
+    planned, planned_label = planned_stream(run, 'position')
     measured = run.stream('measured', 'position')
     if planned is None and measured is None:
-        return (f'no cable lengths: neither {run.topic("setpoints")} nor '
-                f'{run.topic("measured")} carries position values')
+        return (f'no cable lengths: none of {run.topic("setpoints")}, '
+                f'{run.topic("trajectory")} and {run.topic("measured")} carries position '
+                'values')
     from matplotlib.lines import Line2D
 
     both = planned is not None and measured is not None
@@ -540,7 +598,7 @@ def lengths_figure(run: Run) -> Any:
                     ls='--')
         handles.append(Line2D([], [], color=color, lw=2, label=f'cable {i + 1}'))
     if planned is not None:
-        handles.append(Line2D([], [], color='k', lw=1.4, label='planned (cable_setpoints)'))
+        handles.append(Line2D([], [], color='k', lw=1.4, label=planned_label))
     if measured is not None:
         handles.append(Line2D([], [], color='k', lw=0.9, ls='--',
                               label='measured (joint_states)'))

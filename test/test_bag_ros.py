@@ -388,3 +388,32 @@ def test_topics_to_publish_and_bad_prefixes(tmp_path):
     for bad in ('/', '9x', 'a-b', 'a//b', '~x'):
         with pytest.raises(BagError, match=r'^--remap-prefix: got .*; accepted: a namespace'):
             normalize_prefix(bad)
+
+
+def test_a_bag_of_cable_trajectory_replays_byte_for_byte(ros, tmp_path):
+    """cable_trajectory (JointTrajectory, ~75 kB a message) replays as recorded, in order."""
+    import numpy as np
+    from trajectory_msgs.msg import JointTrajectory
+    from cspr_dynamic_traj.bag.replay import Replayer
+    from cspr_dynamic_traj.ros import trajectory_cdr
+    topic = '/cspr/cable_trajectory'
+    sent, stamp = [], 5_000_000_000
+    rng = np.random.default_rng(3)
+    with BagWriter(tmp_path / 'trajectory') as writer:
+        writer.add_topic(topic, 'trajectory_msgs/msg/JointTrajectory',
+                         bag_qos.to_yaml([bag_qos.make_profile()]))
+        for _ in range(8):
+            stamp += 50_000_000
+            values = [rng.uniform(1.0, 3.0, (550, 3)) for _ in range(4)]
+            data = trajectory_cdr.encode(stamp, 'world', ['cable_1', 'cable_2', 'cable_3'],
+                                         np.arange(550, dtype=np.int64) * 1_000_000, *values)
+            writer.write(topic, data, stamp)
+            sent.append(data)
+    got = _raw_subscriber(ros, JointTrajectory, f'/replay{topic}', _keep_all(), 'under')
+    replayer = Replayer(ros.node('replayer'), tmp_path / 'trajectory', remap_prefix='replay/')
+    ros.spin_until(lambda: replayer.wait_for_subscribers(0.0))
+    assert replayer.play() == len(sent)
+    ros.spin_until(lambda: len(got) == len(sent))
+    print(f'\nreplayed {len(sent)} cable_trajectory messages of {len(sent[0])} bytes')
+    assert [bytes(d) for _, d in got] == sent
+    assert trajectory_cdr.decode(bytes(got[-1][1])).stamp_ns == stamp

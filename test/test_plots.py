@@ -387,3 +387,58 @@ def test_a_status_without_its_law_is_not_drawn_with_a_guess(tmp_path):
     assert not any('frequency_change' in str(path) for path in written)
     assert any('skipped frequency_change_1.png' in n and 'segment.frequency_law: missing' in n
                for n in notes), notes
+
+
+def _trajectory_bag(path, plan, tail_offset=0.01):
+    """Write a bag of cable_trajectory only; return the first points' plan times."""
+    from cspr_dynamic_traj.ros import trajectory_cdr
+    with BagWriter(path) as writer:
+        writer.add_topic(f'{NS}/cable_trajectory', plots.JOINT_TRAJECTORY,
+                         bag_qos.to_yaml([bag_qos.make_profile()]))
+        starts = np.arange(0.0, plan.end_time - 0.5, 0.05)
+        for t0 in starts:
+            t = t0 + np.arange(51) / RATE  # 0.5 s horizon at 100 Hz
+            s = plan.sample(t)
+            # A "tail" of 5 points off the plan: replaced by the next message, never shown.
+            tail_t = t[-1] + 0.1 * np.arange(1, 6)
+            rho = np.vstack([s.rho, plan.sample(tail_t).rho + tail_offset])
+            tau = np.vstack([s.tau, plan.sample(tail_t).tau])
+            times = np.concatenate([t, tail_t])
+            offsets = np.round((times - t0) * 1e9).astype(np.int64)
+            zero = np.zeros_like(rho)
+            stamp = ORIGIN_NS + round(t0 * 1e9)
+            writer.write(f'{NS}/cable_trajectory', trajectory_cdr.encode(
+                stamp, 'world', ['cable_1', 'cable_2', 'cable_3'], offsets, rho, zero, zero,
+                tau), stamp + 2_000_000)
+    return starts
+
+
+def test_a_bag_of_cable_trajectory_is_plotted_as_the_command_in_force(tmp_path):
+    """Without cable_setpoints, lengths and tensions come from cable_trajectory, replaced."""
+    request = load_request(str(LAB_CHECK))
+    plan = plan_sequence(request['robot'], request['ellipse'], 2.6,
+                         [{'start': {}}, {'hold': {'periods': 1}}, {'stop': {}}])
+    bag = tmp_path / 'trajectory'
+    starts = _trajectory_bag(bag, plan)
+    run = plots.read_run(bag)
+    found, label = plots.planned_stream(run, 'position')
+    assert label == 'commanded (cable_trajectory)' and found is run.streams['trajectory']
+    # Time since the first stamp (no status): the first message's first point is 0.
+    t = found.t
+    assert abs(t[0]) < 1e-9 and np.all(np.diff(t) > 0)
+    # Every point before the last message is the plan's: the off-plan tails were replaced.
+    before = t < starts[-1] - 1e-9
+    truth = plan.sample(t[before]).rho
+    worst = float(np.max(np.abs(found.values['position'][before] - truth)))
+    print(f'\n{t.size} commanded points from {starts.size} messages; largest difference '
+          f'from the plan before the last message {worst:.2e} m')
+    assert worst <= 1e-12
+    assert t.size == 5 * (starts.size - 1) + 56  # 5 points per 50 ms, the last one whole
+    notes = []
+    paths = plots.plot_bag(bag, tmp_path / 'out', notes)
+    assert {Path(p).name for p in paths} == {'tensions.png', 'lengths.png'}
+    assert not any('tensions' in n or 'lengths' in n for n in notes), notes
+    # Messages are taken in the order of their first points, whatever the recording order.
+    assert plots.commanded([(np.array([5, 6]), np.ones((2, 3)), np.ones((2, 3))),
+                            (np.array([1, 7]), np.zeros((2, 3)), np.zeros((2, 3)))])[0] \
+        .tolist() == [1, 5, 6]
