@@ -212,6 +212,9 @@ def _say(ctx, f: dict) -> None:
                 f'{r["bad_commands"]:4.0f} {lag:>9s} {r["generator_cpu_percent"]:6.1f} % '
                 f'{r["simulator_cpu_percent"]:6.1f} %  {r["loadavg_start"]:.1f}-'
                 f'{r["loadavg_end"]:.1f}')
+    for path, r in f['runs'].items():
+        if r['bad_commands']:
+            ctx.say(f'    {path}: bad commands by kind: {r["bad_command_kinds"]}')
     traj = f['runs']['cable_trajectory']
     verdicts = [
         ctx.target('faults_starved_periods', traj['starved_periods'], '<=', 0.0, 'count'),
