@@ -189,29 +189,33 @@ def test_a_new_trajectory_replaces_the_old_from_its_first_point(lab):
 
 def test_a_trajectory_that_starts_in_the_past_is_applied_from_now_on(lab):
     """
-    Stamped 0.2 s ago: its points before now are never commanded, the join at now is C2.
+    Stamped 0.2 s ago: its points before the present are never commanded, the join is C2.
 
-    ROS 2's JTC would sample the new message at now and jump by its 0.05 mm offset; here the
-    command at now is the old trajectory's, and the offset is taken up before the next point.
+    The present is the robot's: the physics' time (``keep_from_ns``), here 2 ms behind the
+    clock, as a drive that steps whole periods is. ROS 2's JTC would sample the new message
+    at now and jump by its 0.05 mm offset; here the command at the present is the old
+    trajectory's, and the offset is taken up before the next point.
     """
     robot, plan, follower, values = _moving(lab)
     now = NOW + 1_500_000_000 + 400_000  # between two grid points
+    present = now - 2_000_000
     new = _shifted(values, 1.3, 0.05e-3)
-    assert follower.offer(points(new, NOW), now, keep_from_ns=now - 2_000_000) is None
-    past = plan_points(robot, plan, ns(np.linspace(1.498, 1.5004, 25)))
+    assert follower.offer(points(new, NOW), now, keep_from_ns=present) is None
+    past = plan_points(robot, plan, ns(np.linspace(1.498, (present - NOW) / NS, 25)))
     got = samples(follower, NOW + np.round(past['t'] * NS))
     assert np.max(np.abs(got[:, :3] - past['rho'])) < 1e-9, 'the past was changed'
-    # At now the command is the old trajectory's state, length, rate and acceleration; on
-    # either side they move by no more than the join's jerk allows in 1 ns.
-    old_now = plan_points(robot, plan, [(now - NOW) / NS])
-    at = follower.sample(now)
+    # At the present the command is the old trajectory's state, length, rate and
+    # acceleration; on either side they move by no more than the join's jerk allows in 1 ns.
+    old_now = plan_points(robot, plan, [(present - NOW) / NS])
+    at = follower.sample(present)
     for field, value in zip(('rho', 'rate', 'acc'), (at.rho, at.rate, at.acc)):
         assert np.allclose(value, old_now[field][0], rtol=0.0, atol=1e-8), field
-    left, right = (follower.sample(now + d) for d in (-1, 1))
+    left, right = (follower.sample(present + d) for d in (-1, 1))
     assert max(abs(x - y) for x, y in zip(left.rho + left.rate, right.rho + right.rate)) < 1e-6
     assert max(abs(x - y) for x, y in zip(left.acc, right.acc)) < 1.0
-    jtc_jump = np.max(np.abs(np.array(follower.sample(now).rho) -
-                             plan_points(robot, plan, [1.5004])['rho'][0] - 0.05e-3))
+    jtc_jump = np.max(np.abs(np.array(follower.sample(present).rho) -
+                             plan_points(robot, plan, [(present - NOW) / NS])['rho'][0] -
+                             0.05e-3))
     assert jtc_jump > 0.04e-3  # what sampling the new message at now would have commanded
     later = _shifted(plan_points(robot, plan, ns(np.linspace(1.5025, 3.0, 100))), 0.0, 0.05e-3)
     after = samples(follower, NOW + np.round(later['t'] * NS))
@@ -406,3 +410,39 @@ def test_rest_from_a_last_point_that_moves_is_its_own_time(lab):
     follower = at_rest(robot, plan, NOW)
     assert follower.offer(cut, NOW) is None
     assert follower.rest_from_ns == follower.end_ns == int(cut.t_ns[-1])
+
+
+def test_a_message_handled_late_by_a_lagging_drive_joins_at_the_robots_present(lab):
+    """
+    A drive whose physics lags the clock joins a late message where the robot is.
+
+    A starved simulator handles its messages late and its physics lags by as much (the
+    simulator SIGSTOPped 0.7 s mid-ellipse: the physics 0.72 s behind the clock). Joined at
+    the clock's now, the next message met the trajectory in force on its tail, off the
+    plan: refused as a jump, and so was every one after it; the robot stopped on the tail
+    while the generator went on with the ellipse. Joined at the physics' present
+    (``keep_from_ns``, the earliest time the drive still samples), the message continues
+    the path the robot is on.
+    """
+    robot, plan = lab
+    t_a = 1.0  # in the ramp-up: moving
+    clock = NOW + round(0.75 * NS)  # the drive handles the message 0.75 s after t_a
+    present = NOW + round(0.10 * NS)  # its physics is at t_a + 0.1 s
+
+    def horizon_and_tail(start: float) -> Points:
+        times = message_times(start, 0.5, 1000.0, 0.04, start + 1.0)
+        values = plan_points(robot, plan, times)
+        after = np.maximum(values['t'] - (start + 0.5), 0.0)
+        values['rho'] = values['rho'] + 10.0 * after[:, None] ** 3  # the tail leaves the plan
+        return points(values, NOW - round(t_a * NS))
+
+    follower = at_rest(robot, plan, NOW - round(t_a * NS))
+    follower._install(horizon_and_tail(t_a))  # M0 in force: built at t_a, received in time
+    late = horizon_and_tail(t_a + 0.05)  # M1: built 50 ms later, handled 0.7 s late
+    assert follower.offer(late, clock, keep_from_ns=present) is None
+    check = NOW + round(0.3 * NS)
+    truth = plan_points(robot, plan, [t_a + 0.3])['rho'][0]
+    got = np.array(follower.sample(check).rho)
+    print(f'\njoined at the physics present: {np.max(np.abs(got - truth)) * 1e6:.3f} um off the '
+          'plan 0.3 s after t_a')
+    assert np.max(np.abs(got - truth)) < 1e-9

@@ -269,21 +269,26 @@ class Follower:
     def offer(self, new: Points, now_ns: int, keep_from_ns: Optional[int] = None
               ) -> Optional[BadCommand]:
         """
-        Put ``new`` in force from max(its first point, now); return why not, or None.
+        Put ``new`` in force from max(its first point, the present); return why not, or None.
 
         ``keep_from_ns`` (<= now) is the earliest time the caller may still sample (a
-        physics that lags the clock); the trajectory in force is kept from there.
+        physics that lags the clock): the robot's present. The trajectory in force is kept
+        from there, and a message whose first point is past joins there, where the robot
+        is, not at the clock's now: a drive starved for 0.7 s handles its messages that
+        late and its physics lags as much; joined at the clock, each met the trajectory in
+        force on its tail, off the plan, and was refused, while the robot stopped on that
+        tail and the generator went on with the ellipse.
         """
-        ts = max(int(new.t_ns[0]), now_ns)
+        present = now_ns if keep_from_ns is None else min(keep_from_ns, now_ns)
+        ts = max(int(new.t_ns[0]), present)
         gap = _gap_at(new, ts, self.sample(ts).rho)
         if gap > self.join_tolerance:
             return BadCommand('jump', f'{gap * 1e3:.4g} mm off the trajectory in force at '
                                       f'its start (join_tolerance {self.join_tolerance * 1e3:g} '
                                       'mm)')
         if new.t_ns.shape[0] == 1:
-            ts = now_ns  # one point ahead: reached from the state in force now, as JTC does
-        keep = now_ns if keep_from_ns is None else min(keep_from_ns, now_ns)
-        self._install(_splice(self._points, self.sample(ts), ts, keep, new))
+            ts = present  # one point ahead: reached from the state in force now, as JTC does
+        self._install(_splice(self._points, self.sample(ts), ts, present, new))
         self.accepted += 1
         return None
 
