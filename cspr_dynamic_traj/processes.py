@@ -8,8 +8,11 @@ One launcher for the demo, the bench and the tests (issue 12). A ``Process`` is 
   optional prefix (``ip netns exec NAME`` for a test host) and an environment of its own
   (``environment``: a domain id, localhost discovery, this very package on PYTHONPATH);
 * it dies with this process (PR_SET_PDEATHSIG), so no node outlives a killed run;
-* its output goes to a log file, or, with ``lines``, its stdout is read line by line by a
-  thread (JSON lines are parsed into ``events``) and its stderr goes to the log;
+* its output goes to a log file (``stdout='log'``, stdout and stderr together), or its
+  stdout is read line by line by a thread (``'lines'``: JSON lines are parsed into
+  ``events``; what a probe around a node prints), or it goes to a file of its own
+  (``'file'``, ``<name>.out``: what a CLI prints on stdout kept apart from its errors);
+  in the last two the log holds stderr;
 * every wait is a poll with a deadline (``poll``, ``Process.wait_for``) that fails naming what
   it waited for and the end of the log, at once if the process died meanwhile;
 * ``stop`` sends SIGINT, then SIGTERM, then SIGKILL, each after a deadline (a suspended
@@ -38,6 +41,7 @@ PR_SET_PDEATHSIG = 1
 STOP_SEQUENCE: Tuple[Tuple[int, float], ...] = (
     (signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0))
 POLL_INTERVAL_S = 0.02
+STDOUT_MODES = ('log', 'lines', 'file')
 
 
 class ProcessError(RuntimeError):
@@ -113,8 +117,10 @@ class Process:
 
     def __init__(self, name: str, command: Sequence[str], env: Optional[Dict[str, str]] = None,
                  log_dir: Optional[str] = None, prefix: Sequence[str] = (),
-                 lines: bool = False, cwd: Optional[str] = None) -> None:
+                 stdout: str = 'log', cwd: Optional[str] = None) -> None:
         """Start ``prefix + command``; log to ``log_dir/<name>.log`` (a temporary folder)."""
+        if stdout not in STDOUT_MODES:
+            raise ValueError(f'stdout {stdout!r}: accepted {", ".join(STDOUT_MODES)}')
         self.name = name
         self.command = list(prefix) + list(command)
         folder = Path(log_dir or tempfile.mkdtemp(prefix='cspr_process_'))
@@ -124,15 +130,20 @@ class Process:
             path = folder / f'{name}_{time.monotonic_ns()}.log'
         self.log_path = path
         self._log = open(path, 'w', encoding='utf-8')
+        self.out_path = path.with_suffix('.out') if stdout == 'file' else None
+        out = open(self.out_path, 'w', encoding='utf-8') if self.out_path else None
+        lines = stdout == 'lines'
         self.lines: List[str] = []
         self.events: List[dict] = []
         self.suspended = False
         self.started = time.monotonic()
         self._proc = subprocess.Popen(
             self.command, env=env, cwd=cwd, stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE if lines else self._log,
-            stderr=self._log if lines else subprocess.STDOUT,
+            stdout=subprocess.PIPE if lines else (out or self._log),
+            stderr=subprocess.STDOUT if stdout == 'log' else self._log,
             text=lines, preexec_fn=die_with_parent)
+        if out is not None:
+            out.close()  # the child has its own descriptor
         self._reader = None
         if lines:
             self._reader = threading.Thread(target=self._read, daemon=True,
@@ -174,6 +185,12 @@ class Process:
         if not self._log.closed:
             self._log.flush()
         return self.log_path.read_text(errors='replace')
+
+    def out_text(self) -> str:
+        """Return what the process printed on stdout so far ('lines' or 'file')."""
+        if self.out_path is not None:
+            return self.out_path.read_text(errors='replace')
+        return '\n'.join(self.lines)
 
     def log_tail(self, count: int = 15) -> str:
         """Return the last ``count`` lines of the log (and of stdout when read by lines)."""

@@ -32,7 +32,7 @@ while True:
 
 def _child(tmp_path, *ignored: str) -> processes.Process:
     return processes.Process('child', [sys.executable, '-c', STUBBORN, *ignored],
-                             processes.environment(7), str(tmp_path), lines=True)
+                             processes.environment(7), str(tmp_path), stdout='lines')
 
 
 def test_lines_events_log_and_environment(tmp_path):
@@ -89,6 +89,17 @@ def test_suspend_resume_and_kill(tmp_path):
         assert killed > cont_ns and proc.returncode == -signal.SIGKILL
     finally:
         proc.stop()
+
+
+def test_stdout_to_a_file_of_its_own(tmp_path):
+    """stdout='file': what the child prints on stdout apart from its stderr (the log)."""
+    proc = processes.Process('cli', [sys.executable, '-c', 'import sys; print("out"); '
+                                     'sys.stderr.write("err\\n")'], None, str(tmp_path),
+                             stdout='file')
+    assert proc.wait(20.0) == 0
+    assert proc.out_text() == 'out\n' and proc.log_text() == 'err\n'
+    with pytest.raises(ValueError, match='accepted log, lines, file'):
+        processes.Process('bad', [sys.executable, '-c', 'pass'], stdout='pipe')
 
 
 def test_waits_fail_with_the_deadline_or_the_exit(tmp_path):
