@@ -37,7 +37,6 @@ from .requests import config_dir, load_yaml, parse_request, resolve_path
 
 TOPICS = [
     '/cspr/cable_setpoints:sensor_msgs/msg/JointState',
-    '/cspr/cable_trajectory:trajectory_msgs/msg/JointTrajectory',
     '/cspr/reference/position:geometry_msgs/msg/PointStamped',
     '/cspr/reference/velocity:geometry_msgs/msg/TwistStamped',
     '/cspr/reference/acceleration:geometry_msgs/msg/AccelStamped',
@@ -48,6 +47,8 @@ TOPICS = [
     '/cspr/winch_simulator/tracking_error:std_msgs/msg/Float64MultiArray',
     '/cspr/winch_simulator/slack_events:std_msgs/msg/String',
     '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
+    # Last, so that the lists other tools take a prefix of (TOPICS[:5]) stay as they were.
+    '/cspr/cable_trajectory:trajectory_msgs/msg/JointTrajectory',
 ]
 # --hosts: where each process runs (this process, the client, is the operator in planner).
 HOST_OF = {'recorder': 'logger', 'simulator': 'drive', 'generator': 'planner'}
