@@ -72,7 +72,8 @@ HOLD_RAMP_S = 0.1
 # (normally queued long before: stream_delay is 100 periods at 1 kHz), then hold.
 WALL_WAIT_PERIODS = 2
 # Wall clock: a physics further behind the clock than this (a suspended process, a clock
-# jump) is not simulated; a trajectory tick catches up at most CATCH_UP_S per tick.
+# jump) is not simulated (cable_trajectory: only where the trajectory in force is at rest,
+# Drive.follow); a trajectory tick catches up at most CATCH_UP_S per tick.
 MAX_TICK_S = 1.0
 CATCH_UP_S = 0.1
 DIAGNOSTICS_PERIOD_S = 0.5
@@ -353,6 +354,8 @@ class WinchSimulatorNode(Node):
             'watchdog_trips': self.watchdog_trips, 'clock_jumps': self.clock_jumps,
             'setpoints_late': self.scheduler.late,
             'follower': self.follower.state(self.sim_time_ns) if self.trajectory else None,
+            'starved_periods': self.drive.starved_periods,
+            'max_physics_lag_s': self.drive.max_lag_ns * 1e-9,
             **self.latency.to_dict(), 'latency_count': self.latency.count,
             'latency_max_ms': self.latency.max_ns * 1e-6,
             'sim_time': st.time, 'start_position': drive.start_position.tolist(),
@@ -483,12 +486,11 @@ class WinchSimulatorNode(Node):
         now_ns = self.get_clock().now().nanoseconds
         self._check_watchdog(now_ns)
         drive = self.drive
-        behind = now_ns - drive.sim_time_ns
-        if behind > MAX_TICK_S * NS:
-            # Not simulated (a suspended process, a clock jump): keep stamps on the clock.
-            self._skip(behind - self._period_ns)
         periods = max(1, int(CATCH_UP_S * self.control_rate))
-        if drive.step_along(self.follower.sample, now_ns, periods):
+        steps, skipped = drive.follow(self.follower, now_ns, periods, int(MAX_TICK_S * NS))
+        if skipped:
+            self._skipped(skipped)
+        if steps:
             self._publish_state(self.follower.sample(drive.sim_time_ns).rho)
         self._check_lost(now_ns)
 
@@ -511,6 +513,10 @@ class WinchSimulatorNode(Node):
     def _skip(self, span_ns: int) -> None:
         """Move the simulated time over a span it cannot simulate, and say so once running."""
         self.drive.skip(span_ns)
+        self._skipped(span_ns)
+
+    def _skipped(self, span_ns: int) -> None:
+        """Count and log a span of the clock the physics did not simulate, once running."""
         if not self.running:
             # Before the first command the robot is held at rest: the span changes nothing,
             # and a process slow to reach its first tick (1-3 s at load 6) is no fault.
@@ -675,6 +681,8 @@ class WinchSimulatorNode(Node):
     def _follower_values(self) -> dict:
         follower, t_ns = self.follower, self.drive.sim_time_ns
         return {'follower': follower.state(t_ns),
+                'starved periods': self.drive.starved_periods,
+                'max physics lag [s]': self.drive.max_lag_ns * 1e-9,
                 'trajectory end [s]': follower.end_ns * 1e-9,
                 'at rest from [s]': follower.rest_from_ns * 1e-9}
 
