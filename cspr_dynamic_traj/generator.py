@@ -24,14 +24,15 @@ import numpy as np
 import yaml
 
 from .core import transitions as tr
+from .core.durations import choose_duration, Options
 from .core.ellipse import Ellipse, ellipse_from_mapping
-from .core.errors import InvalidInput
+from .core.errors import Infeasible, InvalidInput
 from .core.feasibility import full_check
 from .core.plan import hold, Plan, plan_step, Sample
 from .core.robot import Robot
+from .core.search import MAX_DURATION
 from .core.segments import Segment
-from .core.transitions import choose_duration, end_state, held_margin, Infeasible, Options
-from .core.transitions import MAX_DURATION, plan_start
+from .core.transitions import end_state, held_margin, plan_start
 from .core.validate import MAX_LENGTH, MAX_OMEGA, omega_value, optional_positive, vector
 from .report import fmt
 from .stops import shifted, STOP_PHASES, StopBook

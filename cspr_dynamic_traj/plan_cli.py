@@ -8,12 +8,12 @@ from typing import Any, List, Optional, TextIO
 
 import numpy as np
 
-from .core.errors import InvalidInput
+from .core.durations import DEFAULT_CONTROL_RATE, DEFAULT_DURATION_TOLERANCE
+from .core.durations import DEFAULT_TENSION_MARGIN, Options
+from .core.errors import Infeasible, InvalidInput
 from .core.laws import DEFAULT_FREQUENCY_LAW, DEFAULT_LAW
 from .core.plan import Plan, plan_sequence
 from .core.segments import margins
-from .core.transitions import DEFAULT_CONTROL_RATE, DEFAULT_DURATION_TOLERANCE
-from .core.transitions import DEFAULT_TENSION_MARGIN, Infeasible, Options
 from .core.validate import finite_float
 from .report import fmt, to_json
 from .requests import load_request

@@ -13,10 +13,12 @@ import math
 from typing import List, Optional
 
 from .core import transitions as tr
+from .core.durations import Options
+from .core.errors import Infeasible
 from .core.plan import Plan
 from .core.robot import Robot
 from .core.segments import Segment
-from .core.transitions import end_state, Infeasible, Options
+from .core.transitions import end_state
 
 # Stop phases per revolution of a periodic hold: a stop waits at most a period / 36 (10 deg;
 # 87 ms at 2 rad/s) for the next one, and accepting a motion plans 36 stops (0.1-0.3 s).

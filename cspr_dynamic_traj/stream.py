@@ -28,8 +28,8 @@ from typing import Callable, List, NamedTuple, Optional, Protocol, Tuple
 
 import numpy as np
 
+from .core.errors import Infeasible
 from .core.plan import Plan
-from .core.transitions import Infeasible
 from .generator import Generator, Tail
 from .interpolation import between
 

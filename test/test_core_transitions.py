@@ -4,6 +4,7 @@ import math
 import re
 
 from cspr_dynamic_traj.core import Ellipse, InvalidInput, Limits, Robot
+from cspr_dynamic_traj.core import connections
 from cspr_dynamic_traj.core import transitions as tr
 from cspr_dynamic_traj.core.segments import Segment
 import numpy as np
@@ -188,7 +189,7 @@ def test_connect_three_steps():
     for omega_s, omega_f in ((2.6, 2.0), (2.0, 1.5), (1.8, 1.8)):
         state = tr.State(0.0, np.array(start.center), start.p_dc, start.p_ds, omega_s, 0.4,
                          True)
-        segments = tr.connect(robot, state, target, omega_f, OPTIONS)
+        segments = connections.connect(robot, state, target, omega_f, OPTIONS)
         kinds = [s.kind for s in segments]
         assert kinds == ['change_frequency', 'move_center', 'change_frequency'], kinds
         shift = segments[1]
@@ -199,7 +200,7 @@ def test_connect_three_steps():
     state = tr.State(0.0, np.array(start.center), start.p_dc, start.p_ds, 2.6, 0.0, True)
     with pytest.raises(tr.Infeasible, match=r'omega 2\.6 rad/s is outside the admissible '
                        rf'range \[{lo_f:.4g}, {hi_f:.4g}\] rad/s of the target ellipse'):
-        tr.connect(robot, state, target, 2.6, OPTIONS)
+        connections.connect(robot, state, target, 2.6, OPTIONS)
 
 
 def _horizontal(center, radius):
@@ -228,7 +229,7 @@ def test_long_shift_through_a_chain(radius, depth, hops):
     assert not _overlaps(range_s, range_f), (range_s, range_f)
     state = tr.State(0.0, np.array(start.center), start.p_dc, start.p_ds, 0.5 * sum(range_s),
                      0.0, True)
-    segments = tr.connect(robot, state, target, 0.5 * sum(range_f), OPTIONS)
+    segments = connections.connect(robot, state, target, 0.5 * sum(range_f), OPTIONS)
     shifts = [s for s in segments if s.kind == 'move_center']
     assert len(shifts) >= hops
     # every step shifts at a common omega of its two ellipses (independent ranges)
@@ -244,7 +245,7 @@ def test_long_shift_through_a_chain(radius, depth, hops):
         further = shift.center1 + 0.02 * (target - shift.center1)
         there = tr.periodic_range(robot, vectors(further, start.p_dc, start.p_ds))[:2]
         width = min(here[1], there[1]) - max(here[0], there[0])
-        assert width < tr.HOP_OVERLAP * min(here[1] - here[0], there[1] - there[0])
+        assert width < connections.HOP_OVERLAP * min(here[1] - here[0], there[1] - there[0])
     end = _check_chain(robot, segments, state)
     np.testing.assert_allclose(end.center, target, atol=1e-12)
 
@@ -259,20 +260,20 @@ def test_chain_refused_with_the_distance_one_step_covers(monkeypatch):
     state = tr.State(0.0, np.array(start.center), start.p_dc, start.p_ds, 0.5 * sum(range_s),
                      0.0, True)
     # fewer steps allowed than the five this shift takes
-    monkeypatch.setattr(tr, 'MAX_HOPS', 2)
+    monkeypatch.setattr(connections, 'MAX_HOPS', 2)
     with pytest.raises(tr.Infeasible, match=r'a chain of 2 intermediate ellipses reaches only '
                        r'\S+ m of the 11 m .* one step covers \S+ to \S+ m') as err:
-        tr.connect(robot, state, target, 0.5 * sum(range_f), OPTIONS)
+        connections.connect(robot, state, target, 0.5 * sum(range_f), OPTIONS)
     text = str(err.value)
     covered = float(re.search(r'reaches only (\S+) m', text).group(1))
     short, long_ = (float(x) for x in re.search(r'covers (\S+) to (\S+) m', text).groups())
     assert 0.0 < short <= long_ and covered == pytest.approx(short + long_, rel=1e-3)
     # no overlap is ever enough: the first step covers nothing, and the message says so
-    monkeypatch.setattr(tr, 'MAX_HOPS', 16)
-    monkeypatch.setattr(tr, 'HOP_OVERLAP', 2.0)
+    monkeypatch.setattr(connections, 'MAX_HOPS', 16)
+    monkeypatch.setattr(connections, 'HOP_OVERLAP', 2.0)
     with pytest.raises(tr.Infeasible, match=r'one step from \[-1\.0, 1\.0, -1\.0\] \(range '
                        r'\[\S+, \S+\] rad/s\) covers 0 m of the 11 m left'):
-        tr.connect(robot, state, target, 0.5 * sum(range_f), OPTIONS)
+        connections.connect(robot, state, target, 0.5 * sum(range_f), OPTIONS)
 
 
 @pytest.mark.parametrize('kind', KINDS)

@@ -1,4 +1,11 @@
-"""Errors raised by the analytic core on bad input."""
+"""
+The core's two errors: a malformed request, and a well-formed one that no plan makes safe.
+
+``InvalidInput`` is the caller's to fix (exit status 2 offline); ``Infeasible`` is the
+physics' verdict (exit status 1, a rejected request online).
+"""
+
+from typing import Optional
 
 
 class InvalidInput(ValueError):
@@ -12,3 +19,11 @@ class InvalidInput(ValueError):
         if accepted:
             text += f' (accepted: {accepted})'
         super().__init__(text)
+
+
+class Infeasible(Exception):
+    """A well-formed request that no duration (or not the given one) makes safe."""
+
+    def __init__(self, message: str, report: Optional[dict] = None) -> None:
+        super().__init__(message)
+        self.report = report or {}

@@ -14,9 +14,12 @@ from typing import Any, List, NamedTuple, Optional
 import numpy as np
 
 from . import transitions as tr
+from .connections import connect
+from .durations import Options
 from .dynamics import cable_kinematics, tensions
-from .errors import InvalidInput
+from .errors import Infeasible, InvalidInput
 from .robot import Robot
+from .search import MAX_DURATION
 from .segments import Segment
 
 
@@ -44,7 +47,7 @@ class Sample(NamedTuple):
 class Plan:
     """A timeline of segments starting at rest at a point, with the options that plan it."""
 
-    def __init__(self, robot: Robot, rest_at: Any, options: tr.Options = tr.Options(),
+    def __init__(self, robot: Robot, rest_at: Any, options: Options = Options(),
                  t0: float = 0.0) -> None:
         self.robot = robot
         self.options = options
@@ -132,7 +135,7 @@ class Plan:
         return [s.to_dict() for s in self.segments]
 
 
-def _static(kind: str, state: tr.State, options: tr.Options) -> Segment:
+def _static(kind: str, state: tr.State, options: Options) -> Segment:
     scale = 1.0 if state.moving else 0.0
     return Segment(kind, state.t, math.inf, state.p_dc, state.p_ds, state.center,
                    state.center, scale, scale, state.omega, state.omega, state.psi,
@@ -164,20 +167,20 @@ def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
     duration = params.get('duration')
     if kind == 'start':
         if state.moving:
-            raise tr.Infeasible('start: the robot is already moving; stop first')
+            raise Infeasible('start: the robot is already moving; stop first')
         if ellipse is None:
             raise InvalidInput('ellipse', 'missing', 'an ellipse to start on')
         omega = params.get('omega', default_omega)
         if omega is None:
             raise InvalidInput('omega', 'missing', 'an omega [rad/s] for start')
         if np.any(np.abs(np.array(ellipse.center) - state.center) > 1e-9):
-            raise tr.Infeasible('start: the robot rests at '
-                                f'{np.round(state.center, 6).tolist()}, not at the ellipse '
-                                f'centre {list(ellipse.center)}')
+            raise Infeasible('start: the robot rests at '
+                             f'{np.round(state.center, 6).tolist()}, not at the ellipse '
+                             f'centre {list(ellipse.center)}')
         return [tr.plan_start(robot, state, ellipse.p_dc, ellipse.p_ds, omega, options,
                               duration)]
     if not state.moving:
-        raise tr.Infeasible(f'{kind}: the robot is at rest; a start must come first')
+        raise Infeasible(f'{kind}: the robot is at rest; a start must come first')
     if kind == 'hold':
         periods = params.get('periods')
         seconds = duration if periods is None else periods * 2 * math.pi / state.omega
@@ -198,9 +201,9 @@ def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
 
 
 def _move_center(robot: Robot, state: tr.State, center: np.ndarray, omega: Optional[float],
-                 options: tr.Options, duration: Optional[float]) -> List[Segment]:
+                 options: Options, duration: Optional[float]) -> List[Segment]:
     """
-    Plan a direct shift when omega suits both ellipses, else the connection of tr.connect.
+    Plan a direct shift when omega suits both ellipses, else ``connections.connect``.
 
     A direct shift without a safe duration (and without a given one) is replaced by the
     connection too: three steps, or a chain of intermediate ellipses.
@@ -211,27 +214,27 @@ def _move_center(robot: Robot, state: tr.State, center: np.ndarray, omega: Optio
         lo_s, hi_s, _ = tr.periodic_range(robot, state.ellipse_vectors())
         lo_f, hi_f, why = tr.periodic_range(robot, ev_f)
         if lo_f is None:
-            raise tr.Infeasible(f'move_center: the ellipse about {center.tolist()} is '
-                                f'infeasible: {why}')
+            raise Infeasible(f'move_center: the ellipse about {center.tolist()} is '
+                             f'infeasible: {why}')
         if max(lo_s, lo_f) <= state.omega <= min(hi_s, hi_f):
             if duration is not None:
                 return [tr.plan_shift(robot, state, center, options, duration)]
             try:
                 return [tr.plan_shift(robot, state, center, options)]
-            except tr.Infeasible as err:
+            except Infeasible as err:
                 try:
-                    return tr.connect(robot, state, center, target, options)
-                except tr.Infeasible:
+                    return connect(robot, state, center, target, options)
+                except Infeasible:
                     raise err from None
     if duration is not None:
         raise InvalidInput('move_center.duration', 'given for a three-step connection',
                            'no duration: omega is outside the overlap of the two ranges, so '
                            'the shift needs three steps whose durations the planner chooses')
-    return tr.connect(robot, state, center, target, options)
+    return connect(robot, state, center, target, options)
 
 
 def plan_sequence(robot: Robot, ellipse: Any, omega: Optional[float], steps: list,
-                  options: tr.Options = tr.Options()) -> Plan:
+                  options: Options = Options()) -> Plan:
     """Plan a whole request sequence from rest at the ellipse centre; all or nothing."""
     # Every step is validated before any is planned: malformed input is reported as such.
     if not isinstance(steps, list):
@@ -243,8 +246,8 @@ def plan_sequence(robot: Robot, ellipse: Any, omega: Optional[float], steps: lis
     for number, (kind, params) in enumerate(parsed, 1):
         try:
             segments = plan_step(plan, kind, params, ellipse, omega)
-        except tr.Infeasible as err:
-            raise tr.Infeasible(f'step {number} ({kind}): {err}', err.report) from None
+        except Infeasible as err:
+            raise Infeasible(f'step {number} ({kind}): {err}', err.report) from None
         except InvalidInput as err:
             # Found while planning (a missing omega, a duration for a three-step shift).
             raise InvalidInput(f'sequence[{number}].{err.field}', err.problem,
@@ -318,11 +321,11 @@ def _step_values(where: str, kind: str, params: dict) -> dict:
         number = finite_float(f'{where}.{key}', value, 'a finite number > 0')
         if number <= 0.0:
             raise InvalidInput(f'{where}.{key}', f'got {number}', 'a finite number > 0')
-        if key == 'duration' and kind != 'hold' and number > tr.MAX_DURATION:
+        if key == 'duration' and kind != 'hold' and number > MAX_DURATION:
             # The planner verifies transitions up to MAX_DURATION; far beyond, the
             # polynomial time scaling overflows (1e200 s raised OverflowError).
             raise InvalidInput(f'{where}.duration', f'got {number:g} s',
-                               f'a transition duration in (0, {tr.MAX_DURATION:g}] s')
+                               f'a transition duration in (0, {MAX_DURATION:g}] s')
         out[key] = number
     required = {'change_frequency': 'omega', 'rescale': 'factor', 'move_center': 'center'}
     if kind in required and required[kind] not in out:

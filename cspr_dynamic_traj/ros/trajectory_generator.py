@@ -34,10 +34,10 @@ import yaml
 from . import messages
 from .params import declare, declare_robot_parameters
 from .spin import spin_events
+from ..core.durations import Options
 from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
 from ..core.robot import default_rest_position
-from ..core.transitions import Options
 from ..generator import Generator, KINDS, plain_data, Request, request_from_values, Verdict
 from ..state_watch import Change, RobotStateWatch
 from ..stream import Lapse, SetpointBuffer, Stream, Trajectory
@@ -125,7 +125,7 @@ class TrajectoryGenerator(Node):
     def _declare_options(self) -> Options:
         """Declare how durations are chosen (msg_docs/interfaces.md) and return the Options."""
         from ..core.laws import DEFAULT_FREQUENCY_LAW, DEFAULT_LAW
-        from ..core.transitions import DEFAULT_DURATION_TOLERANCE, DEFAULT_TENSION_MARGIN
+        from ..core.durations import DEFAULT_DURATION_TOLERANCE, DEFAULT_TENSION_MARGIN
 
         mode = self.declare_parameter('duration_mode', 'exact', ParameterDescriptor(
             description='how transition durations are chosen: exact (the shortest duration '
