@@ -15,7 +15,6 @@ tail (``stop_tail``), takes one of those: a transition runs to its end, a hold t
 stop phase, then the verified stop.
 """
 
-import copy
 from dataclasses import dataclass, field
 import math
 from typing import Any, List, NamedTuple, Optional
@@ -233,12 +232,12 @@ class Generator:
                 return None
         dpsi = 2.0 * math.pi * turns
         moved = [shifted(s, dt, dpsi) for s in new]
-        plan = _copy_plan(proposal.plan)
-        _truncate(plan, proposal.first)
-        last = plan.segments[-1]
+        plan = proposal.plan.copy()
+        last = plan.segments[proposal.first - 1]
         if last.kind == waits.kind and last.t_start == waits.t_start:
-            plan.segments[-1] = last.with_duration(last.duration + dt)
+            plan.cut_after(proposal.first - 1, last.duration + dt)
         else:  # a transition ran up to the start: its hold (or rest) fills the delay
+            plan.cut_after(proposal.first - 1)
             plan.append([hold(plan, dt)], open_end=False)
         plan.append(moved, open_end=False)
         # the base's entries hold the stops of a hold that now fills the delay
@@ -263,7 +262,7 @@ class Generator:
 
     def _trial(self, kind: str, t: float) -> tuple:
         """Return a copy of the plan cut where a request made for time t starts, and then."""
-        trial = _copy_plan(self.plan)
+        trial = self.plan.copy()
         k = trial.index_at(t)
         running = trial.segments[k]
         if math.isinf(running.duration):
@@ -274,7 +273,7 @@ class Generator:
             waiting = next(s.kind for s in pending if math.isfinite(s.duration))
             raise Infeasible(f'a {waiting} request is already pending after the running '
                              f'{running.kind}; wait for it to start (only stop may replace it)')
-        _truncate(trial, k + 1)
+        trial.cut_after(k)
         return trial, running.t_end
 
     def _stop_trial(self, t: float, request: Request) -> tuple:
@@ -285,10 +284,8 @@ class Generator:
             if not any(math.isfinite(s.duration) for s in self.plan.segments[k + 1:]):
                 raise Infeasible('the robot is already at rest')
             # A request waits after a rest (a start not begun yet): the stop cancels it.
-            trial = _copy_plan(self.plan)
-            _truncate(trial, k + 1)
-            trial.segments[k] = running.with_duration(math.inf) if running.kind == 'rest' \
-                else running
+            trial = self.plan.copy()
+            trial.cut_after(k, math.inf if running.kind == 'rest' else None)
             if running.kind != 'rest':
                 trial.append([], open_end=True)
             return trial, t, trial.segments[k:]
@@ -312,13 +309,11 @@ class Generator:
         k = self.plan.index_at(t)
         running = self.plan.segments[k]
         if running.scale1 == 0.0 or _stopping(self.plan, k):
-            trial = _copy_plan(self.plan)
+            trial = self.plan.copy()
             if running.kind == 'rest':
-                _truncate(trial, k + 1)
-                trial.segments[k] = running.with_duration(math.inf)
+                trial.cut_after(k, math.inf)
                 return Tail(trial, math.inf, False)
-            last = _rest_index(trial, k)
-            _truncate(trial, last + 1)
+            trial.cut_after(_rest_index(trial, k))
             trial.append([], open_end=True)
             return Tail(trial, math.inf, True)
         trial, t_switch, stop = _stopped(self, t, None)
@@ -413,16 +408,16 @@ def _stopped(gen: Generator, t: float, duration: Optional[float]) -> tuple:
     A periodic hold runs on to its next verified stop phase; any other segment finishes.
     Without a duration the stop is the one verified when the motion was accepted.
     """
-    trial = _copy_plan(gen.plan)
+    trial = gen.plan.copy()
     k = trial.index_at(t)
     running = trial.segments[k]
     if running.kind == 'hold':
         t_stop = gen.stops.next_phase(running, t)
-        cut = running.with_duration(t_stop - running.t_start)
+        trial.cut_after(k, t_stop - running.t_start)
     else:
-        t_stop, cut = running.t_end, running
-    _truncate(trial, k + 1)
-    trial.segments[k] = cut
+        t_stop = running.t_end
+        trial.cut_after(k)
+    cut = trial.segments[k]
     if duration is not None:
         stop = tr.stop_segments(gen.robot, end_state(cut), gen.options, duration)
     elif running.kind == 'hold':
@@ -446,18 +441,6 @@ def _params(request: Request, keys: tuple) -> dict:
     if request.duration is not None:
         out['duration'] = request.duration
     return out
-
-
-def _copy_plan(plan: Plan) -> Plan:
-    trial = copy.copy(plan)
-    trial.segments = list(plan.segments)
-    trial._starts = list(plan._starts)
-    return trial
-
-
-def _truncate(plan: Plan, count: int) -> None:
-    del plan.segments[count:]
-    del plan._starts[count:]
 
 
 def _check_summary(report: dict) -> str:

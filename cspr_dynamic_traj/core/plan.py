@@ -8,6 +8,7 @@ the next request); ``close_at`` ends it when the next segment must start.
 """
 
 import bisect
+import copy
 import math
 from typing import Any, List, NamedTuple, Optional
 
@@ -82,6 +83,25 @@ class Plan:
                 raise RuntimeError('close the open-ended hold before planning after it')
             last = last.with_duration(0.0)
         return tr.end_state(last)
+
+    def copy(self) -> 'Plan':
+        """Return a copy whose timeline changes apart from this one's (segments are shared)."""
+        other = copy.copy(self)
+        other.segments = list(self.segments)
+        other._starts = list(self._starts)
+        return other
+
+    def cut_after(self, index: int, duration: Optional[float] = None) -> None:
+        """
+        Drop every segment after segment ``index``; give that one ``duration`` [s] if given.
+
+        ``math.inf`` makes it open-ended again (a rest or hold that lasts until the next
+        request).
+        """
+        del self.segments[index + 1:]
+        del self._starts[index + 1:]
+        if duration is not None:
+            self.segments[index] = self.segments[index].with_duration(duration)
 
     def close_at(self, t: float) -> None:
         """End an open-ended last segment at time t (not before its start)."""
