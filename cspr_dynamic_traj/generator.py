@@ -23,7 +23,7 @@ import numpy as np
 import yaml
 
 from .core import transitions as tr
-from .core.durations import choose_duration, Options
+from .core.durations import Options
 from .core.ellipse import Ellipse, ellipse_from_mapping
 from .core.errors import Infeasible, InvalidInput
 from .core.feasibility import full_check
@@ -31,7 +31,7 @@ from .core.plan import hold, Plan, plan_step, Sample
 from .core.robot import Robot
 from .core.search import MAX_DURATION
 from .core.segments import Segment
-from .core.transitions import end_state, held_margin, plan_start
+from .core.transitions import end_state, start_segments
 from .core.validate import MAX_LENGTH, MAX_OMEGA, omega_value, optional_positive, vector
 from .report import fmt
 from .stops import shifted, STOP_PHASES, StopBook
@@ -355,16 +355,8 @@ class Generator:
                                'request.amplitude/phase or request.semi_axes/normal')
         if request.omega is None:
             raise InvalidInput('request.omega', 'not set', 'a frequency > 0 [rad/s]')
-        out: List[Segment] = []
-        ellipse = request.ellipse
-        center = np.array(ellipse.center)
-        if np.linalg.norm(center - state.center) > 1e-9:
-            # At rest elsewhere: a verified rest-to-rest move to the centre comes first.
-            out.append(reposition(self.robot, state, center, self.options))
-            state = end_state(out[-1])
-        out.append(plan_start(self.robot, state, ellipse.p_dc, ellipse.p_ds, request.omega,
-                              self.options, request.duration))
-        return out
+        return start_segments(self.robot, state, request.ellipse, request.omega, self.options,
+                              request.duration)
 
     # ------------------------------------------------------------------ evaluation
 
@@ -485,22 +477,3 @@ def plain_data(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
     return value
-
-
-def reposition(robot: Robot, state: Any, center: np.ndarray, options: Options) -> Segment:
-    """Plan a rest-to-rest move along a straight line, verified by a dense solve."""
-    if not bool(robot.in_static_workspace(center)):
-        raise Infeasible(f'the ellipse centre {np.round(center, 6).tolist()} is outside the '
-                         'static workspace: the robot cannot rest there')
-
-    def build(duration: float) -> Segment:
-        return Segment('move_center', state.t, duration, state.p_dc, state.p_ds, state.center,
-                       np.asarray(center, dtype=float), 0.0, 0.0, 0.0, 0.0, state.psi,
-                       options.law, options.frequency_law)
-
-    distance = float(np.linalg.norm(center - state.center))
-    hint = max(0.5, 2.0 * math.sqrt(distance / robot.gravity))
-    held = (held_margin(robot, state),
-            float(np.min(robot.static_tensions(center))) - robot.limits.tension_min)
-    return choose_duration(robot, build, math.inf, hint, options, None, 'reposition',
-                           held=held)

@@ -193,12 +193,7 @@ def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
         omega = params.get('omega', default_omega)
         if omega is None:
             raise InvalidInput('omega', 'missing', 'an omega [rad/s] for start')
-        if np.any(np.abs(np.array(ellipse.center) - state.center) > 1e-9):
-            raise Infeasible('start: the robot rests at '
-                             f'{np.round(state.center, 6).tolist()}, not at the ellipse '
-                             f'centre {list(ellipse.center)}')
-        return [tr.plan_start(robot, state, ellipse.p_dc, ellipse.p_ds, omega, options,
-                              duration)]
+        return tr.start_segments(robot, state, ellipse, omega, options, duration)
     if not state.moving:
         raise Infeasible(f'{kind}: the robot is at rest; a start must come first')
     if kind == 'hold':
@@ -293,7 +288,7 @@ def check_order(parsed: list, home: Any) -> None:
             if moving:
                 raise InvalidInput(where, f'the robot is already moving (since sequence[{since}])',
                                    'a stop before the next start')
-            if np.any(np.abs(center - home) > 1e-9):
+            if not tr.same_point(center, home):
                 raise InvalidInput(where, f'the robot rests at {np.round(center, 6).tolist()} '
                                    f'(since sequence[{since}]), not at the ellipse centre '
                                    f'{home.tolist()}',

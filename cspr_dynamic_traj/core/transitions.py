@@ -29,6 +29,8 @@ from .segments import Segment
 # ranges of the same few ellipses again and again.
 MEMO_SIZE = 512
 _RANGES: dict = {}
+# Rest points closer than this [m] are one: a start there ramps up without a reposition.
+SAME_POINT = 1e-9
 
 
 @dataclass(frozen=True)
@@ -135,6 +137,48 @@ def plan_start(robot: Robot, state: State, p_dc: np.ndarray, p_ds: np.ndarray, o
     return choose_duration(
         robot, lambda t: _segment('start', target, t, options, scale0=0.0), bound,
         2 * math.pi / omega, options, duration, 'start', paper, held)
+
+
+def start_segments(robot: Robot, state: State, ellipse: Ellipse, omega: float, options: Options,
+                   duration: Optional[float] = None) -> List[Segment]:
+    """
+    Return the path from rest to an ellipse at omega: the one start policy.
+
+    At rest at the ellipse's centre, the ramp-up (``plan_start``); at rest elsewhere, a
+    verified rest-to-rest move to the centre first (``reposition``). A given duration is the
+    ramp-up's.
+    """
+    out: List[Segment] = []
+    center = np.array(ellipse.center)
+    if not same_point(center, state.center):
+        out.append(reposition(robot, state, center, options))
+        state = end_state(out[-1])
+    out.append(plan_start(robot, state, ellipse.p_dc, ellipse.p_ds, omega, options, duration))
+    return out
+
+
+def same_point(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two rest points [m], shape (3,), are one (within SAME_POINT)."""
+    return bool(np.linalg.norm(np.asarray(a, dtype=float) - b) <= SAME_POINT)
+
+
+def reposition(robot: Robot, state: State, center: np.ndarray, options: Options) -> Segment:
+    """Plan a rest-to-rest move along a straight line, verified by a dense solve."""
+    if not bool(robot.in_static_workspace(center)):
+        raise Infeasible(f'the ellipse centre {np.round(center, 6).tolist()} is outside the '
+                         'static workspace: the robot cannot rest there')
+
+    def build(duration: float) -> Segment:
+        return Segment('move_center', state.t, duration, state.p_dc, state.p_ds, state.center,
+                       np.asarray(center, dtype=float), 0.0, 0.0, 0.0, 0.0, state.psi,
+                       options.law, options.frequency_law)
+
+    distance = float(np.linalg.norm(center - state.center))
+    hint = max(0.5, 2.0 * math.sqrt(distance / robot.gravity))
+    held = (held_margin(robot, state),
+            float(np.min(robot.static_tensions(center))) - robot.limits.tension_min)
+    return choose_duration(robot, build, math.inf, hint, options, None, 'reposition',
+                           held=held)
 
 
 def plan_stop(robot: Robot, state: State, options: Options,
