@@ -64,3 +64,19 @@ def test_from_dict_names_what_is_missing_or_wrong():
             Segment.from_dict({**data, key: value})
     with pytest.raises(InvalidInput, match='segment: got list'):
         Segment.from_dict([data])
+
+
+def test_segments_are_built_by_keyword_and_immutable():
+    """No positional construction; read-only vectors and report; with_report copies."""
+    robot, circle = fig2()
+    segment = plan_sequence(robot, circle, 2.0, STEPS).segments[1]
+    with pytest.raises(TypeError):
+        Segment('rest', 0.0, 1.0, *([np.zeros(3)] * 4), 0.0, 0.0, 0.0, 0.0, 0.0)
+    for name in ('p_dc', 'p_ds', 'center0', 'center1'):
+        with pytest.raises(ValueError):
+            getattr(segment, name)[0] = 1.0
+    with pytest.raises(TypeError):
+        segment.report['bound'] = 0.0
+    extended = segment.with_report({'reason': 'why'})
+    assert extended.report['reason'] == 'why' and 'reason' not in segment.report
+    assert _same(extended.with_report({}), extended)

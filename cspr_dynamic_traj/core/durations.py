@@ -169,9 +169,7 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
     report.update(_margin_report(m))
     if not m.feasible(robot) or (window is not None and not window.ok):
         raise Infeasible(_violation(robot, m, window, chosen, label, report), report)
-    segment = build(chosen)
-    segment.report.update(report)
-    return segment
+    return build(chosen).with_report(report)
 
 
 def _pick(robot: Robot, build: Callable[[float], Segment], bound: float, found,

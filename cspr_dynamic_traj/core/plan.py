@@ -55,8 +55,9 @@ class Plan:
         point = np.asarray(rest_at, dtype=float)
         zero = np.zeros(3)
         self.segments: List[Segment] = [Segment(
-            'rest', t0, math.inf, zero, zero, point, point, 0.0, 0.0, 0.0, 0.0, 0.0,
-            options.law, options.frequency_law)]
+            kind='rest', t_start=t0, duration=math.inf, p_dc=zero, p_ds=zero, center0=point,
+            center1=point, scale0=0.0, scale1=0.0, omega0=0.0, omega1=0.0, psi0=0.0,
+            law=options.law, frequency_law=options.frequency_law)]
         self._starts = [t0]
 
     @property
@@ -157,9 +158,10 @@ class Plan:
 
 def _static(kind: str, state: tr.State, options: Options) -> Segment:
     scale = 1.0 if state.moving else 0.0
-    return Segment(kind, state.t, math.inf, state.p_dc, state.p_ds, state.center,
-                   state.center, scale, scale, state.omega, state.omega, state.psi,
-                   options.law, options.frequency_law)
+    return Segment(kind=kind, t_start=state.t, duration=math.inf, p_dc=state.p_dc,
+                   p_ds=state.p_ds, center0=state.center, center1=state.center, scale0=scale,
+                   scale1=scale, omega0=state.omega, omega1=state.omega, psi0=state.psi,
+                   law=options.law, frequency_law=options.frequency_law)
 
 
 def hold(plan: Plan, duration: float) -> Segment:

@@ -9,9 +9,11 @@ Motion laws have zero first and second derivatives at both ends, so position, ve
 acceleration are continuous where segments meet.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 import math
-from typing import Any, List, NamedTuple, Optional
+from types import MappingProxyType
+from typing import Any, List, Mapping, NamedTuple, Optional
 
 import numpy as np
 
@@ -55,9 +57,14 @@ class Kinematics(NamedTuple):
     psi_dot: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Segment:
-    """A timed piece of trajectory; duration is inf for an open-ended rest or hold."""
+    """
+    A timed piece of trajectory; duration is inf for an open-ended rest or hold.
+
+    Built by keyword only, and immutable: its vectors are read-only float arrays of shape
+    (3,) and its report a read-only mapping (``with_report`` returns a new segment).
+    """
 
     kind: str
     t_start: float
@@ -73,7 +80,13 @@ class Segment:
     psi0: float
     law: str = DEFAULT_LAW
     frequency_law: str = DEFAULT_FREQUENCY_LAW
-    report: dict = field(default_factory=dict, compare=False)
+    report: Mapping[str, Any] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        """Freeze the vectors (float arrays of shape (3,)) and the report."""
+        for name in ('p_dc', 'p_ds', 'center0', 'center1'):
+            object.__setattr__(self, name, _frozen_vector(getattr(self, name)))
+        object.__setattr__(self, 'report', MappingProxyType(dict(self.report)))
 
     @property
     def t_end(self) -> float:
@@ -87,7 +100,11 @@ class Segment:
 
     def with_duration(self, duration: float) -> 'Segment':
         """Return the same segment with another duration (to close an open-ended one)."""
-        return _replace(self, duration=duration)
+        return dataclasses.replace(self, duration=duration)
+
+    def with_report(self, entries: Mapping[str, Any]) -> 'Segment':
+        """Return the same segment with its report extended (or overridden) by entries."""
+        return dataclasses.replace(self, report={**self.report, **entries})
 
     def at(self, t: Any) -> Kinematics:
         """Kinematics at absolute times t (clamped to the segment)."""
@@ -153,12 +170,23 @@ class Segment:
         scales = array_of('segment.scale', data['scale'], (2,), '[scale0, scale1]')
         centers = array_of('segment.center', data['center'], (2, 3), '[[x, y, z], [x, y, z]]')
         report = {k: v for k, v in data.items() if k not in SHAPE_KEYS}
-        return cls(kind, finite_float('segment.t_start', data['t_start']), duration,
-                   array_of('segment.p_dc', data['p_dc'], (3,), '[x, y, z] [m]'),
-                   array_of('segment.p_ds', data['p_ds'], (3,), '[x, y, z] [m]'),
-                   centers[0], centers[1], float(scales[0]), float(scales[1]),
-                   float(pairs[0]), float(pairs[1]), finite_float('segment.psi0', data['psi0']),
-                   data['law'], data['frequency_law'], report)
+        return cls(kind=kind, t_start=finite_float('segment.t_start', data['t_start']),
+                   duration=duration,
+                   p_dc=array_of('segment.p_dc', data['p_dc'], (3,), '[x, y, z] [m]'),
+                   p_ds=array_of('segment.p_ds', data['p_ds'], (3,), '[x, y, z] [m]'),
+                   center0=centers[0], center1=centers[1], scale0=float(scales[0]),
+                   scale1=float(scales[1]), omega0=float(pairs[0]), omega1=float(pairs[1]),
+                   psi0=finite_float('segment.psi0', data['psi0']), law=data['law'],
+                   frequency_law=data['frequency_law'], report=report)
+
+
+def _frozen_vector(value: Any) -> np.ndarray:
+    """Return value as a read-only float array (itself, if it is one already)."""
+    if isinstance(value, np.ndarray) and value.dtype == float and not value.flags.writeable:
+        return value
+    array = np.array(value, dtype=float)
+    array.setflags(write=False)
+    return array
 
 
 def _plain(value: Any) -> Any:
@@ -238,11 +266,6 @@ def _phase(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) -> tup
     table = get_frequency_law(segment.frequency_law).table(xi)
     psi = segment.psi0 + omega0 * tau + delta * big_t * table[:, 3]
     return psi, omega0 + delta * table[:, 0], delta * table[:, 1] / big_t
-
-
-def _replace(segment: Segment, **changes: Any) -> Segment:
-    from dataclasses import replace
-    return replace(segment, **changes)
 
 
 class Margins(NamedTuple):

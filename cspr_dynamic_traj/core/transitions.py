@@ -169,9 +169,8 @@ def reposition(robot: Robot, state: State, center: np.ndarray, options: Options)
                          'static workspace: the robot cannot rest there')
 
     def build(duration: float) -> Segment:
-        return Segment('move_center', state.t, duration, state.p_dc, state.p_ds, state.center,
-                       np.asarray(center, dtype=float), 0.0, 0.0, 0.0, 0.0, state.psi,
-                       options.law, options.frequency_law)
+        return _segment('move_center', state, duration, options, center1=center, scale0=0.0,
+                        scale1=0.0, omega0=0.0, omega1=0.0)
 
     distance = float(np.linalg.norm(center - state.center))
     hint = max(0.5, 2.0 * math.sqrt(distance / robot.gravity))
@@ -256,9 +255,8 @@ def _remedy_change(robot: Robot, state: State, mid: float, options: Options, kin
                    why: str) -> Segment:
     """Plan the frequency change to mid-range that comes first, its reason in its report."""
     change = plan_frequency(robot, state, mid, options)
-    change.report['reason'] = (f'Sec. 6.1 remedy before the {kind}: {why}; first to '
-                               f'mid-range omega {mid:.4g} rad/s')
-    return change
+    return change.with_report({'reason': f'Sec. 6.1 remedy before the {kind}: {why}; first '
+                                         f'to mid-range omega {mid:.4g} rad/s'})
 
 
 def _stop_remedy(robot: Robot, state: State, options: Options, why: str) -> List[Segment]:
@@ -304,8 +302,8 @@ def _rescale_remedy(robot: Robot, state: State, factor: float, options: Options,
     mid = _mid_range(robot, state, _scaled(state, factor), 'rescale remedy')
     change = _remedy_change(robot, state, mid, options, 'rescale', why)
     rescale = plan_rescale(robot, end_state(change), factor, options)
-    back = plan_frequency(robot, end_state(rescale), state.omega, options)
-    back.report['reason'] = f'Sec. 6.1 remedy: back to omega {state.omega:.4g} rad/s'
+    back = plan_frequency(robot, end_state(rescale), state.omega, options).with_report(
+        {'reason': f'Sec. 6.1 remedy: back to omega {state.omega:.4g} rad/s'})
     return [change, rescale, back]
 
 
@@ -326,9 +324,8 @@ def plan_frequency(robot: Robot, state: State, omega_f: float, options: Options,
         robot, lambda t: _segment('change_frequency', state, t, options, omega1=omega_f),
         bound, 2 * math.pi / max(state.omega, omega_f), options, duration, 'change_frequency',
         paper, held)
-    segment.report['psi_ddot_max'] = psi_ddot_max(robot, ev, state.omega, omega_f)
-    segment.report['range'] = [lo, hi]
-    return segment
+    return segment.with_report({'psi_ddot_max': psi_ddot_max(robot, ev, state.omega, omega_f),
+                                'range': [lo, hi]})
 
 
 def plan_shift(robot: Robot, state: State, center_f: np.ndarray, options: Options,
