@@ -33,6 +33,7 @@ import yaml
 
 from .bag.errors import BagError
 from .core import coefficients as co
+from .core.bounds import omega_regions
 from .core.errors import InvalidInput
 from .core.laws import get_frequency_law
 from .core.robot import Robot
@@ -697,45 +698,6 @@ def path3d_figure(run: Run) -> Any:
 
 
 # ---------------------------------------------------------------------------- Fig. 4
-
-@dataclass
-class OmegaRegion:
-    """One cable's Omega_i: alpha w^2 + 2 beta w + gamma + g_x psi_ddot^2 <= 0."""
-
-    alpha: float
-    beta: float
-    gamma: float
-    g_x: float
-
-    def value(self, x: Any, w: Any) -> Any:
-        """Return the left-hand side of the inequality at (psi_ddot, w)."""
-        return self.alpha * w * w + 2.0 * self.beta * w + self.gamma + self.g_x * x * x
-
-    @property
-    def bounded(self) -> bool:
-        """Tell whether Omega_i is a non-empty ellipse (the paper's case, centre in the SEW)."""
-        return self.alpha > 0.0 and self.g_x > 0.0 and self.beta ** 2 > self.alpha * self.gamma
-
-    def outline(self, n: int = 400) -> Tuple[np.ndarray, np.ndarray]:
-        """Return the boundary as a closed polygon (psi_ddot, w)."""
-        root = math.sqrt(self.beta ** 2 - self.alpha * self.gamma)
-        w_lo, w_hi = (-self.beta - root) / self.alpha, (-self.beta + root) / self.alpha
-        w = w_lo + (w_hi - w_lo) * 0.5 * (1.0 - np.cos(np.linspace(0.0, math.pi, n)))
-        x = self.half_width(w)
-        return np.concatenate([x, -x[::-1]]), np.concatenate([w, w[::-1]])
-
-    def half_width(self, w: Any) -> Any:
-        """Return the largest |psi_ddot| inside Omega_i at w (0 outside its w range)."""
-        q = self.alpha * np.asarray(w) ** 2 + 2.0 * self.beta * np.asarray(w) + self.gamma
-        return np.sqrt(np.maximum(-q, 0.0) / self.g_x)
-
-
-def omega_regions(robot: Robot, ev: co.EllipseVectors) -> List[OmegaRegion]:
-    """Return the Omega_i of Sec. 5: gamma' = psi_ddot^2 (C_a^2 + D_a^2 - E_a^2) + gamma."""
-    return [OmegaRegion(float(c.alpha), float(c.beta), float(c.gamma),
-                        float(c.c_a ** 2 + c.d_a ** 2 - c.e_a ** 2))
-            for c in co.cables(robot, ev)]
-
 
 def frequency_change_figure(run: Run, data: dict, number: int) -> Any:
     """Draw the (psi_ddot, psi_dot^2) plane of one frequency change (Fig. 4)."""

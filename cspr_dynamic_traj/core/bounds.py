@@ -20,6 +20,7 @@ different points). It never certifies ``tension_max``, ``cable_speed_max`` or
 """
 
 import math
+from typing import Any, List, NamedTuple, Tuple
 
 import numpy as np
 
@@ -180,36 +181,144 @@ def psi_ddot_max(robot: Robot, ev: co.EllipseVectors, omega_i: float, omega_f: f
     Returns 0 when a cable's constant term E_c does not exceed the preload's share.
     """
     best = math.inf
-    for i, c in enumerate(co.cables(robot, ev)):
-        h = preload_factor(robot, ev, 1.0, i, (np.array(ev.center),))
-        e_c = c.e_c - robot.limits.tension_min * h
-        if not e_c > 0.0:
+    for region in omega_regions(robot, ev, preload=True):
+        if not region.e_c > 0.0:
             return 0.0
-        if c.e_a != 0.0:
-            best = min(best, e_c / abs(c.e_a))
         for omega in (omega_i, omega_f):
-            best = min(best, _corner_limit(c, e_c, omega * omega))
+            best = min(best, region.half_width(omega * omega))
     return best
 
 
-def _corner_limit(c: co.CableCoefficients, e_c: float, w: float) -> float:
-    """Half-width in psi_ddot of Omega_i at w: E^2 - C^2 - D^2 > 0, affine in psi_ddot."""
-    c0, d0 = c.c_v * w + c.c_c, c.d_v * w + c.d_c
-    a2 = c.e_a * c.e_a - c.c_a * c.c_a - c.d_a * c.d_a
-    a1 = 2.0 * (c.e_a * e_c - c.c_a * c0 - c.d_a * d0)
-    a0 = e_c * e_c - c0 * c0 - d0 * d0
-    if not a0 > 0.0:
-        return 0.0
-    if a2 >= 0.0:
-        if a2 == 0.0 and a1 != 0.0:
-            return abs(a0 / a1)
-        disc = a1 * a1 - 4.0 * a2 * a0
-        if a2 == 0.0 or disc < 0.0:
-            return math.inf
-        roots = [(-a1 - math.sqrt(disc)) / (2 * a2), (-a1 + math.sqrt(disc)) / (2 * a2)]
-        return min(abs(r) for r in roots)
-    disc = math.sqrt(a1 * a1 - 4.0 * a2 * a0)
-    return min(abs((-a1 - disc) / (2 * a2)), abs((-a1 + disc) / (2 * a2)))
+class OmegaRegion(NamedTuple):
+    """
+    One cable's Omega_i (Sec. 5, Fig. 4): where mu_i > 0 at every psi, in (psi_ddot, w).
+
+    With ``w = psi_dot^2``, ``C_i = C_{i,a} psi_ddot + C_{i,v} w + C_{i,c}``, ``D_i`` alike
+    and ``E_i = E_{i,a} psi_ddot + E_{i,c}`` (eq. 21), eq. (30) ``E_i > sqrt(C_i^2 + D_i^2)``
+    holds where ``E_i > 0`` and ``F_i = E_i^2 - C_i^2 - D_i^2 > 0``, a quadratic in
+    psi_ddot: ``F_i = a_2 psi_ddot^2 + a_1 psi_ddot + a_0(w)`` (``terms``), with
+    ``a_2 = -gamma_{i,psi_ddot}`` (App. B), ``a_0 = -(alpha_i w^2 + 2 beta_i w + gamma_i)``
+    (eq. 25) and, by eq. (57), ``a_1 = 0``: the paper's ellipse
+    ``alpha_i w^2 + 2 beta_i w + gamma_i' <= 0``, symmetric about the w axis. Certifying a
+    preload replaces E_{i,c} by ``e_c = E_{i,c} - tension_min H_i`` (``preload_factor``);
+    ``a_1`` is then ``2 E_{i,a} (e_c - E_{i,c})`` and the region leans.
+
+    Attributes
+    ----------
+    cable : CableCoefficients
+        The eq. (22) coefficients of the cable on the ellipse.
+    e_c : float
+        E_{i,c} of eq. (22), less the preload's share when one is certified.
+
+    """
+
+    cable: co.CableCoefficients
+    e_c: float
+
+    @property
+    def alpha(self) -> float:
+        """alpha_i of eq. (25)."""
+        return self.cable.alpha
+
+    @property
+    def beta(self) -> float:
+        """beta_i of eq. (25)."""
+        return self.cable.beta
+
+    @property
+    def gamma(self) -> float:
+        """gamma_i of eq. (25), with e_c for E_{i,c}."""
+        c = self.cable
+        return c.c_c * c.c_c + c.d_c * c.d_c - self.e_c * self.e_c
+
+    @property
+    def gamma_psi_ddot(self) -> float:
+        """gamma_{i,psi_ddot} = C_{i,a}^2 + D_{i,a}^2 - E_{i,a}^2 (Sec. 5, App. B)."""
+        c = self.cable
+        return c.c_a * c.c_a + c.d_a * c.d_a - c.e_a * c.e_a
+
+    @property
+    def bounded(self) -> bool:
+        """Whether Omega_i is an ellipse crossing psi_ddot = 0 (the paper's case, C in the SEW)."""
+        return self.alpha > 0.0 and self.gamma_psi_ddot > 0.0 and \
+            self.beta ** 2 > self.alpha * self.gamma
+
+    def terms(self, w: float) -> tuple:
+        """Return a_2, a_1, a_0 of F_i = a_2 psi_ddot^2 + a_1 psi_ddot + a_0 at w [rad^2/s^2]."""
+        c, e_c = self.cable, self.e_c
+        c0, d0 = c.c_v * w + c.c_c, c.d_v * w + c.d_c
+        a2 = c.e_a * c.e_a - c.c_a * c.c_a - c.d_a * c.d_a
+        a1 = 2.0 * (c.e_a * e_c - c.c_a * c0 - c.d_a * d0)
+        a0 = e_c * e_c - c0 * c0 - d0 * d0
+        return a2, a1, a0
+
+    def value(self, x: Any, w: Any) -> Any:
+        """Return -F_i at (psi_ddot, w): <= 0 inside Omega_i (arrays broadcast)."""
+        a2, a1, a0 = self.terms(np.asarray(w, dtype=float))
+        x = np.asarray(x, dtype=float)
+        return -(a2 * x * x + a1 * x + a0)
+
+    def half_width(self, w: Any) -> Any:
+        """
+        Return how far psi_ddot [rad/s^2] may go from 0 at w and stay inside Omega_i.
+
+        The nearer root of F_i (eq. 31's boundary points, the squares and circles of Fig. 4)
+        and, where E_{i,a} != 0, ``e_c / |E_{i,a}|`` (E_i > 0); 0 where (0, w) is outside.
+        An array of w gives an array.
+        """
+        if np.ndim(w) == 0:
+            return self._half_width(float(w))
+        return np.vectorize(self._half_width, otypes=[float])(w)
+
+    def _half_width(self, w: float) -> float:
+        """Return half_width at one w."""
+        best = self.e_c / abs(self.cable.e_a) if self.cable.e_a != 0.0 else math.inf
+        a2, a1, a0 = self.terms(w)
+        if not a0 > 0.0:
+            return 0.0
+        if a2 >= 0.0:
+            if a2 == 0.0 and a1 != 0.0:
+                return min(best, abs(a0 / a1))
+            disc = a1 * a1 - 4.0 * a2 * a0
+            if a2 == 0.0 or disc < 0.0:
+                return best
+            roots = [(-a1 - math.sqrt(disc)) / (2 * a2), (-a1 + math.sqrt(disc)) / (2 * a2)]
+            return min(best, min(abs(r) for r in roots))
+        disc = math.sqrt(a1 * a1 - 4.0 * a2 * a0)
+        return min(best, abs((-a1 - disc) / (2 * a2)), abs((-a1 + disc) / (2 * a2)))
+
+    def outline(self, n: int = 400) -> Tuple[np.ndarray, np.ndarray]:
+        """Return the boundary of a bounded, symmetric Omega_i: a closed polygon (psi_ddot, w)."""
+        root = math.sqrt(self.beta ** 2 - self.alpha * self.gamma)
+        w_lo, w_hi = (-self.beta - root) / self.alpha, (-self.beta + root) / self.alpha
+        w = w_lo + (w_hi - w_lo) * 0.5 * (1.0 - np.cos(np.linspace(0.0, math.pi, n)))
+        x = self.half_width(w)
+        return np.concatenate([x, -x[::-1]]), np.concatenate([w, w[::-1]])
+
+
+def omega_regions(robot: Robot, ev: co.EllipseVectors, preload: bool = False) -> List[OmegaRegion]:
+    """
+    Return the three Omega_i of an ellipse (Sec. 5): tau_i > 0, or tau_i >= tension_min.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ev : EllipseVectors
+        The ellipse (its centre and shape) the frequency changes on.
+    preload : bool
+        Certify the robot's tension_min (E_{i,c} less its share, ``preload_factor``);
+        False gives the paper's regions (tensions > 0).
+
+    """
+    out = []
+    for i, c in enumerate(co.cables(robot, ev)):
+        e_c = c.e_c
+        if preload:
+            h = preload_factor(robot, ev, 1.0, i, (np.array(ev.center),))
+            e_c = c.e_c - robot.limits.tension_min * h
+        out.append(OmegaRegion(c, e_c))
+    return out
 
 
 def frequency_bound(robot: Robot, ev: co.EllipseVectors, omega_i: float, omega_f: float,
