@@ -38,9 +38,9 @@ from .core.errors import InvalidInput
 from .core.laws import get_frequency_law
 from .core.robot import Robot
 from .core.segments import Segment
+from .wire import CABLE_NAMES, stamp_ns
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
-CABLE_NAMES = ('cable_1', 'cable_2', 'cable_3')
 CABLE_COLORS = ('tab:blue', 'tab:orange', 'tab:green')
 PLANNED_COLOR, OUTSIDE_COLOR, SIMULATED_COLOR = 'tab:purple', 'crimson', 'saddlebrown'
 DPI = 110
@@ -143,10 +143,6 @@ def _point_values(msg: Any) -> Dict[str, list]:
     return {'position': [msg.point.x, msg.point.y, msg.point.z]}
 
 
-def _stamp_ns(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-
-
 def read_run(bag_path: str | os.PathLike) -> Run:
     """Read the run's topics from a bag (raises BagError for a bag that cannot be read)."""
     from rclpy.serialization import deserialize_message
@@ -182,7 +178,7 @@ def read_run(bag_path: str | os.PathLike) -> Run:
                     raise ValueError('not a status mapping')
                 values = _point_values(msg) if TOPICS[role][1] == POINT_STAMPED \
                     else _joint_values(msg)
-                stamp = _stamp_ns(msg)
+                stamp = stamp_ns(msg.header.stamp)
             except Exception:  # a damaged message is counted and skipped, whatever broke
                 bad[record.topic] = bad.get(record.topic, 0) + 1
                 continue

@@ -3,8 +3,8 @@
 import math
 import re
 
-from cspr_dynamic_traj.core import Ellipse, InvalidInput, Limits, Robot
 from cspr_dynamic_traj.core import connections
+from cspr_dynamic_traj.core import Ellipse, InvalidInput, Limits, Robot
 from cspr_dynamic_traj.core import transitions as tr
 from cspr_dynamic_traj.core.segments import Segment
 import numpy as np

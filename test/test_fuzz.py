@@ -1461,7 +1461,7 @@ NAMES = ['cable_1', 'cable_2', 'cable_3']
 
 def _setpoint(stamp_ns: int, rho, rate=(0.0, 0.0, 0.0), tau=(), names=None, sec=None,
               nanosec=None):
-    from cspr_dynamic_traj.ros.winch_simulator import to_stamp
+    from cspr_dynamic_traj.ros.messages import stamp as to_stamp
     from sensor_msgs.msg import JointState
     msg = JointState(name=list(NAMES if names is None else names))
     msg.header.stamp = to_stamp(stamp_ns)

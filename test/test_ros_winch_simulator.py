@@ -21,8 +21,10 @@ from cspr_dynamic_traj.core.dynamics import cable_lengths, cable_rates, tensions
 from cspr_dynamic_traj.core.errors import InvalidInput
 from cspr_dynamic_traj.core.periodic import check_periodic
 from cspr_dynamic_traj.requests import load_request
-from cspr_dynamic_traj.ros.winch_simulator import STREAM_QOS, to_ns, to_stamp
+from cspr_dynamic_traj.ros.messages import stamp as to_stamp
+from cspr_dynamic_traj.ros.winch_simulator import STREAM_QOS
 from cspr_dynamic_traj.ros.winch_simulator import WinchSimulatorNode
+from cspr_dynamic_traj.wire import stamp_ns as to_ns
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 import numpy as np

@@ -29,7 +29,8 @@ from collections import deque
 import struct
 from typing import Deque, Dict, List, NamedTuple, Optional
 
-NS = 1_000_000_000
+from cspr_dynamic_traj.wire import NS
+
 GAP_MIN_S = 0.5
 GAP_PERIODS = 10
 LEARN_INTERVALS = 20

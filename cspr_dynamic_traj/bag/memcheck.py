@@ -19,10 +19,10 @@ from typing import Any, Optional
 
 from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.recorder import Recorder
+from cspr_dynamic_traj.wire import CABLE_NAMES, stamp_parts
 
 TOPIC = '/cspr/cable_setpoints'
 TYPE = 'sensor_msgs/msg/JointState'
-_NAMES = ('cable_1', 'cable_2', 'cable_3')
 
 
 def _cdr_string(text: str) -> bytes:
@@ -38,11 +38,11 @@ def _pad(buf: bytearray, align: int) -> None:
 def joint_state_cdr(stamp_ns: int, values: tuple[float, float, float]) -> bytes:
     """Return a little-endian CDR sensor_msgs/JointState (three joints), built by hand."""
     buf = bytearray(b'\x00\x01\x00\x00')
-    sec, nsec = divmod(stamp_ns, 1_000_000_000)
+    sec, nsec = stamp_parts(stamp_ns)
     buf += struct.pack('<iI', sec, nsec) + _cdr_string('world')
     _pad(buf, 4)
-    buf += struct.pack('<I', len(_NAMES))
-    for name in _NAMES:
+    buf += struct.pack('<I', len(CABLE_NAMES))
+    for name in CABLE_NAMES:
         _pad(buf, 4)
         buf += _cdr_string(name)
     for array in (values, (0.0, 0.0, 0.0), ()):

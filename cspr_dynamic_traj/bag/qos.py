@@ -15,10 +15,10 @@ from typing import Any, Iterable, Mapping
 
 from cspr_dynamic_traj.bag import yamlio
 from cspr_dynamic_traj.bag.errors import BagError
+from cspr_dynamic_traj.wire import NS
 
-NS_PER_S = 1_000_000_000
 INFINITE_NS = 2 ** 63 - 1
-INFINITE = {'sec': INFINITE_NS // NS_PER_S, 'nsec': INFINITE_NS % NS_PER_S}
+INFINITE = {'sec': INFINITE_NS // NS, 'nsec': INFINITE_NS % NS}
 UNSPECIFIED = {'sec': 0, 'nsec': 0}
 DEFAULT_DEPTH = 10
 
@@ -76,7 +76,7 @@ def _duration(key: str, value: Any) -> dict[str, int]:
     if hasattr(value, 'nanoseconds'):
         value = value.nanoseconds
     if isinstance(value, int) and not isinstance(value, bool):
-        sec, nsec = divmod(min(max(value, 0), INFINITE_NS), NS_PER_S)
+        sec, nsec = divmod(min(max(value, 0), INFINITE_NS), NS)
         return {'sec': sec, 'nsec': nsec}
     try:
         sec, nsec = int(value['sec']), int(value['nsec'])
@@ -158,7 +158,7 @@ def adapt_request_to_offers(profiles: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _rclpy_duration(value: Mapping[str, int]):
     from rclpy.duration import Duration
-    total = min(value['sec'] * NS_PER_S + value['nsec'], INFINITE_NS)
+    total = min(value['sec'] * NS + value['nsec'], INFINITE_NS)
     return Duration(nanoseconds=total)
 
 

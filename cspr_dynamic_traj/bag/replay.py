@@ -37,6 +37,7 @@ from cspr_dynamic_traj.bag.errors import BagError
 from cspr_dynamic_traj.bag.reader import Bag
 from cspr_dynamic_traj.bag.reader import get_message_class
 from cspr_dynamic_traj.bag.reader import open_bag
+from cspr_dynamic_traj.wire import stamp_parts
 
 REPLAY_NODE_PREFIX = 'cspr_bag_replay'
 # Nodes that replay bags: this package's and rosbag2's (``ros2 bag play``).
@@ -292,7 +293,7 @@ class Replayer:
         stamp = max(min(self._bag_time(wall_ns), next_stamp_ns), self._last_clock_ns)
         self._last_clock_ns = stamp
         msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(stamp, 1_000_000_000)
+        msg.clock.sec, msg.clock.nanosec = stamp_parts(stamp)
         self._clock_pub.publish(msg)
 
     def _wait_until(self, target_ns: int, stamp_ns: int) -> bool:

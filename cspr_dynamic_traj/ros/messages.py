@@ -16,7 +16,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-CABLE_NAMES = ('cable_1', 'cable_2', 'cable_3')
+from ..wire import CABLE_NAMES, stamp_parts
+
 # cable_trajectory: reliable, so a follower gets each trajectory whole; volatile, because a
 # trajectory is a command for the moment it was sent: a follower that joins late must not be
 # handed an old one (its plan may have been replaced since), it gets the next one within a
@@ -27,13 +28,8 @@ TRAJECTORY_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 
 def stamp(nanoseconds: int) -> Time:
     """Return a builtin_interfaces/Time for an integer time in nanoseconds."""
-    sec, nsec = divmod(int(nanoseconds), 1_000_000_000)
+    sec, nsec = stamp_parts(nanoseconds)
     return Time(sec=sec, nanosec=nsec)
-
-
-def to_nanoseconds(time: Time) -> int:
-    """Return the integer nanoseconds of a builtin_interfaces/Time."""
-    return int(time.sec) * 1_000_000_000 + int(time.nanosec)
 
 
 def header(nanoseconds: int, frame_id: str) -> Header:
@@ -95,7 +91,7 @@ def float_array(values: Iterable[float]) -> Float64MultiArray:
 def set_stamp(msg, nanoseconds: int) -> None:
     """Set msg.header.stamp in place to an integer time in nanoseconds."""
     stamp_ = msg.header.stamp
-    stamp_.sec, stamp_.nanosec = divmod(int(nanoseconds), 1_000_000_000)
+    stamp_.sec, stamp_.nanosec = stamp_parts(nanoseconds)
 
 
 def packer(build: Callable[[], Any], vectors: Sequence[str],
@@ -196,7 +192,7 @@ class RawPacker:
             _set_vector(msg, path, v)
         ns = 1_700_000_000_123_456_789
         if self.has_stamp:
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_parts(ns)
         packed = self.pack(ns, *values)
         if len(packed) != len(serialize_message(msg)) or \
                 deserialize_message(packed, type(msg)) != msg:
@@ -215,7 +211,7 @@ class RawPacker:
         args = []
         for chunk, key in zip(self._chunks, self._keys):
             args.append(chunk)
-            args.extend(divmod(nanoseconds, 1_000_000_000) if key < 0 else vectors[key])
+            args.extend(stamp_parts(nanoseconds) if key < 0 else vectors[key])
         args.append(self._tail)
         return self._struct.pack(*args)
 

@@ -18,7 +18,8 @@ from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
 
-NS = 1_000_000_000
+from ..wire import NS
+
 ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR, little endian
 FIELDS = ('positions', 'velocities', 'accelerations', 'effort')
 _U32 = np.dtype('<u4')

@@ -41,6 +41,7 @@ from ..core.robot import default_rest_position
 from ..generator import Generator, KINDS, plain_data, Request, request_from_values, Verdict
 from ..state_watch import Change, RobotStateWatch
 from ..stream import Lapse, SetpointBuffer, Stream, Trajectory
+from ..wire import NS
 
 STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
@@ -53,7 +54,6 @@ REQUEST_SIZES = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'norma
 HORIZON_MAX = 10.0  # s
 TRAJECTORY_RATE_RANGE = (1.0, 200.0)  # Hz
 STAMP_OFFSET_MAX = 3600.0  # s
-NS = 1_000_000_000
 
 
 class TrajectoryGenerator(Node):

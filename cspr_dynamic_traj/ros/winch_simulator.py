@@ -24,7 +24,6 @@ import math
 import time
 from typing import List, Optional, Tuple
 
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 import numpy as np
@@ -40,20 +39,23 @@ import yaml
 
 from . import stop_signals
 from .messages import all_raw, FALLBACK_WARNING, packer
+# bench_stream.py imports messages.stamp from here under this name
+from .messages import stamp as to_stamp  # noqa: F401
 from .params import declare, declare_robot_parameters
 from .spin import spin_events
 from .trajectory_cdr import header_stamp_ns
 from ..core.errors import InvalidInput
 from ..core.robot import default_rest_position, Robot
-from ..sim.commands import BadCommand, BadCommands, CABLE_NAMES, NS, off_clock
+from ..sim.commands import BadCommand, BadCommands, off_clock
 from ..sim.drive import Drive
 from ..sim.follower import Follower, HOLDING, take
 from ..sim.latency import LatencyHistogram
 from ..sim.lockstep import Lockstep
 from ..sim.physics import CableParams, INTEGRATORS, ServoParams, SlackEvent
 from ..sim.setpoint_scheduler import SetpointScheduler
-from ..sim.setpoints import parse_setpoint, Setpoint, stamp_ns
+from ..sim.setpoints import parse_setpoint, Setpoint
 from ..sim.watchdog import Watchdog
+from ..wire import CABLE_NAMES, NS
 
 Vec3 = Tuple[float, float, float]
 
@@ -78,17 +80,6 @@ CATCH_UP_S = 0.1
 DIAGNOSTICS_PERIOD_S = 0.5
 # Bad commands may come at the stream rate: report them at most this often.
 BAD_REPORT_INTERVAL_S = 0.1
-
-
-def to_ns(stamp: Time) -> int:
-    """Return a builtin_interfaces/Time as integer nanoseconds."""
-    return stamp_ns(stamp)
-
-
-def to_stamp(nanoseconds: int) -> Time:
-    """Return integer nanoseconds as a builtin_interfaces/Time."""
-    sec, nsec = divmod(int(nanoseconds), NS)
-    return Time(sec=sec, nanosec=nsec)
 
 
 def event_dict(event: SlackEvent, origin_ns: int) -> dict:

@@ -12,8 +12,7 @@ moves a command in time and mixes two sources into one stream.
 
 from typing import Dict, NamedTuple, Optional, Sequence, Tuple
 
-NS = 1_000_000_000
-CABLE_NAMES = ('cable_1', 'cable_2', 'cable_3')
+from ..wire import CABLE_NAMES, NS
 
 
 class BadCommand(NamedTuple):

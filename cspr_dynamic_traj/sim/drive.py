@@ -24,12 +24,12 @@ from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .commands import NS
 from .follower import Sample
 from .physics import CableParams, ServoParams, SlackEvent, WinchSimulator
 from .setpoints import Setpoint, ZERO3
 from ..core.dynamics import Trilaterator
 from ..core.robot import Robot
+from ..wire import NS
 
 Vec3 = Tuple[float, float, float]
 # A slack event closes once the cable has been taut this long (the physics' default).

@@ -44,8 +44,9 @@ from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
 
-from .commands import BadCommand, cable_order, NS, off_clock
+from .commands import BadCommand, cable_order, off_clock
 from ..ros import trajectory_cdr
+from ..wire import NS
 
 Vec3 = Tuple[float, float, float]
 ZERO3 = (0.0, 0.0, 0.0)

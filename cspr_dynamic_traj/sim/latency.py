@@ -2,7 +2,7 @@
 
 import math
 
-from .commands import NS
+from ..wire import NS
 
 # 10 us bins up to 10 ms, then one overflow bin.
 LATENCY_BIN_NS = 10_000

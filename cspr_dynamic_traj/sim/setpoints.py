@@ -8,7 +8,8 @@ The message is read by duck typing (``name``, ``position``, ``velocity``, ``effo
 import math
 from typing import NamedTuple, Tuple
 
-from .commands import BadCommand, cable_order, NS
+from .commands import BadCommand, cable_order
+from ..wire import stamp_ns
 
 Vec3 = Tuple[float, float, float]
 ZERO3 = (0.0, 0.0, 0.0)
@@ -22,11 +23,6 @@ class Setpoint(NamedTuple):
     rho: Vec3  # m
     rate: Vec3  # m/s
     tau: Vec3  # N
-
-
-def stamp_ns(stamp) -> int:
-    """Return a builtin_interfaces/Time (or anything with sec and nanosec) in integer ns."""
-    return int(stamp.sec) * NS + int(stamp.nanosec)
 
 
 def parse_setpoint(msg, max_tension: float = math.inf) -> 'Setpoint | BadCommand':

@@ -2,7 +2,7 @@
 
 from typing import Optional, Tuple
 
-from .commands import NS
+from ..wire import NS
 
 # A stamp step above this is a jump, not a control period (the contract's 1 s).
 MAX_STAMP_STEP_NS = NS
