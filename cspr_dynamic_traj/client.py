@@ -95,12 +95,11 @@ class GeneratorClient:
         """Subscribe to the latched ~/status (once) and keep the last one in self.status."""
         if self._status_sub is not None:
             return
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import String
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+        from .ros.qos import LATCHED_QOS
         self._status_sub = self.node.create_subscription(
-            String, f'{self.base}/status', self._on_status, latched)
+            String, f'{self.base}/status', self._on_status, LATCHED_QOS)
 
     def _on_status(self, msg: Any) -> None:
         """Keep the last status that parses as a YAML mapping."""

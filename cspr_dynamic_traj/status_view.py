@@ -36,8 +36,9 @@ class StatusWatch:
 
     def __init__(self, node: Any, namespace: str = '/cspr') -> None:
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import String
+
+        from .ros.qos import latched_qos
         self.namespace = namespace
         self.generator = f'{namespace}/{GENERATOR}'
         self.status: Optional[dict] = None
@@ -45,9 +46,8 @@ class StatusWatch:
         self.simulator: Optional[dict] = None
         # Depth 10, not the writer's 1: phase changes 0.1 s apart must each be seen by a
         # follow loop held up for longer.
-        latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        node.create_subscription(String, f'{self.generator}/status', self._on_status, latched)
+        node.create_subscription(String, f'{self.generator}/status', self._on_status,
+                                 latched_qos(10))
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
 
     @property

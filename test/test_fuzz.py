@@ -1483,7 +1483,8 @@ class SimulatorRig:
         from rclpy.logging import LoggingSeverity
         from rclpy.parameter import Parameter
         from sensor_msgs.msg import JointState
-        from cspr_dynamic_traj.ros.winch_simulator import STREAM_QOS, WinchSimulatorNode
+        from cspr_dynamic_traj.ros.qos import STREAM_QOS
+        from cspr_dynamic_traj.ros.winch_simulator import WinchSimulatorNode
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=new_domain_id())
         self.sim = WinchSimulatorNode(

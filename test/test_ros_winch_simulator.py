@@ -22,7 +22,7 @@ from cspr_dynamic_traj.core.errors import InvalidInput
 from cspr_dynamic_traj.core.periodic import check_periodic
 from cspr_dynamic_traj.requests import load_request
 from cspr_dynamic_traj.ros.messages import stamp as to_stamp
-from cspr_dynamic_traj.ros.winch_simulator import STREAM_QOS
+from cspr_dynamic_traj.ros.qos import STREAM_QOS
 from cspr_dynamic_traj.ros.winch_simulator import WinchSimulatorNode
 from cspr_dynamic_traj.wire import stamp_ns as to_ns
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus

@@ -21,7 +21,8 @@ from typing import Callable, List
 
 from conftest import new_domain_id
 from cspr_dynamic_traj.core.errors import InvalidInput
-from cspr_dynamic_traj.ros.winch_simulator import STREAM_QOS, WinchSimulatorNode
+from cspr_dynamic_traj.ros.qos import STREAM_QOS
+from cspr_dynamic_traj.ros.winch_simulator import WinchSimulatorNode
 from cspr_dynamic_traj.wire import stamp_ns as to_ns
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np

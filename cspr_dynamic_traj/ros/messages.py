@@ -11,19 +11,13 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped, Point, PointStamped, TwistStamped
 import numpy as np
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+# bench_trajectory.py imports qos.TRAJECTORY_QOS from here
+from .qos import TRAJECTORY_QOS  # noqa: F401
 from ..wire import CABLE_NAMES, stamp_parts
-
-# cable_trajectory: reliable, so a follower gets each trajectory whole; volatile, because a
-# trajectory is a command for the moment it was sent: a follower that joins late must not be
-# handed an old one (its plan may have been replaced since), it gets the next one within a
-# trajectory period.
-TRAJECTORY_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.VOLATILE)
 
 
 def stamp(nanoseconds: int) -> Time:

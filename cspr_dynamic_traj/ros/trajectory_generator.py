@@ -23,7 +23,6 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -33,6 +32,7 @@ import yaml
 
 from . import messages
 from .params import declare, declare_robot_parameters
+from .qos import LATCHED_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
 from .spin import spin_events
 from ..core.durations import Options
 from ..core.dynamics import position_from_lengths
@@ -43,10 +43,6 @@ from ..state_watch import Change, RobotStateWatch
 from ..stream import Lapse, SetpointBuffer, Stream, Trajectory
 from ..wire import NS
 
-STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 REQUEST_KEYS = ('center', 'amplitude', 'phase', 'semi_axes', 'normal', 'major_axis', 'omega',
                 'factor', 'duration')
 REQUEST_SIZES = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'normal': 3,
@@ -235,11 +231,9 @@ class TrajectoryGenerator(Node):
 
     def _make_interfaces(self) -> None:
         # The writer keeps a burst's worth of samples, so a burst is not overwritten.
-        burst_qos = QoSProfile(depth=max(10, self.catch_up_periods + 10),
-                               reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
+        burst_qos = stream_qos(max(10, self.catch_up_periods + 10))
         self.trajectory_pub = self.create_publisher(JointTrajectory, 'cable_trajectory',
-                                                    messages.TRAJECTORY_QOS)
+                                                    TRAJECTORY_QOS)
         self.setpoint_pub = self.create_publisher(JointState, 'cable_setpoints', burst_qos)
         self.position_pub = self.create_publisher(PointStamped, 'reference/position',
                                                   STREAM_QOS)

@@ -30,7 +30,6 @@ import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, String
@@ -42,6 +41,7 @@ from .messages import all_raw, FALLBACK_WARNING, packer
 # bench_stream.py imports messages.stamp from here under this name
 from .messages import stamp as to_stamp  # noqa: F401
 from .params import declare, declare_robot_parameters
+from .qos import EVENT_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
 from .spin import spin_events
 from .trajectory_cdr import header_stamp_ns
 from ..core.errors import InvalidInput
@@ -60,11 +60,6 @@ from ..wire import CABLE_NAMES, NS
 Vec3 = Tuple[float, float, float]
 
 TRAJECTORY, SETPOINTS = 'cable_trajectory', 'cable_setpoints'
-STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-# Slack events are rare and each matters: keep more of them for a slow reader.
-EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
 # Wall clock: how long a held setpoint keeps ramping by its rate before its length is
 # frozen.  Ramping rides out the 10-30 ms gaps of a Python publisher (error ~ rho_ddot t^2
 # / 2, 3 mm after 30 ms on the lab ellipse) where freezing at once would be off by rate x
@@ -250,16 +245,14 @@ class WinchSimulatorNode(Node):
     def _make_interfaces(self) -> None:
         if self.trajectory:
             self._command_sub = self.create_subscription(
-                JointTrajectory, TRAJECTORY, self._on_trajectory, STREAM_QOS, raw=True)
+                JointTrajectory, TRAJECTORY, self._on_trajectory, TRAJECTORY_QOS, raw=True)
         else:
             # A reader queue of 1 s of stream on the wall clock: a process starved of a CPU
             # for a moment must not lose setpoints (depth 10 is 10 ms at 1 kHz; 0.1 s still
             # lost 0.6 % in the 5-minute load test).  In lockstep every setpoint is physics.
             depth = max(10, int(math.ceil((2.0 if self.lockstep else 1.0) * self.control_rate)))
-            qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
-            self._command_sub = self.create_subscription(JointState, SETPOINTS,
-                                                         self._on_setpoint_bytes, qos, raw=True)
+            self._command_sub = self.create_subscription(
+                JointState, SETPOINTS, self._on_setpoint_bytes, stream_qos(depth), raw=True)
         self._joint_pub = self.create_publisher(JointState, 'joint_states', STREAM_QOS)
         self._point_pub = self.create_publisher(PointStamped, '~/end_effector', STREAM_QOS)
         self._error_pub = self.create_publisher(Float64MultiArray, '~/tracking_error',
