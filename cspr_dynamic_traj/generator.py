@@ -27,6 +27,7 @@ from .core.durations import Options
 from .core.ellipse import Ellipse, ellipse_from_mapping
 from .core.errors import Infeasible, InvalidInput
 from .core.feasibility import full_check
+from .core.plain import plain_data
 from .core.plan import hold, Plan, plan_step, Sample
 from .core.robot import Robot
 from .core.search import MAX_DURATION
@@ -464,16 +465,3 @@ def _accepted_summary(kind: str, segments: List[Segment]) -> str:
     if not parts:  # a stop that cancels a request not begun yet
         return f'accepted {kind}: the pending request is cancelled; the robot stays at rest'
     return f'accepted {kind}: ' + '; '.join(parts)
-
-
-def plain_data(value: Any) -> Any:
-    """Plain Python data for YAML (numpy scalars and arrays converted, inf as .inf)."""
-    if isinstance(value, dict):
-        return {str(k): plain_data(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [plain_data(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return plain_data(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value

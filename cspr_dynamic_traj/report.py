@@ -4,6 +4,8 @@ import json
 import math
 from typing import Any, Optional
 
+from .core.plain import plain_data
+
 
 # Beyond this magnitude a fixed-point rendering would print dozens of digits: general form.
 FIXED_LIMIT = 1e9
@@ -49,31 +51,6 @@ def check_text(report: dict) -> str:
     return '\n'.join(lines)
 
 
-# JSON has no infinity: an unbounded value (a range without an upper end) is this string,
-# and null stays what it is everywhere else, none or undefined (NaN).
-INFINITY = 'inf'
-
-
 def to_json(report: Any) -> str:
     """JSON with inf as "inf" (-inf as "-inf"), NaN as null, every number <= 17 digits."""
-    return json.dumps(_clean(report), indent=2)
-
-
-def _clean(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, bool):
-        return value
-    if isinstance(value, float):
-        if math.isnan(value):
-            return None
-        if math.isinf(value):
-            return INFINITY if value > 0 else '-' + INFINITY
-        return value
-    if isinstance(value, int) and abs(value) >= 2 ** 53:
-        return _clean(float(value))  # beyond 2^53 an int has more digits than it means
-    if hasattr(value, 'item') and callable(value.item):
-        return _clean(value.item())
-    return value
+    return json.dumps(plain_data(report, 'text'), indent=2)

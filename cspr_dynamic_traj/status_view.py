@@ -16,6 +16,8 @@ import math
 import sys
 from typing import Any, Optional
 
+from .core.plain import plain_data
+
 GENERATOR = 'trajectory_generator'
 SIMULATOR_HARDWARE_ID = 'cspr_winch_simulator'
 SIMULATOR_SUFFIX = ': simulated cable drive'
@@ -314,7 +316,7 @@ def _first_view(watch: StatusWatch, executor: Any, timeout: float, stop: Any) ->
 
 def _json_text(view: dict) -> str:
     """Render the view as one line of JSON (NaN and inf as null)."""
-    return json.dumps(_finite(view))
+    return json.dumps(plain_data(view, 'null'))
 
 
 def _print(text: str, as_json: bool) -> None:
@@ -325,14 +327,3 @@ def _print(text: str, as_json: bool) -> None:
         print(f'{{"time": {stamp}, {text[1:]}', flush=True)
     else:
         print(f'{now:%H:%M:%S.%f}'[:-3] + '  ' + text + '\n', flush=True)
-
-
-def _finite(value: Any) -> Any:
-    """Return plain data with NaN and inf as None (JSON has no such numbers)."""
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value

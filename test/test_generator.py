@@ -4,9 +4,10 @@ import math
 
 from cspr_dynamic_traj.core import Robot
 from cspr_dynamic_traj.core.errors import InvalidInput
+from cspr_dynamic_traj.core.plain import plain_data
 from cspr_dynamic_traj.core.segments import Segment
 from cspr_dynamic_traj.core.transitions import Options, periodic_range
-from cspr_dynamic_traj.generator import Generator, plain_data, request_from_values
+from cspr_dynamic_traj.generator import Generator, request_from_values
 from cspr_dynamic_traj.requests import robot_from_file
 import numpy as np
 import pytest

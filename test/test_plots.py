@@ -66,7 +66,7 @@ def _point(ns, p):
 
 def _status(gen, t, strip=()):
     from std_msgs.msg import String
-    from cspr_dynamic_traj.generator import plain_data
+    from cspr_dynamic_traj.core.plain import plain_data
     status = plain_data(gen.status(t))
     for segment in [status['active']] + status['pending']:
         for key in strip:

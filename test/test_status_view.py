@@ -13,8 +13,9 @@ import time
 
 from conftest import new_domain_id
 from cspr_dynamic_traj import cli
+from cspr_dynamic_traj.core.plain import plain_data
 from cspr_dynamic_traj.core.transitions import Options
-from cspr_dynamic_traj.generator import Generator, plain_data, request_from_values
+from cspr_dynamic_traj.generator import Generator, request_from_values
 from cspr_dynamic_traj.requests import robot_from_file
 from cspr_dynamic_traj.status_view import _json_text, segment_view, StatusWatch, to_text
 import live_nodes

@@ -20,6 +20,7 @@ import numpy as np
 from .errors import InvalidInput
 from .laws import DEFAULT_FREQUENCY_LAW, DEFAULT_LAW, FREQUENCY_LAW_NAMES, get_frequency_law
 from .laws import get_law, LAWS, UnknownLawError
+from .plain import plain_data
 from .robot import Robot
 from .validate import array_of, finite_float
 
@@ -146,7 +147,7 @@ class Segment:
                  'psi0': float(self.psi0), 'p_dc': np.asarray(self.p_dc, float).tolist(),
                  'p_ds': np.asarray(self.p_ds, float).tolist(), 'law': self.law,
                  'frequency_law': self.frequency_law, 'phase': self.phase}
-        return {**shape, **{k: _plain(v) for k, v in self.report.items() if k not in shape}}
+        return {**shape, **{k: plain_data(v) for k, v in self.report.items() if k not in shape}}
 
     @classmethod
     def from_dict(cls, data: Any) -> 'Segment':
@@ -187,17 +188,6 @@ def _frozen_vector(value: Any) -> np.ndarray:
     array = np.array(value, dtype=float)
     array.setflags(write=False)
     return array
-
-
-def _plain(value: Any) -> Any:
-    """Plain Python data: numpy scalars and arrays, and tuples, as floats and lists."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 def _check_law(field_name: str, name: Any, names: tuple, lookup: Any) -> None:

@@ -37,8 +37,9 @@ from .spin import spin_events
 from ..core.durations import Options
 from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
+from ..core.plain import plain_data
 from ..core.robot import default_rest_position
-from ..generator import Generator, KINDS, plain_data, Request, request_from_values, Verdict
+from ..generator import Generator, KINDS, Request, request_from_values, Verdict
 from ..state_watch import Change, RobotStateWatch
 from ..stream import Lapse, SetpointBuffer, Stream, Trajectory
 from ..wire import NS
