@@ -18,9 +18,8 @@ import sys
 import time
 from typing import Any, Callable, Optional, Sequence, Tuple
 
-ARRAY_KEYS = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'normal': 3,
-              'major_axis': 3}
-SCALAR_KEYS = ('omega', 'factor', 'duration')
+from .request_params import KEYS, REQUEST_PARAMETERS, unset_value
+
 SERVICES = ('check', 'start', 'change_frequency', 'rescale', 'move_center', 'stop')
 WAIT_TIMEOUT_S = 10.0
 ANSWER_TIMEOUT_S = 30.0  # planning takes milliseconds: this only bounds a generator gone mute
@@ -138,20 +137,21 @@ class GeneratorClient:
         """Set every request.* parameter in one atomic call; unset keys become 'not set'."""
         from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
         from rcl_interfaces.srv import SetParametersAtomically
-        unknown = sorted(set(values) - set(ARRAY_KEYS) - set(SCALAR_KEYS))
+        unknown = sorted(set(values) - set(KEYS))
         if unknown:
             raise ValueError(f'unknown request key {unknown[0]!r}; accepted: '
-                             f'{", ".join(list(ARRAY_KEYS) + list(SCALAR_KEYS))}')
+                             f'{", ".join(KEYS)}')
         params = []
-        for key in ARRAY_KEYS:
-            array = [float(x) for x in (values.get(key) or [])]
-            params.append(Parameter(name=f'request.{key}', value=ParameterValue(
-                type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=array)))
-        for key in SCALAR_KEYS:
-            number = values.get(key)
-            params.append(Parameter(name=f'request.{key}', value=ParameterValue(
-                type=ParameterType.PARAMETER_DOUBLE,
-                double_value=0.0 if number is None else float(number))))
+        for param in REQUEST_PARAMETERS:
+            value = values.get(param.key)
+            value = unset_value(param.key) if value is None else value
+            if param.size:
+                field = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                       double_array_value=[float(x) for x in value])
+            else:
+                field = ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                       double_value=float(value))
+            params.append(Parameter(name=f'request.{param.key}', value=field))
         result = self._call(self.param_client, SetParametersAtomically.Request(
             parameters=params), timeout)
         if result is None:
@@ -203,11 +203,13 @@ def register_cli(sub: argparse._SubParsersAction) -> None:
     """Add the call subcommand."""
     parser = sub.add_parser('call', help='set request.* and call a generator service')
     parser.add_argument('service', choices=SERVICES)
-    for key, size in ARRAY_KEYS.items():
-        parser.add_argument(f'--{key.replace("_", "-")}', type=float, nargs=size,
-                            metavar='X', help=f'request.{key} ({size} numbers)')
-    for key in SCALAR_KEYS:
-        parser.add_argument(f'--{key}', type=float, help=f'request.{key}')
+    for param in REQUEST_PARAMETERS:
+        if param.size:
+            parser.add_argument(f'--{param.key.replace("_", "-")}', type=float,
+                                nargs=param.size, metavar='X',
+                                help=f'request.{param.key} ({param.size} numbers)')
+        else:
+            parser.add_argument(f'--{param.key}', type=float, help=f'request.{param.key}')
     parser.add_argument('--ns', '--namespace', dest='namespace', default='/cspr',
                         help='generator namespace (default /cspr)')
     parser.add_argument('--timeout', type=float, default=WAIT_TIMEOUT_S, metavar='S',
@@ -222,8 +224,7 @@ def run(args: argparse.Namespace) -> int:
     from .ros import stop_signals
     ensure_ament_prefix_path()
     prog = getattr(args, 'prog', 'cspr-traj call')
-    values = {k: getattr(args, k) for k in list(ARRAY_KEYS) + list(SCALAR_KEYS)
-              if getattr(args, k) is not None}
+    values = {k: getattr(args, k) for k in KEYS if getattr(args, k) is not None}
     problem = _bad_arguments(args, values)
     if problem:
         print(f'{prog}: error: {problem}', file=sys.stderr)

@@ -22,6 +22,7 @@ from typing import Any, List, NamedTuple, Optional
 import numpy as np
 import yaml
 
+from . import request_params
 from .core import transitions as tr
 from .core.durations import Options
 from .core.ellipse import Ellipse, ellipse_from_mapping
@@ -67,16 +68,9 @@ class Request:
 
 
 def request_from_values(values: dict) -> Request:
-    """Validate request.* values (empty lists and 0.0 mean 'not set')."""
+    """Validate request.* values by key; an unset one (``request_params.given``) is None."""
     def given(key: str) -> Any:
-        value = values.get(key)
-        if value is None:
-            return None
-        if not isinstance(value, (str, bytes)) and hasattr(value, '__len__'):
-            return list(value) if len(value) else None
-        if isinstance(value, (int, float)) and not isinstance(value, bool) and value == 0.0:
-            return None
-        return value
+        return request_params.given(values.get(key))
 
     center = given('center')
     center = None if center is None else vector('request.center', center, limit=MAX_LENGTH)

@@ -40,14 +40,11 @@ from ..core.errors import InvalidInput
 from ..core.plain import plain_data
 from ..core.robot import default_rest_position
 from ..generator import Generator, KINDS, Request, request_from_values, Verdict
+from ..request_params import bad_value, REQUEST_PARAMETERS
 from ..state_watch import Change, RobotStateWatch
 from ..stream import Lapse, SetpointBuffer, Stream, Trajectory
 from ..wire import NS
 
-REQUEST_KEYS = ('center', 'amplitude', 'phase', 'semi_axes', 'normal', 'major_axis', 'omega',
-                'factor', 'duration')
-REQUEST_SIZES = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'normal': 3,
-                 'major_axis': 3}
 HORIZON_MAX = 10.0  # s
 TRAJECTORY_RATE_RANGE = (1.0, 200.0)  # Hz
 STAMP_OFFSET_MAX = 3600.0  # s
@@ -150,15 +147,9 @@ class TrajectoryGenerator(Node):
             raise InvalidInput(f'parameter {err.field}', err.problem, err.accepted) from None
 
     def _declare_requests(self) -> None:
-        units = {'center': 'm', 'amplitude': 'm', 'phase': 'rad', 'semi_axes': 'm',
-                 'normal': '', 'major_axis': '', 'omega': 'rad/s', 'factor': '',
-                 'duration': 's (0 = chosen by duration_mode)'}
-        for key in REQUEST_KEYS:
-            size = REQUEST_SIZES.get(key)
-            what = f'{size} numbers' if size else 'a number'
-            self.declare_parameter(f'request.{key}', None, ParameterDescriptor(
-                description=f'request {key} [{units[key]}]: {what}, read at each trigger',
-                dynamic_typing=True))
+        for param in REQUEST_PARAMETERS:
+            self.declare_parameter(f'request.{param.key}', None, ParameterDescriptor(
+                description=param.description, dynamic_typing=True))
         self.declare_parameter('length_command_topic', '', ParameterDescriptor(
             description='Float64MultiArray topic for cable lengths [m]; empty = off',
             read_only=True))
@@ -589,7 +580,7 @@ class TrajectoryGenerator(Node):
             if param.type_ == Parameter.Type.NOT_SET:
                 return SetParametersResult(successful=False, reason=(
                     f'{param.name}: cannot be undeclared; accepted: [] or 0.0 to clear it'))
-            reason = _bad_request_value(param.name[len('request.'):], param.value)
+            reason = bad_value(param.name[len('request.'):], param.value)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
@@ -733,27 +724,6 @@ def _measured(msg: JointState) -> Optional[tuple]:
     if not (np.all(np.isfinite(lengths)) and np.all(np.isfinite(rates))):
         return None
     return lengths, rates
-
-
-def _bad_request_value(key: str, value) -> Optional[str]:
-    """Return why a request value is unacceptable, or None."""
-    if value is None:
-        return None
-    if key in REQUEST_SIZES:
-        size = REQUEST_SIZES[key]
-        if isinstance(value, (str, bytes, bool)) or not hasattr(value, '__len__'):
-            return f'request.{key}: got {value!r}; accepted: {size} numbers or []'
-        if len(value) not in (0, size):
-            return f'request.{key}: got {len(value)} numbers; accepted: {size} numbers or []'
-        numbers = list(value)
-    else:
-        numbers = [value]
-    for x in numbers:
-        if isinstance(x, (bool, str, bytes)) or not isinstance(x, (int, float)):
-            return f'request.{key}: got {value!r}; accepted: finite numbers'
-        if not math.isfinite(x):
-            return f'request.{key}: got {value!r}; accepted: finite numbers'
-    return None
 
 
 def _realtime(priority: int, logger) -> None:
