@@ -58,20 +58,26 @@ def preload_factor(robot: Robot, ev: co.EllipseVectors, s_max: float, i: int,
     """
     if robot.limits.tension_min == 0.0:
         return 0.0
-    n_up = np.array(robot.n_up) / robot.normal_norm
+    n_up = np.array(robot.n_up) / robot.normal_norm  # the anchor plane's unit normal
     pl = co.plane(robot, ev)
-    depth = max(-co.plane(robot, co.EllipseVectors(tuple(c), ev.p_dc, ev.p_ds)).q0
-                for c in centers) + s_max * math.hypot(pl.qs, pl.qc)
+    # depth_max [m]: the deepest centre below the plane (Q_0 of eq. 10 at each centre),
+    # plus the shape's extent across the plane, sqrt(Q_s^2 + Q_c^2) at scale s_max
+    depth_max = max(-co.plane(robot, co.EllipseVectors(tuple(c), ev.p_dc, ev.p_ds)).q0
+                    for c in centers) + s_max * math.hypot(pl.qs, pl.qc)
 
     def flat(v: np.ndarray) -> np.ndarray:
+        """Project onto the anchor plane."""
         return v - (v @ n_up) * n_up
 
+    # the motion's shadow in the plane: the centres' segment widened by the shape's
+    # projected semi-major axis; r [m] is the least distance from anchor i to it
     shadow = s_max * semi_major(flat(np.array(ev.p_dc)), flat(np.array(ev.p_ds)))
     anchor = flat(np.array(robot.a[i]))
     ends = [flat(np.asarray(c, dtype=float)) for c in (centers[0], centers[-1])]
-    reach = max(_point_segment_distance(anchor, ends[0], ends[1]) - shadow, 0.0)
-    cos_max = 1.0 / math.sqrt(1.0 + (reach / depth) ** 2) if depth > 0.0 else 1.0
-    return robot.normal_norm * cos_max / robot.mass
+    r = max(_point_segment_distance(anchor, ends[0], ends[1]) - shadow, 0.0)
+    # cos(theta_max) = depth / rho_i at its largest: the nearest shadow point, deepest
+    cos_theta_max = 1.0 / math.sqrt(1.0 + (r / depth_max) ** 2) if depth_max > 0.0 else 1.0
+    return robot.normal_norm * cos_theta_max / robot.mass  # H_i = (N / m) cos(theta_max)
 
 
 def _point_segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
@@ -103,29 +109,40 @@ def ramp_bound(robot: Robot, ev: co.EllipseVectors, omega: float, s0: float, s1:
     Returns
     -------
     float
-        ``max_i T_i,max`` of eq. (42), or inf where the T^2 coefficient is not positive.
+        ``max_i T_{i,max}`` of eqs. (42)-(43), or inf where mu_{i,T^2} is not positive (an
+        end of the range, or the preload's share).
 
     """
     law = get_law(law_name)
+    w_e, v_e = law.w_e, law.v_e  # W_e = max |W|, V_e = max |V| of the law (eq. 38)
+    # The scale is s0 + (s1 - s0) U: the paper's U (eq. 32) times delta, from s0.
     delta, s_max = abs(s1 - s0), max(s0, s1)
     to_rest = s0 == 0.0 or s1 == 0.0
-    uv = law.uv_e * delta * delta if to_rest else s_max * delta * law.v_e
+    # (UV)_e of the scale s and its rate: delta^2 (UV)_e to or from rest, else at most
+    # s_max delta V_e
+    uv_e = law.uv_e * delta * delta if to_rest else s_max * delta * law.v_e
     w = omega * omega
     worst = 0.0
     for i, c in enumerate(co.cables(robot, ev)):
-        phi = math.hypot(c.c_a, c.d_a)
-        q_uv = 2.0 * omega * c.e_a
-        h = preload_factor(robot, ev, s_max, i, (np.array(ev.center),))
+        phi_norm = math.hypot(c.c_a, c.d_a)  # ||Phi_i|| = sqrt(C_{i,a}^2 + D_{i,a}^2), eq. (37)
+        q_w_e = phi_norm  # q_{i,W,e} = max |q_{i,W}|, eq. (36)
+        q_uv = 2.0 * omega * c.e_a  # q_{i,UV} = 2 omega E_{i,a}, eq. (35)
+        h_i = preload_factor(robot, ev, s_max, i, (np.array(ev.center),))
+        # mu_{i,T^2} = mu_{i,0,LB} (eq. 41): E_i - s_max sqrt(C_i^2 + D_i^2) (eq. 23 at the
+        # largest scale), less the preload's share tension_min H_i
         mu_t2 = c.e_c - s_max * math.hypot(c.c_v * w + c.c_c, c.d_v * w + c.d_c) \
-            - robot.limits.tension_min * h
-        mu_c = -delta * phi * law.w_e
-        mu_t = -delta * 2.0 * omega * phi * law.v_e
+            - robot.limits.tension_min * h_i
+        mu_c = -delta * q_w_e * w_e  # mu_{i,c} = -q_{i,W,e} W_e, eq. (41)
+        # mu_{i,T} = -q_{i,V,e} V_e with q_{i,V,e} = 2 omega ||Phi_i|| (eq. 36), plus
+        # q_{i,UV} (UV)_e where the UV term is negative (eqs. 38, 41)
+        mu_t = -delta * 2.0 * omega * phi_norm * v_e
         if q_uv * (s1 - s0) < 0.0:
-            mu_t -= abs(q_uv) * uv
+            mu_t -= abs(q_uv) * uv_e
         if not mu_t2 > 0.0:
             return math.inf
-        worst = max(worst, (-mu_t + math.sqrt(mu_t * mu_t - 4.0 * mu_t2 * mu_c)) / (2 * mu_t2))
-    return worst
+        t_max = (-mu_t + math.sqrt(mu_t * mu_t - 4.0 * mu_t2 * mu_c)) / (2 * mu_t2)  # eq. (42)
+        worst = max(worst, t_max)
+    return worst  # eq. (43)
 
 
 def shift_bound(robot: Robot, ev_s: co.EllipseVectors, center_f: np.ndarray, omega: float,
@@ -149,36 +166,60 @@ def shift_bound(robot: Robot, ev_s: co.EllipseVectors, center_f: np.ndarray, ome
     Returns
     -------
     float
-        ``max_i sqrt(-mu_i,c / mu_i,T^2)`` of eq. (52), or inf.
+        ``max_i sqrt(-mu_{i,c} / mu_{i,T^2})`` of eq. (52), or inf where mu_{i,T^2} is not
+        positive (an end of the range, or the preload's share).
 
     """
     law = get_law(law_name)
     c_s = np.array(ev_s.center)
-    delta = tuple(center_f - c_s)
+    p_sf = tuple(center_f - c_s)  # p_sf = p_{C,f} - p_{C,s}, eq. (44)
     ev_f = co.EllipseVectors(tuple(center_f), ev_s.p_dc, ev_s.p_ds)
     w, s = omega * omega, robot.sigma
     worst = 0.0
     for i, (cs, cf) in enumerate(zip(co.cables(robot, ev_s), co.cables(robot, ev_f))):
-        b = robot.b[i]
-        c_sf = s * co.dot(co.cross(b, ev_s.p_ds), delta)
-        d_sf = s * co.dot(co.cross(b, ev_s.p_dc), delta)
-        e_sf = co.dot(cs.lam, delta)
+        v_jk = robot.b[i]  # a_k - a_j for cyclic (i, j, k)
+        # q_{i,sf} = C_{i,sf} cos + D_{i,sf} sin + E_{i,sf} (eq. 48), in the frame-free signs
+        # of coefficients.py (z up, sigma orienting lambda_i)
+        c_sf = s * co.dot(co.cross(v_jk, ev_s.p_ds), p_sf)  # C_{i,sf}
+        d_sf = s * co.dot(co.cross(v_jk, ev_s.p_dc), p_sf)  # D_{i,sf}
+        e_sf = co.dot(cs.lam, p_sf)  # E_{i,sf}
         radius = math.hypot(c_sf, d_sf)
-        mu_c = min(law.w_min * (e_sf + radius), law.w_max * (e_sf - radius), 0.0)
-        mu2 = [c.e_c - math.hypot(c.c_v * w + c.c_c, c.d_v * w + c.d_c) for c in (cs, cf)]
-        h = preload_factor(robot, ev_s, 1.0, i, (c_s, np.asarray(center_f)))
-        mu_t2 = min(mu2) - robot.limits.tension_min * h
+        q_sf_max, q_sf_min = e_sf + radius, e_sf - radius  # eq. (49)
+        # mu_{i,c} = min {W q_{i,sf}} >= min {W_min max q_{i,sf}, W_max min q_{i,sf}}
+        # (eqs. 47, 51), and never above 0
+        mu_c = min(law.w_min * q_sf_max, law.w_max * q_sf_min, 0.0)
+        # mu_{i,2,s}, mu_{i,2,f}: eq. (23) on the start and the target ellipse
+        mu_2 = [c.e_c - math.hypot(c.c_v * w + c.c_c, c.d_v * w + c.d_c) for c in (cs, cf)]
+        h_i = preload_factor(robot, ev_s, 1.0, i, (c_s, np.asarray(center_f)))
+        # mu_{i,T^2} = min {mu_{i,2,s}, mu_{i,2,f}} (eq. 51), less the preload's share
+        mu_t2 = min(mu_2) - robot.limits.tension_min * h_i
         if not mu_t2 > 0.0:
             return math.inf
-        worst = max(worst, math.sqrt(-mu_c / mu_t2))
+        worst = max(worst, math.sqrt(-mu_c / mu_t2))  # T_{i,max} of eq. (52)
     return worst
 
 
 def psi_ddot_max(robot: Robot, ev: co.EllipseVectors, omega_i: float, omega_f: float) -> float:
     """
-    Eq. (31): the largest |psi_ddot| [rad/s^2] keeping both corners of R_psi in every Omega_i.
+    Eq. (31): the largest |psi_ddot| keeping both corners of R_psi in every Omega_i.
 
-    Returns 0 when a cable's constant term E_c does not exceed the preload's share.
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits (its tension_min is certified).
+    ev : EllipseVectors
+        The ellipse the frequency changes on.
+    omega_i, omega_f : float
+        The frequencies [rad/s] before and after: R_psi spans w = omega^2 between them.
+
+    Returns
+    -------
+    float
+        psi_ddot_max [rad/s^2]: the least of the boundary points
+        (psi_ddot_{I,dOmega_i}, w_I) and (psi_ddot_{F,dOmega_i}, w_F) of eq. (31), each
+        region's ``half_width``; 0 when a cable's E_{i,c} does not exceed the preload's
+        share (no psi_ddot is certified).
+
     """
     best = math.inf
     for region in omega_regions(robot, ev, preload=True):
@@ -326,10 +367,27 @@ def frequency_bound(robot: Robot, ev: co.EllipseVectors, omega_i: float, omega_f
     """
     Sufficient duration [s] for omega_i -> omega_f along one ellipse (Sec. 5).
 
-    ``|omega_f - omega_i| V_e / psi_ddot_max``, V_e the peak of the law's derivative: the
-    law's peak psi_ddot then equals eq. (31)'s limit. inf where eq. (31) gives 0.
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ev : EllipseVectors
+        The ellipse the frequency changes on.
+    omega_i, omega_f : float
+        The frequencies before and after [rad/s].
+    law_name : str
+        The frequency law U of psi_dot (its V_e = max |dU/dxi| sets the peak psi_ddot).
+
+    Returns
+    -------
+    float
+        ``T = |omega_f - omega_i| V_e / psi_ddot_max``: the law's peak psi_ddot,
+        psi_ddot_e = |omega_f - omega_i| V_e / T, then equals eq. (31)'s limit, so R_psi
+        lies in every Omega_i; inf where eq. (31) gives 0.
+
     """
-    limit = psi_ddot_max(robot, ev, omega_i, omega_f)
-    if not limit > 0.0:
+    psi_ddot_limit = psi_ddot_max(robot, ev, omega_i, omega_f)  # eq. (31)
+    if not psi_ddot_limit > 0.0:
         return math.inf
-    return abs(omega_f - omega_i) * get_frequency_law(law_name).v_e / limit
+    v_e = get_frequency_law(law_name).v_e  # V_e = max |V| of the law
+    return abs(omega_f - omega_i) * v_e / psi_ddot_limit
