@@ -3,6 +3,7 @@
 import math
 
 from cspr_dynamic_traj.core import laws
+from law_profiles import AmplitudeProfile, FrequencyProfile
 import numpy as np
 import pytest
 
@@ -183,7 +184,7 @@ FREQUENCY_CASES = [
 @pytest.mark.parametrize('name, omega_i, omega_f', FREQUENCY_CASES)
 def test_frequency_profile_continuity(name, omega_i, omega_f):
     duration, psi0 = 2.5, 0.7
-    profile = laws.FrequencyProfile(name, omega_i, omega_f, duration, psi0=psi0)
+    profile = FrequencyProfile(name, omega_i, omega_f, duration, psi0=psi0)
     eps = 1e-9
     for t in (0.0, duration):
         for func in (profile.psi, profile.psi_dot, profile.psi_ddot):
@@ -202,7 +203,7 @@ def test_frequency_profile_continuity(name, omega_i, omega_f):
 @pytest.mark.parametrize('name, omega_i, omega_f', FREQUENCY_CASES)
 def test_frequency_profile_derivatives(name, omega_i, omega_f):
     duration = 2.5
-    profile = laws.FrequencyProfile(name, omega_i, omega_f, duration, psi0=-1.2)
+    profile = FrequencyProfile(name, omega_i, omega_f, duration, psi0=-1.2)
     t = np.linspace(-0.5, duration + 0.5, 3001)
     h = 1e-5
     pairs = ((profile.psi, profile.psi_dot), (profile.psi_dot, profile.psi_ddot))
@@ -225,7 +226,7 @@ def test_frequency_profile_derivatives(name, omega_i, omega_f):
 @pytest.mark.parametrize('name, omega_i, omega_f', FREQUENCY_CASES)
 def test_frequency_profile_peaks(name, omega_i, omega_f):
     duration = 1.7
-    profile = laws.FrequencyProfile(name, omega_i, omega_f, duration)
+    profile = FrequencyProfile(name, omega_i, omega_f, duration)
     t = duration * _dense_grid(profile.law)
     assert profile.psi_ddot_peak == pytest.approx(
         np.max(np.abs(profile.psi_ddot(t))), abs=1e-9)
@@ -237,7 +238,7 @@ def test_frequency_profile_peaks(name, omega_i, omega_f):
 
 def test_frequency_profile_polynomial_formulas():
     omega_i, omega_f, duration, psi0 = 1.0, 3.0, 4.0, 0.5
-    profile = laws.FrequencyProfile(laws.QUINTIC, omega_i, omega_f, duration, psi0)
+    profile = FrequencyProfile(laws.QUINTIC, omega_i, omega_f, duration, psi0)
     t = np.linspace(0.0, duration, 17)
     xi = t / duration
     delta = omega_f - omega_i
@@ -254,7 +255,7 @@ AMPLITUDE_CASES = [('quintic', 0.0, 1.0), ('septic', 1.0, 0.0), ('quintic', 1.0,
 @pytest.mark.parametrize('name, u0, u1', AMPLITUDE_CASES)
 def test_amplitude_profile(name, u0, u1):
     duration = 3.0
-    profile = laws.AmplitudeProfile(name, u0, u1, duration)
+    profile = AmplitudeProfile(name, u0, u1, duration)
     assert profile.value(0.0) == u0
     assert profile.value(duration) == pytest.approx(u1, abs=1e-14)
     assert profile.value(-1.0) == u0
@@ -286,9 +287,9 @@ def test_unknown_law_names():
     with pytest.raises(ValueError, match='unknown motion law'):
         laws.get_law('lspb')
     with pytest.raises(ValueError, match='unknown motion law'):
-        laws.AmplitudeProfile('nope', 0.0, 1.0, 1.0)
+        AmplitudeProfile('nope', 0.0, 1.0, 1.0)
     with pytest.raises(ValueError, match='unknown frequency law'):
-        laws.FrequencyProfile('nope', 1.0, 2.0, 1.0)
+        FrequencyProfile('nope', 1.0, 2.0, 1.0)
     assert issubclass(laws.UnknownLawError, ValueError)
 
 
@@ -301,23 +302,23 @@ def test_bad_blend(blend):
 @pytest.mark.parametrize('duration', [0.0, -1.0, math.nan, math.inf, None])
 def test_bad_duration(duration):
     with pytest.raises(ValueError, match='duration'):
-        laws.FrequencyProfile('quintic', 1.0, 2.0, duration)
+        FrequencyProfile('quintic', 1.0, 2.0, duration)
     with pytest.raises(ValueError, match='duration'):
-        laws.AmplitudeProfile('quintic', 0.0, 1.0, duration)
+        AmplitudeProfile('quintic', 0.0, 1.0, duration)
 
 
 @pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
 def test_non_finite_parameters(bad):
     with pytest.raises(ValueError, match='omega_i'):
-        laws.FrequencyProfile('lspb', bad, 2.0, 1.0)
+        FrequencyProfile('lspb', bad, 2.0, 1.0)
     with pytest.raises(ValueError, match='omega_f'):
-        laws.FrequencyProfile('lspb', 1.0, bad, 1.0)
+        FrequencyProfile('lspb', 1.0, bad, 1.0)
     with pytest.raises(ValueError, match='psi0'):
-        laws.FrequencyProfile('lspb', 1.0, 2.0, 1.0, psi0=bad)
+        FrequencyProfile('lspb', 1.0, 2.0, 1.0, psi0=bad)
     with pytest.raises(ValueError, match='u0'):
-        laws.AmplitudeProfile('septic', bad, 1.0, 1.0)
+        AmplitudeProfile('septic', bad, 1.0, 1.0)
     with pytest.raises(ValueError, match='u1'):
-        laws.AmplitudeProfile('septic', 0.0, bad, 1.0)
+        AmplitudeProfile('septic', 0.0, bad, 1.0)
 
 
 @pytest.mark.parametrize('bad', [math.nan, [0.1, math.inf]])
@@ -327,9 +328,9 @@ def test_non_finite_samples(bad):
     with pytest.raises(ValueError, match='xi must be finite'):
         laws.LinearParabolicBlendLaw().integral(bad)
     with pytest.raises(ValueError, match='t must be finite'):
-        laws.FrequencyProfile('quintic', 1.0, 2.0, 1.0).psi(bad)
+        FrequencyProfile('quintic', 1.0, 2.0, 1.0).psi(bad)
     with pytest.raises(ValueError, match='t must be finite'):
-        laws.AmplitudeProfile('quintic', 0.0, 1.0, 1.0).value(bad)
+        AmplitudeProfile('quintic', 0.0, 1.0, 1.0).value(bad)
 
 
 @pytest.mark.parametrize('coefficients', [(0, 1), (0, 0, 3, -2), (0, 0, 0, 0, 0, 1)])

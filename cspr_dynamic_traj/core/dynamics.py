@@ -7,19 +7,11 @@ closed forms, so they also serve to verify them.
 """
 
 import math
-from typing import Any, List, NamedTuple, Optional, Sequence
+from typing import Any, List, Optional, Sequence
 
 import numpy as np
 
 from .robot import Robot
-
-
-class CableState(NamedTuple):
-    """Cable lengths rho_i [m], their rates [m/s] and tensions tau_i [N], shape (..., 3)."""
-
-    rho: np.ndarray
-    rho_dot: np.ndarray
-    tau: np.ndarray
 
 
 def cable_lengths(robot: Robot, p: Any) -> np.ndarray:
@@ -79,18 +71,6 @@ def tensions(robot: Robot, p: Any, acc: Any) -> np.ndarray:
     rhs = robot.mass * (acc - robot.gravity_vector)
     # u has anchors on axis -2: the matrix with columns u_i is its transpose
     return np.linalg.solve(np.swapaxes(u, -1, -2), rhs[..., None])[..., 0]
-
-
-def cable_state(robot: Robot, p: Any, v: Any, acc: Any) -> CableState:
-    """Lengths, rates and tensions at once."""
-    return CableState(cable_lengths(robot, p), cable_rates(robot, p, v), tensions(robot, p, acc))
-
-
-def periodic_motion(ellipse: Any, omega: float, t: Any, psi0: float = 0.0) -> tuple:
-    """Position, velocity, acceleration on an ellipse at constant omega (eq. 15)."""
-    psi = psi0 + omega * np.asarray(t, dtype=float)
-    d = ellipse.displacement(psi)
-    return np.array(ellipse.center) + d, omega * ellipse.derivative(psi), -omega * omega * d
 
 
 def trilaterate(anchors: np.ndarray, lengths: Sequence[float], down: np.ndarray) -> np.ndarray:
