@@ -83,8 +83,8 @@ def request_from_values(values: dict) -> Request:
         ellipse = ellipse_from_mapping({'center': center.tolist(), **form}, 'request')
     duration = _positive('request.duration', given('duration'))
     if duration is not None and duration > MAX_DURATION:
-        # Transitions are verified up to MAX_DURATION; far beyond, the time scaling
-        # overflows (a 1e200 s stop raised OverflowError in the service callback).
+        # Transitions are verified up to MAX_DURATION; far beyond it the polynomial time
+        # scaling overflows.
         raise InvalidInput('request.duration', f'got {duration:g} s',
                            f'a transition duration in (0, {MAX_DURATION:g}] s (0 = not set)')
     omega = given('omega')

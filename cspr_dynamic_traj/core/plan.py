@@ -339,8 +339,8 @@ def _step_values(where: str, kind: str, params: dict) -> dict:
         if number <= 0.0:
             raise InvalidInput(f'{where}.{key}', f'got {number}', 'a finite number > 0')
         if key == 'duration' and kind != 'hold' and number > MAX_DURATION:
-            # The planner verifies transitions up to MAX_DURATION; far beyond, the
-            # polynomial time scaling overflows (1e200 s raised OverflowError).
+            # The planner verifies transitions up to MAX_DURATION; far beyond it the
+            # polynomial time scaling overflows.
             raise InvalidInput(f'{where}.duration', f'got {number:g} s',
                                f'a transition duration in (0, {MAX_DURATION:g}] s')
         out[key] = number

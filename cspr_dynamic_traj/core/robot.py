@@ -24,7 +24,7 @@ CYCLIC = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
 # plane must be tilted less than acos(1e-6) from horizontal, else there is no workspace.
 _COLLINEAR_TOL = 1e-9
 _VERTICAL_TOL = 1e-6
-# Beyond these m g overflows, or its products with lengths do (1e308 kg was 'feasible').
+# Beyond these m g overflows, or its products with lengths do: no plan would mean anything.
 MAX_MASS = 1e9  # kg
 MAX_GRAVITY = 1e6  # m/s^2
 # The end-effector acceleration limit every plan keeps unless a robot sets its own: 5 g is

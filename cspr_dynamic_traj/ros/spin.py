@@ -65,8 +65,8 @@ def spin_events(node: Node, stop: Optional[Callable[[], bool]] = None) -> None:
     executor takes it at every wake-up.  ``spin_once`` in a loop, not ``spin()``: with
     rclpy 7.1 Ctrl-C does not stop the EventsExecutor's ``spin()``, while Python's
     KeyboardInterrupt comes out of ``spin_once``.  What is alive when the spin starts
-    (modules, numpy, rclpy, the node) is frozen out of the garbage collector: a full
-    collection of it paused the stream for ~17 ms; now it scans only what the run adds.
+    (modules, numpy, rclpy, the node) is frozen out of the garbage collector, which then
+    scans only what the run adds: a full collection of it pauses the stream (~17 ms).
     """
     gc.collect()
     gc.freeze()

@@ -248,8 +248,9 @@ class WinchSimulatorNode(Node):
                 JointTrajectory, TRAJECTORY, self._on_trajectory, TRAJECTORY_QOS, raw=True)
         else:
             # A reader queue of 1 s of stream on the wall clock: a process starved of a CPU
-            # for a moment must not lose setpoints (depth 10 is 10 ms at 1 kHz; 0.1 s still
-            # lost 0.6 % in the 5-minute load test).  In lockstep every setpoint is physics.
+            # for a moment must not lose setpoints (depth 10 is 10 ms at 1 kHz, and a loaded
+            # machine starves a process for longer than 0.1 s).  In lockstep every setpoint
+            # is physics.
             depth = max(10, int(math.ceil((2.0 if self.lockstep else 1.0) * self.control_rate)))
             self._command_sub = self.create_subscription(
                 JointState, SETPOINTS, self._on_setpoint_bytes, stream_qos(depth), raw=True)

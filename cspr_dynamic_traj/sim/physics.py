@@ -56,7 +56,7 @@ isfinite = math.isfinite
 # the stiffest mode by (lambda h)**6 / 144 a step; Verlet is stable up to 2 and its energy
 # error, bounded and without drift, is about (lambda h)**2 / 8 of the vibration's energy.
 _STEP_BOUND = {'rk4': 0.3, 'verlet': 0.1}
-# The brief's floor: at least ten substeps per control period.
+# At least ten substeps per control period, however large a step stability allows.
 _MIN_SUBSTEPS = 10
 # Static tensions below this fraction of m|g| count as zero (boundary of the workspace).
 _STATIC_TENSION_TOL = 1e-9

@@ -32,7 +32,7 @@ def parse_setpoint(msg, max_tension: float = math.inf) -> 'Setpoint | BadCommand
     Names must be cable_1..3 (any order); position must hold 3 lengths > 0; velocity and
     effort hold 3 values each, or none (rate 0, tension 0: no stretch compensation); every
     tension is below ``max_tension`` in magnitude (the node passes the cable's EA: a tension
-    of EA is a strain of 100 %, and 1e308 N overflowed the interpolated feed-forward).
+    of EA is a strain of 100 %, and far larger ones overflow the interpolated feed-forward).
     """
     order = cable_order(msg.name)
     if isinstance(order, BadCommand):
