@@ -20,7 +20,7 @@ from .robot import CYCLIC, Robot
 
 
 class EllipseVectors(NamedTuple):
-    """p_C, p_dc and p_ds as 3-tuples of floats or arrays."""
+    """An ellipse as p_C, p_dc, p_ds [m] (eq. 22): 3-tuples of floats or of (N,) arrays."""
 
     center: tuple
     p_dc: tuple
@@ -28,7 +28,13 @@ class EllipseVectors(NamedTuple):
 
 
 class CableCoefficients(NamedTuple):
-    """The eq. (22) coefficients of one cable, with eq. (25)'s alpha, beta, gamma."""
+    """
+    The eq. (22) coefficients of one cable, with eq. (25)'s alpha, beta, gamma.
+
+    mu_i = C_i cos(psi) + D_i sin(psi) + E_i (eq. 20) with C_i = C_{i,a} psi_ddot +
+    C_{i,v} psi_dot^2 + C_{i,c}, D_i alike and E_i = E_{i,a} psi_ddot + E_{i,c} (eq. 21);
+    ``lam`` is lambda_i (eq. 4) oriented z up [m^2].
+    """
 
     lam: tuple
     c_a: Any
@@ -54,7 +60,7 @@ class PlaneCoefficients(NamedTuple):
 
 def vectors_from_sinusoid(center: tuple, amplitude: tuple, phase: tuple, sin: Any,
                           cos: Any) -> EllipseVectors:
-    """p_dc = A cos(phi), p_ds = A sin(phi) componentwise (eq. 22)."""
+    """Return p_dc = A cos(phi), p_ds = A sin(phi) componentwise (eq. 22), with sin and cos."""
     p_dc = tuple(amplitude[n] * cos(phase[n]) for n in range(3))
     p_ds = tuple(amplitude[n] * sin(phase[n]) for n in range(3))
     return EllipseVectors(center, p_dc, p_ds)
@@ -70,7 +76,19 @@ def plane(robot: Robot, ev: EllipseVectors) -> PlaneCoefficients:
 
 
 def cable(robot: Robot, ev: EllipseVectors, i: int) -> CableCoefficients:
-    """Coefficients of mu_i = C_i cos(psi) + D_i sin(psi) + E_i for cable i (eqs. 21-22)."""
+    """
+    Return the coefficients of mu_i = C_i cos(psi) + D_i sin(psi) + E_i for cable i (eqs. 21-22).
+
+    Parameters
+    ----------
+    robot : Robot
+        The anchors and gravity.
+    ev : EllipseVectors
+        The ellipse.
+    i : int
+        The cable, 0..2.
+
+    """
     _, j, k = CYCLIC[i]
     s, g = robot.sigma, robot.gravity
     c = ev.center

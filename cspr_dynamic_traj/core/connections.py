@@ -37,6 +37,32 @@ def connect(robot: Robot, state: State, center_f: np.ndarray, omega_f: float,
     overlap, shift, frequency to omega_f). Where they do not, or the one shift has no safe
     duration: a chain of intermediate ellipses on the line between the centres, each step
     as long as the overlap of consecutive ranges allows (the fewest steps along the line).
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    state : State
+        Moving on the start ellipse.
+    center_f : array of shape (3,)
+        The target centre [m].
+    omega_f : float
+        The target frequency [rad/s], admissible on the target ellipse.
+    options : Options
+        How each step's duration is chosen.
+
+    Returns
+    -------
+    list of Segment
+        Frequency changes and centre shifts in time order, the last ending on the target
+        ellipse at omega_f.
+
+    Raises
+    ------
+    Infeasible
+        When omega_f is outside the target's range, or no chain of at most MAX_HOPS steps
+        reaches the target: the message says how far one step goes.
+
     """
     center_f = np.asarray(center_f, dtype=float)
     require_omega(robot, state.ellipse_vectors(center_f), omega_f, 'the target ellipse')

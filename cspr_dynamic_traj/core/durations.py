@@ -91,7 +91,7 @@ class Options:
         object.__setattr__(self, 'control_period', period)
 
     def to_dict(self) -> dict:
-        """Return the options as request keys (msg_docs/requests.md)."""
+        """Return the options as the request keys of msg_docs/requests.md."""
         return {'duration_mode': self.mode, 'tension_margin': self.tension_margin,
                 'duration_tolerance': self.duration_tolerance, 'motion_law': self.law,
                 'frequency_law': self.frequency_law, 'control_rate': 1.0 / self.control_period}
@@ -99,9 +99,23 @@ class Options:
 
 def required_margin(options: Options, held: Tuple[float, float]) -> Tuple[float, str]:
     """
-    Return the margin [N] a transition keeps, and why it is less than tension_margin ('').
+    Return the margin a transition keeps above tension_min, and why it is less than asked.
 
-    held is the margin of the motion at the start and at the end of the transition.
+    Parameters
+    ----------
+    options : Options
+        Its tension_margin [N] is what is asked.
+    held : (float, float)
+        The margin [N] of the motion at the start and at the end of the transition
+        (``transitions.held_margin``).
+
+    Returns
+    -------
+    (float, str)
+        tension_margin, or half the lower held margin when that is less (a transition cannot
+        keep more than the motion it joins; half keeps it clear of that motion's knife edge),
+        never below 0 [N]; and why ('' when it is tension_margin).
+
     """
     low = min(held)
     if 0.5 * low >= options.tension_margin:

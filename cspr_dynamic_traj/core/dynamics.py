@@ -15,13 +15,23 @@ from .robot import Robot
 
 
 def cable_lengths(robot: Robot, p: Any) -> np.ndarray:
-    """rho_i = |p - a_i| for points p of shape (..., 3)."""
+    """Return the cable lengths rho_i = |p - a_i| [m], (..., 3), at points p [m], (..., 3)."""
     p = np.asarray(p, dtype=float)
     return np.linalg.norm(p[..., None, :] - robot.anchors, axis=-1)
 
 
 def cable_rates(robot: Robot, p: Any, v: Any) -> np.ndarray:
-    """Return the cable rates d rho_i / dt = (p - a_i) . v / rho_i."""
+    """
+    Return the cable rates d rho_i / dt = (p - a_i) . v / rho_i [m/s], shape (..., 3).
+
+    Parameters
+    ----------
+    robot : Robot
+        The anchors a_i.
+    p, v : array_like, shape (..., 3)
+        Position [m] and velocity [m/s] of the end effector.
+
+    """
     p = np.asarray(p, dtype=float)
     diff = p[..., None, :] - robot.anchors
     rho = np.linalg.norm(diff, axis=-1)
@@ -50,7 +60,18 @@ def cable_kinematics(robot: Robot, p: Any, v: Any, acc: Any) -> tuple:
     """
     Return the cable lengths [m], rates [m/s] and second derivatives [m/s^2] at once.
 
-    Each has shape (..., 3); see ``cable_rates`` and ``cable_accelerations``.
+    Parameters
+    ----------
+    robot : Robot
+        The anchors a_i.
+    p, v, acc : array_like, shape (..., 3)
+        Position [m], velocity [m/s] and acceleration [m/s^2] of the end effector.
+
+    Returns
+    -------
+    (array, array, array), each of shape (..., 3)
+        rho, rho_dot and rho_ddot (``cable_rates``, ``cable_accelerations``).
+
     """
     p = np.asarray(p, dtype=float)
     v = np.asarray(v, dtype=float)
@@ -63,7 +84,25 @@ def cable_kinematics(robot: Robot, p: Any, v: Any, acc: Any) -> tuple:
 
 
 def tensions(robot: Robot, p: Any, acc: Any) -> np.ndarray:
-    """Tensions [N] from Newton's law at points p with accelerations acc (direct solve)."""
+    """
+    Return the tensions [N] from Newton's law at points with given accelerations (eqs. 6-7).
+
+    ``sum_i tau_i u_i = m (p_ddot - g)``, ``u_i`` the unit vector from p to anchor i, solved
+    directly (the ground truth every closed form is checked against).
+
+    Parameters
+    ----------
+    robot : Robot
+        The anchors, mass and gravity.
+    p, acc : array_like, shape (..., 3)
+        Positions [m] and accelerations [m/s^2] of the end effector.
+
+    Returns
+    -------
+    array of shape (..., 3)
+        tau_1..3 [N]; negative where a cable would have to push.
+
+    """
     p = np.asarray(p, dtype=float)
     acc = np.asarray(acc, dtype=float)
     u = robot.anchors - p[..., None, :]
@@ -103,7 +142,17 @@ def trilaterate(anchors: np.ndarray, lengths: Sequence[float], down: np.ndarray)
 
 
 class Trilaterator:
-    """``trilaterate`` for one robot, its anchor frame precomputed, in plain floats."""
+    """
+    ``trilaterate`` for one robot, its anchor frame precomputed, in plain floats.
+
+    Parameters
+    ----------
+    anchors : array_like, shape (3, 3)
+        The anchors a_i row by row [m].
+    down : array_like, shape (3,)
+        The side of the anchor plane to return (gravity's direction).
+
+    """
 
     def __init__(self, anchors: np.ndarray, down: np.ndarray) -> None:
         """Precompute the frame of the anchors (a stream rate solve costs a few us)."""
@@ -133,5 +182,9 @@ class Trilaterator:
 
 
 def position_from_lengths(robot: Robot, lengths: Sequence[float]) -> np.ndarray:
-    """Return the end-effector position below the anchor plane for three cable lengths."""
+    """
+    Return the end-effector position [m], shape (3,), below the anchor plane, from lengths [m].
+
+    ValueError if the three spheres do not meet.
+    """
     return trilaterate(robot.anchors, lengths, robot.gravity_vector)

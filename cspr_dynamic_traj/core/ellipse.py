@@ -22,7 +22,21 @@ _ROTATION_TOL = 1e-6
 
 @dataclass(frozen=True)
 class Ellipse:
-    """An ellipse in the sinusoid form of eq. (1): centre, amplitudes >= 0 and phases."""
+    """
+    An ellipse in the sinusoid form of eq. (1): centre, amplitudes >= 0 and phases.
+
+    ``p(psi) = center + amplitude * sin(psi + phase)`` componentwise.
+
+    Attributes
+    ----------
+    center : (float, float, float)
+        p_C [m].
+    amplitude : (float, float, float)
+        x_A, y_A, z_A >= 0 [m], not all zero.
+    phase : (float, float, float)
+        phi_x, phi_y, phi_z [rad].
+
+    """
 
     center: tuple
     amplitude: tuple
@@ -45,7 +59,7 @@ class Ellipse:
 
     @classmethod
     def from_vectors(cls, center: Any, p_dc: Any, p_ds: Any) -> 'Ellipse':
-        """Build from p_d = p_dc sin(psi) + p_ds cos(psi) (eq. 22)."""
+        """Build from p_C and ``p_d = p_dc sin(psi) + p_ds cos(psi)`` (eq. 22), each (3,) [m]."""
         p_dc = vector('p_dc', p_dc)
         p_ds = vector('p_ds', p_ds)
         amplitude = np.hypot(p_dc, p_ds)
@@ -55,7 +69,23 @@ class Ellipse:
     @classmethod
     def from_geometric(cls, center: Any, semi_axes: Any, normal: Any = None,
                        major_axis: Any = None, rotation: Any = None) -> 'Ellipse':
-        """Build from the geometric form of App. A (eqs. 53-56)."""
+        """
+        Build from the geometric form of App. A (eqs. 53-56).
+
+        Parameters
+        ----------
+        center : array_like, shape (3,)
+            p_C [m].
+        semi_axes : array_like, shape (2,)
+            [A, B] with A >= B >= 0, A > 0 [m].
+        normal : array_like, shape (3,), optional
+            The plane's normal (any length); with ``major_axis`` unless a circle.
+        major_axis : array_like, shape (3,), optional
+            A direction in the plane (projected onto it).
+        rotation : array_like, shape (3, 3), optional
+            Instead of normal and major_axis: the columns major, minor, normal.
+
+        """
         return GeometricEllipse.build(center, semi_axes, normal, major_axis, rotation) \
             .to_sinusoid()
 
@@ -75,17 +105,17 @@ class Ellipse:
         return np.cross(self.p_ds, self.p_dc)
 
     def displacement(self, psi: Any) -> np.ndarray:
-        """p_d(psi) of eq. (1), shape (..., 3)."""
+        """Return p_d(psi) of eq. (1) [m], shape (..., 3), at phases psi [rad]."""
         psi = np.asarray(psi, dtype=float)[..., None]
         return self.p_dc * np.sin(psi) + self.p_ds * np.cos(psi)
 
     def derivative(self, psi: Any) -> np.ndarray:
-        """Return d p_d / d psi, shape (..., 3)."""
+        """Return d p_d / d psi [m/rad], shape (..., 3), at phases psi [rad]."""
         psi = np.asarray(psi, dtype=float)[..., None]
         return self.p_dc * np.cos(psi) - self.p_ds * np.sin(psi)
 
     def position(self, psi: Any) -> np.ndarray:
-        """p(psi) = p_C + p_d(psi), shape (..., 3)."""
+        """Return p(psi) = p_C + p_d(psi) [m], shape (..., 3), at phases psi [rad]."""
         return np.array(self.center) + self.displacement(psi)
 
     def scaled(self, factor: float) -> 'Ellipse':
@@ -239,9 +269,24 @@ def _any_perpendicular(n: np.ndarray) -> np.ndarray:
     return x / np.linalg.norm(x)
 
 
-def ellipse_from_mapping(data: Any, field: str = 'ellipse',
-                         center_override: Optional[Any] = None) -> Ellipse:
-    """Build an Ellipse from a request mapping in either form."""
+def ellipse_from_mapping(data: Any, field: str = 'ellipse') -> Ellipse:
+    """
+    Build an Ellipse from a request mapping in either form (msg_docs/requests.md).
+
+    Parameters
+    ----------
+    data : dict
+        ``center``, ``amplitude``, ``phase`` (eq. 1), or ``center``, ``semi_axes``, ``normal``,
+        ``major_axis`` | ``rotation`` (App. A); lengths within +-MAX_LENGTH [m].
+    field : str
+        The request key, prefixed to every field named in an error.
+
+    Raises
+    ------
+    InvalidInput
+        Naming the field (``ellipse.semi_axes``) and what is accepted.
+
+    """
     if not isinstance(data, dict):
         raise InvalidInput(field, f'got {type(data).__name__}', 'a mapping with center and '
                            'amplitude/phase, or center and semi_axes/normal[/major_axis]')

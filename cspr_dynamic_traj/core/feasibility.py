@@ -33,7 +33,17 @@ TWO_PI = 2.0 * math.pi
 
 @dataclass(frozen=True)
 class LimitedRange:
-    """Omega range meeting the robot's limits; None bounds when empty."""
+    """
+    The omega range meeting the robot's limits, and which limit binds each end.
+
+    Attributes
+    ----------
+    omega_min, omega_max : float or None
+        The range [rad/s]; None when no omega meets every limit.
+    binding_min, binding_max : str
+        The limit, and its cable, that sets each end (``tension_min (cable 2)``).
+
+    """
 
     omega_min: Optional[float]
     omega_max: Optional[float]
@@ -46,18 +56,33 @@ class LimitedRange:
         return self.omega_max is None
 
     def to_dict(self) -> dict:
-        """Plain-data form for reports."""
+        """Return the range and its binding limits as plain data for reports."""
         return {'omega_min': self.omega_min, 'omega_max': self.omega_max,
                 'binding_min': self.binding_min, 'binding_max': self.binding_max}
 
 
 def affine_tensions(robot: Robot, ellipse: Ellipse, psi: np.ndarray) -> Tuple[np.ndarray, ...]:
     """
-    Tensions [N] as slope * omega^2 + offset at each psi, shapes (n, 3).
+    Return the tensions at each psi as ``slope * omega^2 + offset`` (periodic motion, eq. 15).
 
     Newton's law ``sum_i (tau_i / rho_i) w_i = m (p_ddot - g)`` with ``w_i = a_i - p`` (eqs.
     6-7) solved by Cramer's rule: ``tau_i = m rho_i f . (w_j x w_k) / det W`` for cyclic
     (i, j, k), with ``f = -p_d`` for the slope and ``f = (0, 0, g)`` for the offset.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ellipse : Ellipse
+        The ellipse (eq. 1).
+    psi : array of shape (n,)
+        The phases [rad].
+
+    Returns
+    -------
+    (array, array), each of shape (n, 3)
+        slope [N s^2/rad^2] and offset [N].
+
     """
     d = ellipse.displacement(psi)
     w = robot.anchors[None, :, :] - (np.array(ellipse.center) + d)[:, None, :]
@@ -75,7 +100,7 @@ def major_semi_axis(ellipse: Ellipse) -> float:
 
 
 def semi_major(p_dc: np.ndarray, p_ds: np.ndarray) -> float:
-    """Largest |p_dc sin(psi) + p_ds cos(psi)| [m] over psi."""
+    """Return the largest |p_dc sin(psi) + p_ds cos(psi)| [m] over psi (vectors of shape (3,))."""
     aa, bb = float(np.dot(p_dc, p_dc)), float(np.dot(p_ds, p_ds))
     ab = float(np.dot(p_dc, p_ds))
     return math.sqrt(0.5 * (aa + bb) + math.hypot(0.5 * (aa - bb), ab))
@@ -83,7 +108,24 @@ def semi_major(p_dc: np.ndarray, p_ds: np.ndarray) -> float:
 
 def refine_max(func: Callable[[np.ndarray], np.ndarray], lo: float = 0.0,
                hi: float = TWO_PI, grid: int = GRID) -> Tuple[float, float, int]:
-    """Global max of func(x)[:, col] over x in [lo, hi]: (value, x, col), grid then zoom."""
+    """
+    Return the global max of func(x)[:, col] over x in [lo, hi] and over the columns.
+
+    Parameters
+    ----------
+    func : callable
+        x of shape (n,) -> values of shape (n, columns).
+    lo, hi : float
+        The interval.
+    grid : int
+        The grid's points before the zoom.
+
+    Returns
+    -------
+    (float, float, int)
+        The maximum, where (x) and in which column.
+
+    """
     values, where = refine_columns(func, lo, hi, grid)
     col = int(np.argmax(values))
     return float(values[col]), float(where[col]), col
@@ -139,7 +181,25 @@ def _local_maxima(column: np.ndarray, keep: int = 2) -> list:
 
 
 def min_tension(robot: Robot, ellipse: Ellipse, omega: float) -> Tuple[float, int, float]:
-    """Minimum tension [N] over a period at omega: (value, cable 1..3, phase psi)."""
+    """
+    Return the lowest tension over a period of periodic motion at omega [rad/s].
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ellipse : Ellipse
+        The ellipse (eq. 1).
+    omega : float
+        The frequency [rad/s].
+
+    Returns
+    -------
+    (float, int, float)
+        The tension [N], its cable (1..3) and the phase psi [rad] in [0, 2 pi) where it is
+        reached: a direct solve on a grid of GRID phases, the extreme refined by zooming.
+
+    """
     w = omega * omega
 
     def negative(psi: np.ndarray) -> np.ndarray:
@@ -218,7 +278,25 @@ def _parabolic_peak(values: np.ndarray) -> float:
 
 
 def max_tension(robot: Robot, ellipse: Ellipse, omega: float) -> Tuple[float, int, float]:
-    """Maximum tension [N] over a period at omega: (value, cable 1..3, phase psi)."""
+    """
+    Return the highest tension over a period of periodic motion at omega [rad/s].
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ellipse : Ellipse
+        The ellipse (eq. 1).
+    omega : float
+        The frequency [rad/s].
+
+    Returns
+    -------
+    (float, int, float)
+        The tension [N], its cable (1..3) and the phase psi [rad] in [0, 2 pi) where it is
+        reached: a direct solve on a grid of GRID phases, the extreme refined by zooming.
+
+    """
     w = omega * omega
     value, psi, col = refine_max(lambda x: _affine_at(robot, ellipse, x, w))
     return value, col + 1, psi % TWO_PI
@@ -233,7 +311,22 @@ def limited_range(robot: Robot, ellipse: Ellipse, check: Any = None) -> LimitedR
     """
     Return the omega interval keeping every tension, speed and acceleration within limits.
 
-    check is the ellipse's check_periodic, when the caller has it.
+    Eq. (27)'s range when only accel_max is set (its bound ``omega^2 <= accel_max / A``, A the
+    semi-major axis, is closed-form), else ``numerical_range``, then capped by accel_max.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ellipse : Ellipse
+        The ellipse (eq. 1).
+    check : PeriodicCheck, optional
+        The ellipse's ``check_periodic``, when the caller has it.
+
+    Returns
+    -------
+    LimitedRange
+
     """
     lim = robot.limits
     if lim.numerical:
@@ -267,8 +360,22 @@ def numerical_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
     """
     Return the range meeting tension_min, tension_max and cable_speed_max, numerically.
 
-    Direct solves at GRID phases, every binding extreme refined by zooming: with
-    tension_min = 0 and no other limit it is eq. (27)'s range to 1e-9 rad/s, by brute force.
+    Tensions are affine in w = omega^2 at each phase (``affine_tensions``), so each limit
+    bounds w on one side there: the range's ends are extrema over psi of those bounds, found
+    by direct solves at GRID phases and refined by zooming. With tension_min = 0 and no other
+    limit it is eq. (27)'s range to 1e-9 rad/s, by brute force.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ellipse : Ellipse
+        The ellipse (eq. 1).
+
+    Returns
+    -------
+    LimitedRange
+
     """
     lim = robot.limits
     levels = [('tension_min', lim.tension_min, True)]
@@ -332,7 +439,26 @@ def _speed_bound(robot: Robot, ellipse: Ellipse, speed_max: float) -> Tuple[floa
 
 
 def full_check(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None) -> dict:
-    """Run the paper's check plus the robot's limits and, at omega, the tension extremes [N]."""
+    """
+    Run the paper's check plus the robot's limits and, at omega, the tension extremes.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ellipse : Ellipse
+        The ellipse (eq. 1).
+    omega : float, optional
+        A frequency [rad/s] to check at.
+
+    Returns
+    -------
+    dict
+        ``PeriodicCheck.to_dict`` with ``limited`` (the range within the limits), and at
+        omega ``min_tension`` and ``max_tension`` [N] (value, cable, psi); ``feasible`` and
+        ``reasons`` cover the limits too (msg_docs/requests.md, Check report).
+
+    """
     # Local import keeps periodic (closed forms) and this module (numerics) one-directional.
     from .periodic import check_periodic, Reason
 

@@ -206,7 +206,7 @@ class PolynomialLaw:
             self._table[:len(poly), row] = [float(c) for c in poly]
 
     def table(self, xi: np.ndarray) -> np.ndarray:
-        """Return U, V, W and the integral at xi in [0, 1], shape (n, 4), unchecked (fast)."""
+        """Return U, V, W and the integral of U at xi in [0, 1]: shape (n, 4), unchecked (fast)."""
         return (self._table.T @ _powers(np.ravel(xi), self._table.shape[0])).T
 
     def _check_shape(self, u_poly: Poly, v_poly: Poly, w_poly: Poly) -> None:
@@ -259,7 +259,15 @@ LAWS = {'quintic': QUINTIC, 'septic': SEPTIC}
 
 
 def get_law(name: str) -> PolynomialLaw:
-    """Return the amplitude/centre law registered under name."""
+    """
+    Return the amplitude/centre law U(xi) registered under name (``LAWS``: quintic, septic).
+
+    Raises
+    ------
+    UnknownLawError
+        Naming what is accepted.
+
+    """
     if not isinstance(name, str) or name not in LAWS:
         raise UnknownLawError(
             f'unknown motion law {name!r}; accepted: {", ".join(sorted(LAWS))}')
@@ -335,7 +343,7 @@ class LinearParabolicBlendLaw:
         return _output(np.zeros_like(x))
 
     def table(self, xi: np.ndarray) -> np.ndarray:
-        """Return u, v, w and the integral at xi in [0, 1], shape (n, 4), in one pass (fast)."""
+        """Return u, v, w and the integral at xi in [0, 1]: shape (n, 4), in one pass (fast)."""
         s = np.minimum(np.maximum(np.ravel(xi), 0.0), 1.0)
         tail = s > 1.0 - self.blend
         # The last blend is a cubic in r = 1 - s: u(1) = 1 and v(1) = 0 stay exact there.
@@ -372,7 +380,22 @@ _DEFAULT_LSPB = LinearParabolicBlendLaw(DEFAULT_BLEND)
 
 
 def get_frequency_law(name: str, blend: float = DEFAULT_BLEND) -> MotionLaw:
-    """Return the psi_dot law registered under name; blend is used by 'lspb' only."""
+    """
+    Return the psi_dot law registered under name: lspb, quintic or septic (Sec. 5).
+
+    Parameters
+    ----------
+    name : str
+        ``FREQUENCY_LAW_NAMES``.
+    blend : float
+        The fraction of the interval spent ramping psi_ddot at each end, for 'lspb' only.
+
+    Raises
+    ------
+    UnknownLawError
+        Naming what is accepted.
+
+    """
     if name == LSPB_NAME:
         if blend == DEFAULT_BLEND:
             # Planners ask for the default law for every segment they evaluate.

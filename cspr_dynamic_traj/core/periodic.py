@@ -32,7 +32,21 @@ OK, PLANE, WORKSPACE, EMPTY_RANGE, OMEGA_OUTSIDE = 0, 1, 2, 3, 4
 
 @dataclass(frozen=True)
 class Reason:
-    """Why a request is infeasible: the condition, the cable (1-based) and by how much."""
+    """
+    Why a request is infeasible: the condition, the cable and by how much.
+
+    Attributes
+    ----------
+    condition : str
+        plane, static_workspace, range_empty, omega, omega_outside or limits.
+    message : str
+        One line with the numbers.
+    cable : int, optional
+        The cable (1..3) it concerns, if one.
+    value : float, optional
+        By how much (the condition's own unit: m, m^2, rad/s).
+
+    """
 
     condition: str
     message: str
@@ -46,7 +60,21 @@ class Reason:
 
 
 class CableRange(NamedTuple):
-    """Admissible omega for one cable (eq. 26 cases A-C); bounds None when empty."""
+    """
+    Admissible omega for one cable (eq. 26, cases A-C).
+
+    Attributes
+    ----------
+    cable : int
+        1..3.
+    w_min, w_max : float
+        The roots of alpha_i w^2 + 2 beta_i w + gamma_i (eq. 24) [rad^2/s^2].
+    omega_min, omega_max : float or None
+        sqrt(max(w_min, 0)) and sqrt(w_max) [rad/s]; None when empty.
+    degenerate : bool
+        alpha_i = 0 (eq. 28): the ellipse lies in the plane through C, A_j and A_k.
+
+    """
 
     cable: int
     w_min: float
@@ -68,7 +96,35 @@ class CableRange(NamedTuple):
 
 @dataclass
 class PeriodicCheck:
-    """The result of checking one ellipse (Secs. 2-4); see ``feasible`` and ``reasons``."""
+    """
+    The result of checking one ellipse for periodic motion (Secs. 2-4).
+
+    Attributes
+    ----------
+    robot, ellipse, omega
+        What was checked (omega [rad/s] or None).
+    below_plane : bool
+        Eq. (12): the ellipse is strictly below the anchor plane.
+    plane_clearance : float
+        Its least distance below the plane [m] (negative above).
+    lambda_z : (float, float, float)
+        lambda_zi of eq. (4) at the centre [m^2] (all > 0: the centre is in the SEW).
+    in_workspace : bool
+        The centre is in the static equilibrium workspace (Sec. 3).
+    omega_n : float or None
+        The natural frequency [rad/s] (eq. 19).
+    stiffness : (float, float, float) or None
+        The virtual stiffnesses k_i [N/m] (eq. 18).
+    cables : tuple of CableRange
+        Each cable's range (eq. 26).
+    omega_min, omega_max : float or None
+        The overall range [rad/s] (eq. 27); None when empty.
+    coefficients : tuple of CableCoefficients
+        The eq. (22) coefficients of each cable.
+    reasons : list of Reason
+        Why it is infeasible (empty: feasible).
+
+    """
 
     robot: Robot
     ellipse: Ellipse
@@ -96,7 +152,16 @@ class PeriodicCheck:
         return not self.reasons
 
     def mu_min(self, omega: float) -> Tuple[float, int, float]:
-        """Closed-form min of mu_i over the period (eq. 23): (value, cable, phase psi)."""
+        """
+        Return the closed-form minimum of mu_i over a period at omega [rad/s] (eq. 23).
+
+        Returns
+        -------
+        (float, int, float)
+            The least mu_i over the cables [m^3/s^2] (tau_i = m rho_i mu_i / |D(p)|), its
+            cable (1..3) and the phase psi [rad] where it is reached.
+
+        """
         w = omega * omega
         best = (math.inf, 0, 0.0)
         for i, c in enumerate(self.coefficients):
@@ -127,7 +192,26 @@ class PeriodicCheck:
 
 def check_periodic(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None) \
         -> PeriodicCheck:
-    """Check an ellipse for periodic motion (Secs. 2-4), optionally at a given omega."""
+    """
+    Check an ellipse for periodic motion (Secs. 2-4), optionally at a given omega.
+
+    Parameters
+    ----------
+    robot : Robot
+        The anchors, mass and gravity (the paper's ideal robot: limits are ``full_check``'s).
+    ellipse : Ellipse
+        The ellipse (eq. 1).
+    omega : float, optional
+        A frequency [rad/s] to check at.
+
+    Returns
+    -------
+    PeriodicCheck
+        The plane (eqs. 10-12) and workspace conditions, omega_n (eqs. 18-19), the range
+        per cable and overall (eqs. 24-28), and the reasons it is infeasible. In plain float
+        arithmetic: microseconds.
+
+    """
     ev = co.vectors_from_sinusoid(ellipse.center, ellipse.amplitude, ellipse.phase,
                                   math.sin, math.cos)
     pl = co.plane(robot, ev)
@@ -157,7 +241,22 @@ def check_periodic(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None
 
 
 def natural_frequency(robot: Robot, center: Any) -> Tuple[float, Tuple[float, ...]]:
-    """omega_n and the virtual stiffnesses k_i [N/m] for a centre below the plane (eqs. 18-19)."""
+    """
+    Return omega_n [rad/s] and the virtual stiffnesses k_i [N/m] at a centre (eqs. 18-19).
+
+    Parameters
+    ----------
+    robot : Robot
+        The anchors, mass and gravity.
+    center : array_like, shape (3,)
+        A point below the anchor plane [m].
+
+    Raises
+    ------
+    ValueError
+        When the centre is not below the anchor plane.
+
+    """
     ellipse_free = co.EllipseVectors(tuple(float(x) for x in center), (0.0,) * 3, (0.0,) * 3)
     q0 = co.plane(robot, ellipse_free).q0
     lam_z = tuple(co.cable(robot, ellipse_free, i).lam[2] for i in range(3))
@@ -265,7 +364,19 @@ def _check_omega(check: PeriodicCheck, omega: float) -> None:
 
 @dataclass
 class BatchCheck:
-    """Vectorised results for N ellipses; NaN where a frequency is undefined."""
+    """
+    Vectorised results for N ellipses, arrays of shape (N,): NaN where a frequency is undefined.
+
+    Attributes
+    ----------
+    feasible : array of bool
+        Feasible (at omega, when one was given).
+    code : array of int8
+        Why not: OK, PLANE, WORKSPACE, EMPTY_RANGE, OMEGA_OUTSIDE.
+    omega_n, omega_min, omega_max : arrays of float
+        As ``check_periodic`` [rad/s].
+
+    """
 
     feasible: np.ndarray
     code: np.ndarray
@@ -276,7 +387,25 @@ class BatchCheck:
 
 def check_batch(robot: Robot, center: Any, amplitude: Any, phase: Any,
                 omega: Any = None, chunk: int = 16384) -> BatchCheck:
-    """check_periodic over N ellipses at once (arrays of shape (N, 3), omega (N,))."""
+    """
+    Return ``check_periodic`` of N ellipses at once, vectorised.
+
+    Parameters
+    ----------
+    robot : Robot
+        The anchors, mass and gravity.
+    center, amplitude, phase : array_like, shape (N, 3)
+        The ellipses in the form of eq. (1) [m, m, rad].
+    omega : array_like, shape (N,) or scalar, optional
+        Frequencies [rad/s] to check at.
+    chunk : int
+        Ellipses per vectorised pass (bounds the memory).
+
+    Returns
+    -------
+    BatchCheck
+
+    """
     center, amplitude, phase = (np.asarray(x, dtype=float) for x in (center, amplitude, phase))
     n = center.shape[0]
     if center.shape != (n, 3) or amplitude.shape != (n, 3) or phase.shape != (n, 3):

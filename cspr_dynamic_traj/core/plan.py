@@ -46,7 +46,27 @@ class Sample(NamedTuple):
 
 
 class Plan:
-    """A timeline of segments starting at rest at a point, with the options that plan it."""
+    """
+    A timeline of segments starting at rest at a point, with the options that plan it.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot every segment is planned and sampled for.
+    rest_at : array_like, shape (3,)
+        Where the robot rests at ``t0`` [m].
+    options : Options
+        How the transitions appended are planned (the laws of the rest and holds too).
+    t0 : float
+        The plan time [s] of the first, open-ended rest.
+
+    Attributes
+    ----------
+    segments : list of Segment
+        In time order, each starting where the previous one ends; read it, change it only
+        through ``append``, ``close_at`` and ``cut_after``.
+
+    """
 
     def __init__(self, robot: Robot, rest_at: Any, options: Options = Options(),
                  t0: float = 0.0) -> None:
@@ -77,7 +97,16 @@ class Plan:
         return math.isinf(self.segments[-1].duration)
 
     def end_state(self) -> tr.State:
-        """Return the exact state where the next segment will start."""
+        """
+        Return the exact state where the next segment will start.
+
+        Raises
+        ------
+        RuntimeError
+            When the plan ends in an open-ended hold (``close_at`` it first): an open rest ends
+            where it starts.
+
+        """
         last = self.segments[-1]
         if math.isinf(last.duration):
             if last.kind != 'rest':
@@ -105,7 +134,7 @@ class Plan:
             self.segments[index] = self.segments[index].with_duration(duration)
 
     def close_at(self, t: float) -> None:
-        """End an open-ended last segment at time t (not before its start)."""
+        """End an open-ended last segment at plan time t [s] (not before its start)."""
         last = self.segments[-1]
         if not math.isinf(last.duration):
             return
@@ -114,7 +143,18 @@ class Plan:
         self.segments[-1] = last.with_duration(t - last.t_start)
 
     def append(self, segments: List[Segment], open_end: bool = True) -> None:
-        """Add planned segments, then an open-ended rest or hold from their end state."""
+        """
+        Add planned segments, then (``open_end``) an open-ended rest or hold from their end state.
+
+        Parameters
+        ----------
+        segments : list of Segment
+            Planned from this plan's end state, in time order; an open-ended last segment is
+            closed where the first of them starts.
+        open_end : bool
+            Whether to end the plan with an open-ended rest (at rest) or periodic hold.
+
+        """
         for segment in segments:
             self._push(segment)
         if open_end:
@@ -130,11 +170,21 @@ class Plan:
         self._starts.append(segment.t_start)
 
     def index_at(self, t: float) -> int:
-        """Index of the segment running at time t (the first one before the plan starts)."""
+        """Return the index of the segment running at plan time t [s] (0 before the start)."""
         return max(bisect.bisect_right(self._starts, t) - 1, 0)
 
     def sample(self, t: Any) -> Sample:
-        """Evaluate the plan at times t (any 1-D array or scalar)."""
+        """
+        Evaluate the plan at plan times t [s] (a scalar or a 1-D array of n times).
+
+        Returns
+        -------
+        Sample
+            Kinematics, cable lengths and rates, their second derivatives and the tensions of
+            a direct solve at each time (shapes in ``Sample``). A time on a boundary belongs to
+            the later segment; the last segment is held at its end.
+
+        """
         times = np.atleast_1d(np.asarray(t, dtype=float))
         index = np.maximum(np.searchsorted(self._starts, times, side='right') - 1, 0)
         p, v, a = (np.empty((times.size, 3)) for _ in range(3))
@@ -152,7 +202,7 @@ class Plan:
                       rho_ddot)
 
     def reports(self) -> List[dict]:
-        """Each segment's plain-data description and feasibility report."""
+        """Return each segment as ``Segment.to_dict``: its shape, laws and report."""
         return [s.to_dict() for s in self.segments]
 
 
@@ -165,7 +215,7 @@ def _static(kind: str, state: tr.State, options: Options) -> Segment:
 
 
 def hold(plan: Plan, duration: float) -> Segment:
-    """Return a periodic hold, or a rest, of the given duration from the end state."""
+    """Return a periodic hold, or a rest, of the given duration [s] from the plan's end state."""
     state = plan.end_state()
     return _static('hold' if state.moving else 'rest', state, plan.options) \
         .with_duration(duration)
@@ -183,7 +233,37 @@ STEP_KEYS = {
 
 def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
               default_omega: Optional[float] = None) -> List[Segment]:
-    """Plan one step from the plan's end state; raises InvalidInput or Infeasible."""
+    """
+    Plan one step of a request sequence from the plan's end state.
+
+    Parameters
+    ----------
+    plan : Plan
+        The plan so far (its robot and options plan the step).
+    kind : str
+        start, hold, change_frequency, rescale, move_center or stop (``STEP_KEYS``).
+    params : dict
+        The step's validated parameters (``parse_step``): omega [rad/s], duration [s],
+        periods, factor, center [m].
+    ellipse : Ellipse, optional
+        The request's ellipse (a start ramps up to it, repositioning first at rest elsewhere:
+        ``transitions.start_segments``).
+    default_omega : float, optional
+        The request's omega [rad/s], for a start without its own.
+
+    Returns
+    -------
+    list of Segment
+        The step's segments, planned from the plan's end state (not yet appended).
+
+    Raises
+    ------
+    InvalidInput
+        A parameter missing, or a duration given where the planner chooses them.
+    Infeasible
+        The step is not possible from this state, or has no safe duration.
+
+    """
     state = plan.end_state()
     robot, options = plan.robot, plan.options
     duration = params.get('duration')
@@ -252,7 +332,35 @@ def _move_center(robot: Robot, state: tr.State, center: np.ndarray, omega: Optio
 
 def plan_sequence(robot: Robot, ellipse: Any, omega: Optional[float], steps: list,
                   options: Options = Options()) -> Plan:
-    """Plan a whole request sequence from rest at the ellipse centre; all or nothing."""
+    """
+    Plan a whole request sequence from rest at the ellipse centre; all or nothing.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ellipse : Ellipse
+        The request's ellipse: the robot starts at rest at its centre.
+    omega : float or None
+        The request's omega [rad/s], for a start without its own.
+    steps : list of dict
+        The sequence, each entry ``{kind: {parameters}}`` (msg_docs/requests.md).
+    options : Options
+        How durations are chosen.
+
+    Returns
+    -------
+    Plan
+        Every step planned, ending with an open-ended rest (after a stop) or hold.
+
+    Raises
+    ------
+    InvalidInput
+        A malformed step or sequence (found before anything is planned), naming the step.
+    Infeasible
+        A step with no safe plan: ``step N (kind): ...``.
+
+    """
     # Every step is validated before any is planned: malformed input is reported as such.
     if not isinstance(steps, list):
         raise InvalidInput('sequence', f'got a {type(steps).__name__}',
@@ -308,7 +416,7 @@ def check_order(parsed: list, home: Any) -> None:
 
 
 def parse_step(number: int, step: Any) -> tuple:
-    """Validate one sequence entry {kind: {params}}: kind, parameters."""
+    """Validate one sequence entry ``{kind: {params}}``: return its kind and parameters."""
     where = f'sequence[{number}]'
     if not isinstance(step, dict) or len(step) != 1:
         raise InvalidInput(where, f'got {step!r}', 'a mapping with one step, e.g. {start: {}}')

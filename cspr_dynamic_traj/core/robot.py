@@ -102,7 +102,28 @@ def _bounded(field: str, value: Any, limit: float, unit: str) -> float:
 
 
 class Robot:
-    """A three-cable suspended robot with a point-mass end effector (paper Sec. 2)."""
+    """
+    A three-cable suspended robot with a point-mass end effector (paper Sec. 2).
+
+    Parameters
+    ----------
+    anchors : array_like, shape (3, 3)
+        The cable exit points a_1, a_2, a_3 row by row [m], in any order and at any heights
+        (z up, REP 103), within +-MAX_LENGTH.
+    mass : float
+        The end effector's mass m [kg], in (0, MAX_MASS].
+    gravity : float
+        g [m/s^2], in (0, MAX_GRAVITY]; gravity is (0, 0, -g).
+    limits : Limits
+        The actuator limits beyond the paper.
+
+    Raises
+    ------
+    InvalidInput
+        Naming the field: anchors collinear, or their plane vertical (no static workspace),
+        mass or gravity out of range.
+
+    """
 
     __slots__ = ('anchors', 'mass', 'gravity', 'limits', 'a', 'b', 'normal', 'normal_norm',
                  'sigma', 'n_up')
@@ -144,31 +165,35 @@ class Robot:
         return Robot(self.anchors, self.mass, self.gravity, limits)
 
     def height_above_plane(self, p: Any) -> np.ndarray:
-        """Signed distance [m] of points above the anchor plane (eq. 8), negative below."""
+        """Return the signed height [m] of points p, (..., 3), above the anchor plane (eq. 8)."""
         p = np.asarray(p, dtype=float)
         return (p - self.anchors[0]) @ np.array(self.n_up) / self.normal_norm
 
     def static_lambda_z(self, p: Any) -> np.ndarray:
-        """Oriented lambda_zi of eq. (4) at points p; all > 0 with p below the plane is the SEW."""
+        """
+        Return lambda_zi of eq. (4), oriented z up, at points p [m]: shape (..., 3) [m^2].
+
+        All three > 0 with p below the plane is the static equilibrium workspace (Sec. 3).
+        """
         p = np.asarray(p, dtype=float)
         a = self.anchors
         lam = np.stack([np.cross(a[j] - p, a[k] - p) for _, j, k in CYCLIC], axis=-2)
         return self.sigma * lam[..., 2]
 
     def in_static_workspace(self, p: Any) -> np.ndarray:
-        """Whether points p are in the static equilibrium workspace (Sec. 3)."""
+        """Return whether points p [m], (..., 3), are in the static equilibrium workspace."""
         below = self.height_above_plane(p) < 0.0
         return below & np.all(self.static_lambda_z(p) > 0.0, axis=-1)
 
     def static_tensions(self, p: Any) -> np.ndarray:
-        """Tensions [N] holding the mass at rest at p (Newton's law, direct solve)."""
+        """Return the tensions [N], shape (3,), holding the mass at rest at p [m] (Sec. 3)."""
         p = np.asarray(p, dtype=float)
         u = self.anchors - p
         u = u / np.linalg.norm(u, axis=1, keepdims=True)
         return np.linalg.solve(u.T, -self.mass * self.gravity_vector)
 
     def to_dict(self) -> dict:
-        """Plain-data form for reports and parameter files."""
+        """Return the robot as plain data: anchors [m], mass [kg], gravity [m/s^2], limits."""
         limits = self.limits
         return {
             'anchors': self.anchors.tolist(), 'mass': self.mass, 'gravity': self.gravity,

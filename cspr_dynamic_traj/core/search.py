@@ -61,7 +61,23 @@ class Exact(NamedTuple):
 
 
 class Window(NamedTuple):
-    """The check of one duration over its tolerance window, by dense direct solve."""
+    """
+    The check of one duration over its tolerance window, by dense direct solve.
+
+    Attributes
+    ----------
+    start, end : float
+        The window [T, T (1 + tolerance)] [s].
+    count, samples : int
+        The durations solved in it, and the samples of each (at least).
+    low : float
+        The lowest tension minus tension_min over the window [N].
+    ok : bool
+        Every limit holds, tensions the margin above tension_min, at every duration.
+    last_failure : float
+        The last duration where a limit broke [s] (NaN if none).
+
+    """
 
     start: float
     end: float
@@ -169,6 +185,22 @@ def verified_exact(robot: Robot, build: Callable[[float], Segment], found: Exact
 
     The scan's samples may miss a sharp dip; the denser solve (with the parabola through
     each sampled extreme) does not, so the minimum reported is one that holds.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    build : callable
+        duration [s] -> the segment; it must change only the duration.
+    found : Exact
+        ``exact_minimum``'s answer.
+
+    Returns
+    -------
+    Exact
+        The same when infinite or below the floor; else at most VERIFY_STEPS steps of
+        BISECT_REL above.
+
     """
     hi = found.duration
     if not math.isfinite(hi) or found.below_floor:
@@ -223,6 +255,24 @@ def window_check(robot: Robot, build: Callable[[float], Segment], duration: floa
     The window's durations are spaced so that the phase at the transition's end moves by at
     most WINDOW_PHASE of a revolution between two of them (WINDOW_MIN to WINDOW_MAX
     durations), each solved densely (WINDOW_DENSITY times the samples of the search).
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    build : callable
+        duration [s] -> the segment; it must change only the duration.
+    duration : float
+        T [s].
+    tolerance : float
+        The relative slow-down the window covers.
+    margin : float
+        How far above tension_min every tension must stay [N].
+
+    Returns
+    -------
+    Window
+
     """
     end = duration * (1.0 + tolerance)
     segment = build(duration)

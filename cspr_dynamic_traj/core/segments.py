@@ -49,7 +49,17 @@ SHAPE_KEYS = ('kind', 't_start', 'duration', 'omega', 'scale', 'center', 'psi0',
 
 
 class Kinematics(NamedTuple):
-    """Position, velocity, acceleration (shape (..., 3)) and the phase and its rate."""
+    """
+    The kinematics of a segment at times of some shape S.
+
+    Attributes
+    ----------
+    p, v, a : arrays of shape S + (3,)
+        Position [m], velocity [m/s] and acceleration [m/s^2].
+    psi, psi_dot : arrays of shape S
+        The phase [rad] and its rate [rad/s].
+
+    """
 
     p: np.ndarray
     v: np.ndarray
@@ -61,10 +71,34 @@ class Kinematics(NamedTuple):
 @dataclass(frozen=True, kw_only=True)
 class Segment:
     """
-    A timed piece of trajectory; duration is inf for an open-ended rest or hold.
+    A timed piece of trajectory: ``p(t) = C(t) + s(t) p_d(psi(t))`` on one ellipse shape.
 
     Built by keyword only, and immutable: its vectors are read-only float arrays of shape
     (3,) and its report a read-only mapping (``with_report`` returns a new segment).
+
+    Attributes
+    ----------
+    kind : str
+        One of ``KINDS``: rest, start, hold, change_frequency, rescale, move_center, stop.
+    t_start, duration : float
+        Plan time of the start and the duration [s]; duration is inf for an open-ended rest
+        or hold.
+    p_dc, p_ds : arrays of shape (3,)
+        The shape ``p_d = p_dc sin(psi) + p_ds cos(psi)`` (eq. 22) [m].
+    center0, center1 : arrays of shape (3,)
+        The centre C at the start and the end [m], moved along ``law`` (eq. 44).
+    scale0, scale1 : float
+        The scale s on the shape at the start and the end (0: at rest), along ``law``
+        (eq. 32).
+    omega0, omega1 : float
+        psi_dot at the start and the end [rad/s], along ``frequency_law`` (Sec. 5).
+    psi0 : float
+        The phase at the start [rad].
+    law, frequency_law : str
+        The motion laws (``laws.get_law``, ``laws.get_frequency_law``).
+    report : mapping
+        What the planner found: bound, exact, margins, ... (msg_docs/requests.md).
+
     """
 
     kind: str
@@ -108,12 +142,12 @@ class Segment:
         return dataclasses.replace(self, report={**self.report, **entries})
 
     def at(self, t: Any) -> Kinematics:
-        """Kinematics at absolute times t (clamped to the segment)."""
+        """Return the kinematics at plan times t [s] (scalar or array), clamped to the segment."""
         tau = np.asarray(t, dtype=float) - self.t_start
         return self.local(tau)
 
     def local(self, tau: Any) -> Kinematics:
-        """Kinematics at local times tau in [0, duration] (a 1-D array or a scalar)."""
+        """Return the kinematics at local times tau [s] in [0, duration] (a scalar or array)."""
         tau = np.asarray(tau, dtype=float)
         shape = tau.shape
         tau = np.ravel(tau)
@@ -151,7 +185,15 @@ class Segment:
 
     @classmethod
     def from_dict(cls, data: Any) -> 'Segment':
-        """Rebuild a segment from ``to_dict`` output; InvalidInput names a bad or missing key."""
+        """
+        Rebuild a segment from ``to_dict`` output (or its JSON or YAML); other keys: its report.
+
+        Raises
+        ------
+        InvalidInput
+            Naming the bad or missing key (``segment.<key>``) and what is accepted.
+
+        """
         if not isinstance(data, dict):
             raise InvalidInput('segment', f'got {type(data).__name__}', 'a mapping (to_dict)')
         missing = [key for key in SHAPE_KEYS if key not in data and key != 'phase']
@@ -259,7 +301,25 @@ def _phase(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) -> tup
 
 
 class Margins(NamedTuple):
-    """Extremes of a segment from a dense direct solve: the binding values and where."""
+    """
+    Extremes of a segment from a dense direct solve: the binding values and where.
+
+    Attributes
+    ----------
+    tension_min : float
+        The lowest tension [N] ...
+    tension_min_t : float
+        ... at this plan time [s] ...
+    tension_min_cable : int
+        ... of this cable (1..3).
+    tension_max : float
+        The highest tension [N].
+    speed_max : float
+        The highest |rho_dot| [m/s] (0 when the robot has no cable speed limit).
+    accel_max : float
+        The highest end-effector acceleration |p_ddot| [m/s^2].
+
+    """
 
     tension_min: float
     tension_min_t: float
@@ -277,7 +337,11 @@ class Margins(NamedTuple):
 
 
 def sample_count(segment: Segment, duration: Optional[float] = None) -> int:
-    """Dense sample count: proportional to the revolutions of psi, bounded."""
+    """
+    Return the dense sample count of a segment (at another duration [s] if given).
+
+    ``SAMPLES_PER_REV`` per revolution of psi plus ``MIN_SAMPLES``, at most ``MAX_SAMPLES``.
+    """
     big_t = segment.duration if duration is None else duration
     revolutions = 0.5 * (abs(segment.omega0) + abs(segment.omega1)) * big_t / (2 * math.pi)
     return int(min(MAX_SAMPLES, max(MIN_SAMPLES, SAMPLES_PER_REV * revolutions + MIN_SAMPLES)))
@@ -304,10 +368,25 @@ def _columns(robot: Robot, segment: Segment, tau: np.ndarray, big_t: Any = None,
 def margins(robot: Robot, segment: Segment, samples: Optional[int] = None,
             early_exit: bool = False) -> Margins:
     """
-    Minimum and maximum tension [N] and max cable speed along a finite segment.
+    Return the extremes of a finite segment by a dense direct solve (eqs. 6-7).
 
-    With early_exit the samples are not refined by zooming, only by parabolic interpolation
-    through each sampled extreme: cheap enough for a search, whose result is verified after.
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    segment : Segment
+        A segment of finite duration.
+    samples : int, optional
+        The sample count (``sample_count`` by default).
+    early_exit : bool
+        Refine each sampled extreme only by a parabola through its neighbours, not by
+        zooming: cheap enough for a search, whose result is verified after.
+
+    Returns
+    -------
+    Margins
+        Tensions [N], cable speed [m/s] and acceleration [m/s^2] extremes.
+
     """
     if not early_exit:
         return margins_at(robot, segment, [segment.duration], samples)[0]
@@ -320,11 +399,28 @@ def margins(robot: Robot, segment: Segment, samples: Optional[int] = None,
 def margins_at(robot: Robot, segment: Segment, durations: Any,
                samples: Optional[int] = None) -> List[Margins]:
     """
-    Return margins(robot, segment with each duration), the durations solved together.
+    Return ``margins`` of one segment at each of several durations, solved together.
 
     Every duration is sampled densely, then every sampled maximum that may hold the global
     one (per limit: low tension, high tension, cable speed) is zoomed on; each stage is one
     direct solve over all the durations and limits at once.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    segment : Segment
+        The segment; only its duration changes.
+    durations : iterable of float
+        The durations [s].
+    samples : int, optional
+        The sample count per duration (``sample_count`` of each by default).
+
+    Returns
+    -------
+    list of Margins
+        One per duration.
+
     """
     durations = [float(big_t) for big_t in durations]
     lim = robot.limits
@@ -356,7 +452,7 @@ def margins_at(robot: Robot, segment: Segment, durations: Any,
 
 
 def sample_counts(segment: Segment, durations: np.ndarray, density: float = 1.0) -> np.ndarray:
-    """Return sample_count of the segment at each duration (times density), vectorised."""
+    """Return ``sample_count`` at each duration [s] (array of shape (n,)), times density."""
     revolutions = 0.5 * (abs(segment.omega0) + abs(segment.omega1)) * durations / (2 * math.pi)
     n = np.minimum(MAX_SAMPLES, np.maximum(MIN_SAMPLES, SAMPLES_PER_REV * revolutions
                                            + MIN_SAMPLES))
@@ -386,7 +482,13 @@ class Sweep:
         return np.minimum(low - margin, other)
 
     def parts(self, durations: Any) -> tuple:
-        """Return per duration the lowest tension minus tension_min [N], and the other slack."""
+        """
+        Return the slack at each duration [s] in two parts, arrays of shape (n,).
+
+        The lowest tension minus tension_min [N], and the signed distance to the nearest other
+        limit (tension_max, cable_speed_max, accel_max; inf without one): each >= 0 iff its
+        limits hold at the samples.
+        """
         durations = np.asarray(durations, dtype=float)
         counts = sample_counts(self.segment, durations, self.density)
         starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
@@ -425,7 +527,12 @@ class Sweep:
 
 
 class Cramer:
-    """Newton's law (eqs. 6-7) solved by Cramer's rule for one robot, anchor terms precomputed."""
+    """
+    Newton's law (eqs. 6-7) solved by Cramer's rule for one robot, anchor terms precomputed.
+
+    ``sum_i (tau_i / rho_i) w_i = m (p_ddot - g)`` with ``w_i = a_i - p``: positions are taken
+    about the anchors' centroid (``origin``), where nothing large cancels.
+    """
 
     def __init__(self, robot: Robot) -> None:
         """Precompute the anchor terms, about the anchors' centroid (nothing large cancels)."""
@@ -444,7 +551,17 @@ class Cramer:
         self.anchor_norm2 = np.einsum('ij,ij->i', a, a)
 
     def tensions(self, p: np.ndarray, acc: np.ndarray) -> tuple:
-        """Tensions [N] (3, n) at p [m] (3, n, from the anchor centroid), and rho [m] (3, n)."""
+        """
+        Return the tensions [N] and cable lengths [m], each of shape (3, n).
+
+        Parameters
+        ----------
+        p : array of shape (3, n)
+            Positions [m] from the anchors' centroid (``origin``).
+        acc : array of shape (3, n)
+            Accelerations [m/s^2].
+
+        """
         robot = self.robot
         fp = np.empty((6, p.shape[1]))
         f = fp[:3]

@@ -35,7 +35,26 @@ SAME_POINT = 1e-9
 
 @dataclass(frozen=True)
 class State:
-    """The exact state where the next segment starts: on an ellipse, or at rest at a centre."""
+    """
+    The exact state where the next segment starts: on an ellipse, or at rest at a centre.
+
+    Attributes
+    ----------
+    t : float
+        Plan time [s].
+    center : array of shape (3,)
+        The ellipse's centre, or the rest point [m].
+    p_dc, p_ds : arrays of shape (3,)
+        The ellipse's shape, ``p_d = p_dc sin(psi) + p_ds cos(psi)`` (eq. 22) [m]; at rest, the
+        shape of the ellipse the robot left (or zero).
+    omega : float
+        psi_dot [rad/s].
+    psi : float
+        The phase [rad] (continuous along a plan).
+    moving : bool
+        On the ellipse (True) or at rest at ``center`` (False).
+
+    """
 
     t: float
     center: np.ndarray
@@ -58,7 +77,23 @@ def clear_caches() -> None:
 
 
 def held_margin(robot: Robot, state: State) -> float:
-    """Lowest tension minus tension_min [N] of the motion a state is on: its hold, or rest."""
+    """
+    Return how far [N] above tension_min the motion a state is on keeps every tension.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    state : State
+        Moving: the periodic hold on its ellipse at its omega (``feasibility.hold_margin``);
+        at rest: the static tensions at its centre.
+
+    Returns
+    -------
+    float
+        The lowest tension of that motion minus tension_min [N] (negative if it breaks it).
+
+    """
     if state.moving:
         return hold_margin(robot, state.center, state.p_dc, state.p_ds, state.omega)
     return float(np.min(robot.static_tensions(state.center))) - robot.limits.tension_min
@@ -68,9 +103,23 @@ def held_margin(robot: Robot, state: State) -> float:
 
 def periodic_range(robot: Robot, ev: co.EllipseVectors) -> tuple:
     """
-    (omega_min, omega_max, why) of an ellipse under the robot's limits; None when empty.
+    Return the admissible omega range of an ellipse under the robot's limits, memoised.
 
-    Memoised: planning asks for the ranges of the same few ellipses again and again.
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ev : EllipseVectors
+        The ellipse: its centre and p_dc, p_ds [m] (eq. 22).
+
+    Returns
+    -------
+    (float, float, str) or (None, None, str)
+        omega_min, omega_max [rad/s] (eq. 27, narrowed to tension_min, tension_max,
+        cable_speed_max and accel_max by ``feasibility.limited_range``) and '' ; None, None and
+        the reason when no omega is admissible. Memoised: planning asks for the ranges of the
+        same few ellipses again and again.
+
     """
     lim = robot.limits
     key = (robot.a, robot.mass, robot.gravity, lim.tension_min, lim.tension_max,
@@ -99,7 +148,31 @@ def _periodic_range(robot: Robot, ev: co.EllipseVectors) -> tuple:
 
 
 def require_omega(robot: Robot, ev: co.EllipseVectors, omega: float, what: str) -> tuple:
-    """Raise Infeasible unless omega is in the (limited) admissible range of an ellipse."""
+    """
+    Return the admissible range of an ellipse, or raise Infeasible unless omega is in it.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ev : EllipseVectors
+        The ellipse (``periodic_range``).
+    omega : float
+        The frequency [rad/s] the ellipse is to be held at.
+    what : str
+        The ellipse's name in the message (``the target ellipse``).
+
+    Returns
+    -------
+    (float, float)
+        omega_min, omega_max [rad/s].
+
+    Raises
+    ------
+    Infeasible
+        When the range is empty or omega is outside it, with the range.
+
+    """
     lo, hi, why = periodic_range(robot, ev)
     if lo is None:
         raise Infeasible(f'{what} is infeasible: {why}')
@@ -128,7 +201,40 @@ def _at(state: State, **changes) -> State:
 
 def plan_start(robot: Robot, state: State, p_dc: np.ndarray, p_ds: np.ndarray, omega: float,
                options: Options, duration: Optional[float] = None) -> Segment:
-    """Rest -> ellipse about the rest position at omega (Sec. 6.1, U: 0 -> 1)."""
+    """
+    Rest -> the ellipse about the rest point at omega (Sec. 6.1, amplitude U: 0 -> 1).
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    state : State
+        The exact state where the transition starts (the end of the previous segment).
+        At rest; the ellipse is centred where it rests.
+    p_dc, p_ds : arrays of shape (3,)
+        The target ellipse's shape [m] (eq. 22).
+    omega : float
+        The constant frequency [rad/s] of the ramp and of the hold it ends in.
+    options : Options
+        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
+        control period).
+    duration : float, optional
+        A duration [s] to use as given (verified against the limits); None lets
+        ``options.mode`` choose.
+
+    Returns
+    -------
+    Segment
+        The transition, its duration chosen and verified, with its report (``bound``,
+        ``bound_paper``, ``exact``, the margins, ``window``; msg_docs/requests.md).
+
+    Raises
+    ------
+    Infeasible
+        With the reason and the numbers, when omega is outside the target's admissible range
+        or no duration (or not the given one) keeps every limit.
+
+    """
     target = State(state.t, state.center, p_dc, p_ds, omega, state.psi, True)
     ev = target.ellipse_vectors()
     require_omega(robot, ev, omega, 'the target ellipse')
@@ -145,8 +251,38 @@ def start_segments(robot: Robot, state: State, ellipse: Ellipse, omega: float, o
     Return the path from rest to an ellipse at omega: the one start policy.
 
     At rest at the ellipse's centre, the ramp-up (``plan_start``); at rest elsewhere, a
-    verified rest-to-rest move to the centre first (``reposition``). A given duration is the
-    ramp-up's.
+    verified rest-to-rest move to the centre first (``reposition``).
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    state : State
+        The exact state where the transition starts (the end of the previous segment).
+        At rest.
+    ellipse : Ellipse
+        The target ellipse (its centre, p_dc and p_ds).
+    omega : float
+        The frequency [rad/s] of the ramp-up and of the hold it ends in.
+    options : Options
+        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
+        control period).
+    duration : float, optional
+        A duration [s] to use as given (verified against the limits); None lets
+        ``options.mode`` choose.
+        It is the ramp-up's; the reposition's is always chosen.
+
+    Returns
+    -------
+    list of Segment
+        [the reposition (a ``move_center`` at scale 0), if any, then the ramp-up].
+
+    Raises
+    ------
+    Infeasible
+        When the centre is outside the static workspace, omega outside the target's range, or
+        no duration is safe.
+
     """
     out: List[Segment] = []
     center = np.array(ellipse.center)
@@ -158,12 +294,40 @@ def start_segments(robot: Robot, state: State, ellipse: Ellipse, omega: float, o
 
 
 def same_point(a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether two rest points [m], shape (3,), are one (within SAME_POINT)."""
+    """Return whether two rest points [m], arrays of shape (3,), are one (within SAME_POINT)."""
     return bool(np.linalg.norm(np.asarray(a, dtype=float) - b) <= SAME_POINT)
 
 
 def reposition(robot: Robot, state: State, center: np.ndarray, options: Options) -> Segment:
-    """Plan a rest-to-rest move along a straight line, verified by a dense solve."""
+    """
+    Plan a rest-to-rest move along a straight line to a point of the static workspace.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    state : State
+        The exact state where the transition starts (the end of the previous segment).
+        At rest.
+    center : array of shape (3,)
+        Where the robot is to rest [m].
+    options : Options
+        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
+        control period).
+
+    Returns
+    -------
+    Segment
+        A ``move_center`` at scale 0 along ``options.law``, its duration chosen by
+        ``choose_duration`` (no paper bound exists for it: ``bound`` is null) and verified by a
+        dense solve.
+
+    Raises
+    ------
+    Infeasible
+        When the point is outside the static workspace, or no duration is safe.
+
+    """
     if not bool(robot.in_static_workspace(center)):
         raise Infeasible(f'the ellipse centre {np.round(center, 6).tolist()} is outside the '
                          'static workspace: the robot cannot rest there')
@@ -182,7 +346,36 @@ def reposition(robot: Robot, state: State, center: np.ndarray, options: Options)
 
 def plan_stop(robot: Robot, state: State, options: Options,
               duration: Optional[float] = None) -> Segment:
-    """Ellipse -> rest at its centre (Sec. 6.1, U: 1 -> 0), directly at the current omega."""
+    """
+    Ellipse -> rest at its centre at the current omega (Sec. 6.1, amplitude U: 1 -> 0).
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    state : State
+        The exact state where the transition starts (the end of the previous segment).
+        Moving.
+    options : Options
+        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
+        control period).
+    duration : float, optional
+        A duration [s] to use as given (verified against the limits); None lets
+        ``options.mode`` choose.
+
+    Returns
+    -------
+    Segment
+        The transition, its duration chosen and verified, with its report (``bound``,
+        ``bound_paper``, ``exact``, the margins, ``window``; msg_docs/requests.md).
+
+    Raises
+    ------
+    Infeasible
+        With the reason and the numbers, when omega is outside the target's admissible range
+        or no duration (or not the given one) keeps every limit.
+
+    """
     ev = state.ellipse_vectors()
     bound, paper = _bounds(ramp_bound, robot, ev, state.omega, 1.0, 0.0, options.law)
     held = (held_margin(robot, state), held_margin(robot, _at(state, moving=False)))
@@ -199,8 +392,33 @@ def stop_segments(robot: Robot, state: State, options: Options,
     The one stop planner: a requested ``stop`` and the stream's stop tail both use it. Near
     an end of the range (the hold keeps less than tension_margin), or when the direct
     ramp-down has no safe duration, a frequency change to mid-range comes first (the
-    paper's remedy); the other way is tried when the first fails. A given duration is
-    always the direct ramp-down's.
+    paper's remedy, its ``reason`` in its report); the other way is tried when the first
+    fails. A given duration is always the direct ramp-down's.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    state : State
+        The exact state where the transition starts (the end of the previous segment).
+        Moving.
+    options : Options
+        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
+        control period).
+    duration : float, optional
+        A duration [s] to use as given (verified against the limits); None lets
+        ``options.mode`` choose.
+
+    Returns
+    -------
+    list of Segment
+        The transitions in time order, each starting where the previous one ends.
+
+    Raises
+    ------
+    Infeasible
+        When neither way has a safe plan: the direct plan's reason, then the remedy's.
+
     """
     if duration is not None:
         return [plan_stop(robot, state, options, duration)]
@@ -267,7 +485,38 @@ def _stop_remedy(robot: Robot, state: State, options: Options, why: str) -> List
 
 def plan_rescale(robot: Robot, state: State, factor: float, options: Options,
                  duration: Optional[float] = None) -> Segment:
-    """Ellipse -> the same ellipse scaled by factor, same centre and phases (Sec. 6.1)."""
+    """
+    Ellipse -> the same ellipse scaled by factor, same centre and phases (Sec. 6.1, U(1) = F U(0)).
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    state : State
+        The exact state where the transition starts (the end of the previous segment).
+        Moving.
+    factor : float
+        F > 0: the amplitudes are multiplied by it.
+    options : Options
+        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
+        control period).
+    duration : float, optional
+        A duration [s] to use as given (verified against the limits); None lets
+        ``options.mode`` choose.
+
+    Returns
+    -------
+    Segment
+        The transition, its duration chosen and verified, with its report (``bound``,
+        ``bound_paper``, ``exact``, the margins, ``window``; msg_docs/requests.md).
+
+    Raises
+    ------
+    Infeasible
+        With the reason and the numbers, when omega is outside the target's admissible range
+        or no duration (or not the given one) keeps every limit.
+
+    """
     target = state.ellipse_vectors()
     scaled = _scaled(state, factor)
     require_omega(robot, scaled, state.omega, f'the ellipse scaled by {factor:.4g}')
@@ -285,7 +534,37 @@ def rescale_segments(robot: Robot, state: State, factor: float, options: Options
     Return the rescale by factor, through mid-range near a range end (Sec. 6.1 remedy).
 
     The remedy is a frequency change to the middle of the overlap of the two ellipses'
-    ranges, the rescale there, and a frequency change back to the current omega.
+    ranges, the rescale there, and a frequency change back to the current omega (each with
+    its ``reason``). It comes first near a range end (the hold keeps less than
+    tension_margin); elsewhere only when the direct rescale has no safe duration.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    state : State
+        The exact state where the transition starts (the end of the previous segment).
+        Moving.
+    factor : float
+        F > 0: the amplitudes are multiplied by it.
+    options : Options
+        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
+        control period).
+    duration : float, optional
+        A duration [s] to use as given (verified against the limits); None lets
+        ``options.mode`` choose.
+        It is the direct rescale's (no remedy then).
+
+    Returns
+    -------
+    list of Segment
+        The transitions in time order, each starting where the previous one ends.
+
+    Raises
+    ------
+    Infeasible
+        When neither way has a safe plan: the direct plan's reason, then the remedy's.
+
     """
     if duration is not None:
         return [plan_rescale(robot, state, factor, options, duration)]
@@ -314,7 +593,39 @@ def _scaled(state: State, factor: float) -> co.EllipseVectors:
 
 def plan_frequency(robot: Robot, state: State, omega_f: float, options: Options,
                    duration: Optional[float] = None) -> Segment:
-    """Change omega -> omega_f along the same ellipse (Sec. 5)."""
+    """
+    Change omega -> omega_f along the same ellipse (Sec. 5), psi_dot along ``frequency_law``.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    state : State
+        The exact state where the transition starts (the end of the previous segment).
+        Moving.
+    omega_f : float
+        The target frequency [rad/s], in the ellipse's admissible range.
+    options : Options
+        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
+        control period).
+    duration : float, optional
+        A duration [s] to use as given (verified against the limits); None lets
+        ``options.mode`` choose.
+
+    Returns
+    -------
+    Segment
+        The transition, its duration chosen and verified, with its report (``bound``,
+        ``bound_paper``, ``exact``, the margins, ``window``, ``psi_ddot_max`` of eq. (31) and the
+        ellipse's ``range``; msg_docs/requests.md).
+
+    Raises
+    ------
+    Infeasible
+        With the reason and the numbers, when omega is outside the target's admissible range
+        or no duration (or not the given one) keeps every limit.
+
+    """
     ev = state.ellipse_vectors()
     lo, hi = require_omega(robot, ev, omega_f, 'the ellipse')
     bound, paper = _bounds(frequency_bound, robot, ev, state.omega, omega_f,
@@ -330,7 +641,38 @@ def plan_frequency(robot: Robot, state: State, omega_f: float, options: Options,
 
 def plan_shift(robot: Robot, state: State, center_f: np.ndarray, options: Options,
                duration: Optional[float] = None) -> Segment:
-    """Centre shift of the same ellipse at constant omega (Sec. 6.2)."""
+    """
+    Shift the centre of the ellipse at constant omega (Sec. 6.2, p_C,s + U p_sf, eq. 44).
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    state : State
+        The exact state where the transition starts (the end of the previous segment).
+        Moving.
+    center_f : array of shape (3,)
+        The target centre [m]; omega must be admissible on the shifted ellipse too.
+    options : Options
+        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
+        control period).
+    duration : float, optional
+        A duration [s] to use as given (verified against the limits); None lets
+        ``options.mode`` choose.
+
+    Returns
+    -------
+    Segment
+        The transition, its duration chosen and verified, with its report (``bound``,
+        ``bound_paper``, ``exact``, the margins, ``window``; msg_docs/requests.md).
+
+    Raises
+    ------
+    Infeasible
+        With the reason and the numbers, when omega is outside the target's admissible range
+        or no duration (or not the given one) keeps every limit.
+
+    """
     ev = state.ellipse_vectors()
     center_f = np.asarray(center_f, dtype=float)
     require_omega(robot, co.EllipseVectors(tuple(center_f), ev.p_dc, ev.p_ds), state.omega,
@@ -351,7 +693,21 @@ def _bounds(bound_of: Callable[..., float], robot: Robot, *args) -> tuple:
 
 
 def end_state(segment: Segment) -> State:
-    """Return the exact state at the end of a finite segment."""
+    """
+    Return the exact state at the end of a finite segment.
+
+    Parameters
+    ----------
+    segment : Segment
+        A segment of finite duration.
+
+    Returns
+    -------
+    State
+        Its end: centre1, the shape at scale1 (the shape itself at scale 0, moving False),
+        omega1 and the phase at the end.
+
+    """
     factor = segment.scale1
     return State(segment.t_end, segment.center1, factor * segment.p_dc if factor else
                  segment.p_dc, factor * segment.p_ds if factor else segment.p_ds,
