@@ -257,16 +257,6 @@ class OmegaRegion(NamedTuple):
     e_c: float
 
     @property
-    def alpha(self) -> float:
-        """alpha_i of eq. (25)."""
-        return self.cable.alpha
-
-    @property
-    def beta(self) -> float:
-        """beta_i of eq. (25)."""
-        return self.cable.beta
-
-    @property
     def gamma(self) -> float:
         """gamma_i of eq. (25), with e_c for E_{i,c}."""
         c = self.cable
@@ -281,8 +271,8 @@ class OmegaRegion(NamedTuple):
     @property
     def bounded(self) -> bool:
         """Whether Omega_i is an ellipse crossing psi_ddot = 0 (the paper's case, C in the SEW)."""
-        return self.alpha > 0.0 and self.gamma_psi_ddot > 0.0 and \
-            self.beta ** 2 > self.alpha * self.gamma
+        alpha, beta = self.cable.alpha, self.cable.beta  # eq. (25)
+        return alpha > 0.0 and self.gamma_psi_ddot > 0.0 and beta ** 2 > alpha * self.gamma
 
     def terms(self, w: float) -> tuple:
         """Return a_2, a_1, a_0 of F_i = a_2 psi_ddot^2 + a_1 psi_ddot + a_0 at w [rad^2/s^2]."""
@@ -330,8 +320,9 @@ class OmegaRegion(NamedTuple):
 
     def outline(self, n: int = 400) -> Tuple[np.ndarray, np.ndarray]:
         """Return the boundary of a bounded, symmetric Omega_i: a closed polygon (psi_ddot, w)."""
-        root = math.sqrt(self.beta ** 2 - self.alpha * self.gamma)
-        w_lo, w_hi = (-self.beta - root) / self.alpha, (-self.beta + root) / self.alpha
+        alpha, beta = self.cable.alpha, self.cable.beta  # eq. (25)
+        root = math.sqrt(beta ** 2 - alpha * self.gamma)
+        w_lo, w_hi = (-beta - root) / alpha, (-beta + root) / alpha
         w = w_lo + (w_hi - w_lo) * 0.5 * (1.0 - np.cos(np.linspace(0.0, math.pi, n)))
         x = self.half_width(w)
         return np.concatenate([x, -x[::-1]]), np.concatenate([w, w[::-1]])

@@ -40,16 +40,15 @@ def connect(robot: Robot, state: State, center_f: np.ndarray, omega_f: float,
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    state : State
-        Moving on the start ellipse.
+    robot, state
+        As for every planner (``transitions``' module docstring); ``state`` moving on
+        the start ellipse.
     center_f : array of shape (3,)
         The target centre [m].
     omega_f : float
         The target frequency [rad/s], admissible on the target ellipse.
     options : Options
-        How each step's duration is chosen.
+        How each step's duration is chosen (``durations.Options``).
 
     Returns
     -------

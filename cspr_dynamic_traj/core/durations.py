@@ -135,10 +135,8 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    build : callable
-        duration [s] -> the segment; it must change only the duration.
+    robot, build
+        As for every search (``search``'s module docstring).
     bound : float
         The certificate for tension_min [s] (inf if none).
     hint : float

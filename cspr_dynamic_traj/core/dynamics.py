@@ -60,12 +60,7 @@ def cable_kinematics(robot: Robot, p: Any, v: Any, acc: Any) -> tuple:
     """
     Return the cable lengths [m], rates [m/s] and second derivatives [m/s^2] at once.
 
-    Parameters
-    ----------
-    robot : Robot
-        The anchors a_i.
-    p, v, acc : array_like, shape (..., 3)
-        Position [m], velocity [m/s] and acceleration [m/s^2] of the end effector.
+    The parameters are ``cable_accelerations``'s.
 
     Returns
     -------

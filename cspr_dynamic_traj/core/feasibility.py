@@ -8,6 +8,9 @@ limit bounds ``w`` on one side and the feasible set is one interval of ``w``: it
 extrema over psi of smooth functions, found on a grid and refined by zooming. The
 acceleration limit has a closed form: ``|p_ddot| = w |p_d(psi)|`` is largest on the major
 semi-axis, so ``w <= accel_max / A``.
+
+The functions here take ``robot`` (anchors, mass, gravity and the limits) and ``ellipse``
+(the ``Ellipse`` of eq. 1, in periodic motion at constant omega).
 """
 
 from dataclasses import dataclass
@@ -71,10 +74,8 @@ def affine_tensions(robot: Robot, ellipse: Ellipse, psi: np.ndarray) -> Tuple[np
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    ellipse : Ellipse
-        The ellipse (eq. 1).
+    robot, ellipse
+        As for every function here (the module docstring).
     psi : array of shape (n,)
         The phases [rad].
 
@@ -186,10 +187,8 @@ def min_tension(robot: Robot, ellipse: Ellipse, omega: float) -> Tuple[float, in
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    ellipse : Ellipse
-        The ellipse (eq. 1).
+    robot, ellipse
+        As for every function here (the module docstring).
     omega : float
         The frequency [rad/s].
 
@@ -278,25 +277,7 @@ def _parabolic_peak(values: np.ndarray) -> float:
 
 
 def max_tension(robot: Robot, ellipse: Ellipse, omega: float) -> Tuple[float, int, float]:
-    """
-    Return the highest tension over a period of periodic motion at omega [rad/s].
-
-    Parameters
-    ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    ellipse : Ellipse
-        The ellipse (eq. 1).
-    omega : float
-        The frequency [rad/s].
-
-    Returns
-    -------
-    (float, int, float)
-        The tension [N], its cable (1..3) and the phase psi [rad] in [0, 2 pi) where it is
-        reached: a direct solve on a grid of GRID phases, the extreme refined by zooming.
-
-    """
+    """Return the highest tension over a period at omega [rad/s], as ``min_tension``."""
     w = omega * omega
     value, psi, col = refine_max(lambda x: _affine_at(robot, ellipse, x, w))
     return value, col + 1, psi % TWO_PI
@@ -316,10 +297,8 @@ def limited_range(robot: Robot, ellipse: Ellipse, check: Any = None) -> LimitedR
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    ellipse : Ellipse
-        The ellipse (eq. 1).
+    robot, ellipse
+        As for every function here (the module docstring).
     check : PeriodicCheck, optional
         The ellipse's ``check_periodic``, when the caller has it.
 
@@ -367,10 +346,8 @@ def numerical_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    ellipse : Ellipse
-        The ellipse (eq. 1).
+    robot, ellipse
+        As for every function here (the module docstring).
 
     Returns
     -------
@@ -442,14 +419,7 @@ def full_check(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None) ->
     """
     Run the paper's check plus the robot's limits and, at omega, the tension extremes.
 
-    Parameters
-    ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    ellipse : Ellipse
-        The ellipse (eq. 1).
-    omega : float, optional
-        A frequency [rad/s] to check at.
+    The parameters are ``periodic.check_periodic``'s; the robot's limits count here.
 
     Returns
     -------

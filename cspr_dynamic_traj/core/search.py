@@ -8,6 +8,10 @@ that keeps every tension a margin above ``tension_min`` (and every other limit) 
 duration in ``[T, T (1 + tolerance)]``, so a drive that runs the transition up to that much
 slower stays safe. Each search scans durations in batches (``segments.Sweep``: one direct
 solve for all of them) and its answer is verified by a denser solve.
+
+Every search takes ``robot``, whose limits (tension_min, tension_max, cable_speed_max,
+accel_max) the dense solve checks, and ``build``: duration [s] -> the transition's segment,
+changing nothing but its duration.
 """
 
 import math
@@ -103,10 +107,8 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    build : callable
-        duration [s] -> the segment; it must change only the duration.
+    robot, build
+        As for every search (the module docstring).
     bound : float
         A certified duration [s] (inf if none): the scan starts far below it.
     hint : float
@@ -188,10 +190,8 @@ def verified_exact(robot: Robot, build: Callable[[float], Segment], found: Exact
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    build : callable
-        duration [s] -> the segment; it must change only the duration.
+    robot, build
+        As for every search (the module docstring).
     found : Exact
         ``exact_minimum``'s answer.
 
@@ -258,10 +258,8 @@ def window_check(robot: Robot, build: Callable[[float], Segment], duration: floa
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    build : callable
-        duration [s] -> the segment; it must change only the duration.
+    robot, build
+        As for every search (the module docstring).
     duration : float
         T [s].
     tolerance : float
@@ -298,10 +296,8 @@ def robust_minimum(robot: Robot, build: Callable[[float], Segment], start: float
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    build : callable
-        duration [s] -> the segment; it must change only the duration.
+    robot, build
+        As for every search (the module docstring).
     start : float
         Where to start looking [s]: the exact minimum, or the floor.
     margin : float

@@ -373,7 +373,8 @@ def margins(robot: Robot, segment: Segment, samples: Optional[int] = None,
     Parameters
     ----------
     robot : Robot
-        The robot: anchors, mass, gravity and limits.
+        Its anchors, mass and gravity solve the tensions; speeds are solved only where it
+        limits them.
     segment : Segment
         A segment of finite duration.
     samples : int, optional
@@ -407,10 +408,8 @@ def margins_at(robot: Robot, segment: Segment, durations: Any,
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    segment : Segment
-        The segment; only its duration changes.
+    robot, segment
+        As for ``margins``; only the segment's duration changes.
     durations : iterable of float
         The durations [s].
     samples : int, optional

@@ -7,6 +7,15 @@ exact minimum, robust choice, report). Near an end of the admissible range a ram
 rescale may have no safe duration (the paper's bound diverges there, Sec. 6.1); as the
 paper says, a frequency change to mid-range comes first. The connection of two ellipses
 and chains of intermediates are ``connections``.
+
+The planners share four parameters: ``robot`` (anchors, mass, gravity and the limits every
+plan keeps), ``state`` (the ``State`` where the transition starts), ``options`` (how the
+duration is chosen: ``durations.Options``) and ``duration`` (a duration [s] used as given
+and verified against the limits; None lets ``options.mode`` choose). Each returns its
+segments in time order, each with its report (``bound``, ``bound_paper``, ``exact``, the
+margins, ``window``: msg_docs/requests.md), and raises ``Infeasible`` with the reason and
+the numbers where omega is outside the target's admissible range or no duration (or not
+the given one) keeps every limit.
 """
 
 from dataclasses import dataclass
@@ -206,33 +215,18 @@ def plan_start(robot: Robot, state: State, p_dc: np.ndarray, p_ds: np.ndarray, o
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    state : State
-        The exact state where the transition starts (the end of the previous segment).
-        At rest; the ellipse is centred where it rests.
+    robot, state, options, duration
+        As for every planner (the module docstring); ``state`` at rest, where
+        the ellipse is centred.
     p_dc, p_ds : arrays of shape (3,)
         The target ellipse's shape [m] (eq. 22).
     omega : float
-        The constant frequency [rad/s] of the ramp and of the hold it ends in.
-    options : Options
-        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
-        control period).
-    duration : float, optional
-        A duration [s] to use as given (verified against the limits); None lets
-        ``options.mode`` choose.
+        The frequency [rad/s] of the ramp and of the hold it ends in.
 
     Returns
     -------
     Segment
-        The transition, its duration chosen and verified, with its report (``bound``,
-        ``bound_paper``, ``exact``, the margins, ``window``; msg_docs/requests.md).
-
-    Raises
-    ------
-    Infeasible
-        With the reason and the numbers, when omega is outside the target's admissible range
-        or no duration (or not the given one) keeps every limit.
+        The ramp-up (kind ``start``), the paper's bound that of eqs. (34)-(43).
 
     """
     target = State(state.t, state.center, p_dc, p_ds, omega, state.psi, True)
@@ -255,33 +249,19 @@ def start_segments(robot: Robot, state: State, ellipse: Ellipse, omega: float, o
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    state : State
-        The exact state where the transition starts (the end of the previous segment).
-        At rest.
+    robot, state, options, duration
+        As for every planner (the module docstring); ``state`` at rest, and a
+        given duration is the ramp-up's.
     ellipse : Ellipse
         The target ellipse (its centre, p_dc and p_ds).
     omega : float
         The frequency [rad/s] of the ramp-up and of the hold it ends in.
-    options : Options
-        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
-        control period).
-    duration : float, optional
-        A duration [s] to use as given (verified against the limits); None lets
-        ``options.mode`` choose.
-        It is the ramp-up's; the reposition's is always chosen.
 
     Returns
     -------
     list of Segment
-        [the reposition (a ``move_center`` at scale 0), if any, then the ramp-up].
-
-    Raises
-    ------
-    Infeasible
-        When the centre is outside the static workspace, omega outside the target's range, or
-        no duration is safe.
+        [the reposition (a ``move_center`` at scale 0), if any, then the ramp-up]. Infeasible
+        also where the centre is outside the static workspace.
 
     """
     out: List[Segment] = []
@@ -304,28 +284,17 @@ def reposition(robot: Robot, state: State, center: np.ndarray, options: Options)
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    state : State
-        The exact state where the transition starts (the end of the previous segment).
-        At rest.
+    robot, state, options
+        As for every planner (the module docstring); ``state`` at rest.
     center : array of shape (3,)
         Where the robot is to rest [m].
-    options : Options
-        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
-        control period).
 
     Returns
     -------
     Segment
         A ``move_center`` at scale 0 along ``options.law``, its duration chosen by
         ``choose_duration`` (no paper bound exists for it: ``bound`` is null) and verified by a
-        dense solve.
-
-    Raises
-    ------
-    Infeasible
-        When the point is outside the static workspace, or no duration is safe.
+        dense solve. Infeasible also where the point is outside the static workspace.
 
     """
     if not bool(robot.in_static_workspace(center)):
@@ -351,29 +320,14 @@ def plan_stop(robot: Robot, state: State, options: Options,
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    state : State
-        The exact state where the transition starts (the end of the previous segment).
-        Moving.
-    options : Options
-        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
-        control period).
-    duration : float, optional
-        A duration [s] to use as given (verified against the limits); None lets
-        ``options.mode`` choose.
+    robot, state, options, duration
+        As for every planner (the module docstring); ``state`` moving.
 
     Returns
     -------
     Segment
-        The transition, its duration chosen and verified, with its report (``bound``,
-        ``bound_paper``, ``exact``, the margins, ``window``; msg_docs/requests.md).
-
-    Raises
-    ------
-    Infeasible
-        With the reason and the numbers, when omega is outside the target's admissible range
-        or no duration (or not the given one) keeps every limit.
+        The direct ramp-down (kind ``stop``); ``stop_segments`` adds the remedy near a range
+        end.
 
     """
     ev = state.ellipse_vectors()
@@ -393,31 +347,14 @@ def stop_segments(robot: Robot, state: State, options: Options,
     an end of the range (the hold keeps less than tension_margin), or when the direct
     ramp-down has no safe duration, a frequency change to mid-range comes first (the
     paper's remedy, its ``reason`` in its report); the other way is tried when the first
-    fails. A given duration is always the direct ramp-down's.
-
-    Parameters
-    ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    state : State
-        The exact state where the transition starts (the end of the previous segment).
-        Moving.
-    options : Options
-        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
-        control period).
-    duration : float, optional
-        A duration [s] to use as given (verified against the limits); None lets
-        ``options.mode`` choose.
+    fails. The parameters are ``plan_stop``'s; a given duration is always the direct
+    ramp-down's.
 
     Returns
     -------
     list of Segment
-        The transitions in time order, each starting where the previous one ends.
-
-    Raises
-    ------
-    Infeasible
-        When neither way has a safe plan: the direct plan's reason, then the remedy's.
+        [the ramp-down], or [the change to mid-range, the ramp-down there]. Infeasible says
+        why the direct plan fails, then why the remedy does.
 
     """
     if duration is not None:
@@ -486,35 +423,21 @@ def _stop_remedy(robot: Robot, state: State, options: Options, why: str) -> List
 def plan_rescale(robot: Robot, state: State, factor: float, options: Options,
                  duration: Optional[float] = None) -> Segment:
     """
-    Ellipse -> the same ellipse scaled by factor, same centre and phases (Sec. 6.1, U(1) = F U(0)).
+    Ellipse -> the same ellipse scaled by factor, same centre and phases (Sec. 6.1).
+
+    The amplitude goes from 1 to F along ``options.law`` (U(1) = F U(0)).
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    state : State
-        The exact state where the transition starts (the end of the previous segment).
-        Moving.
+    robot, state, options, duration
+        As for every planner (the module docstring); ``state`` moving.
     factor : float
         F > 0: the amplitudes are multiplied by it.
-    options : Options
-        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
-        control period).
-    duration : float, optional
-        A duration [s] to use as given (verified against the limits); None lets
-        ``options.mode`` choose.
 
     Returns
     -------
     Segment
-        The transition, its duration chosen and verified, with its report (``bound``,
-        ``bound_paper``, ``exact``, the margins, ``window``; msg_docs/requests.md).
-
-    Raises
-    ------
-    Infeasible
-        With the reason and the numbers, when omega is outside the target's admissible range
-        or no duration (or not the given one) keeps every limit.
+        The direct rescale (kind ``rescale``).
 
     """
     target = state.ellipse_vectors()
@@ -536,34 +459,13 @@ def rescale_segments(robot: Robot, state: State, factor: float, options: Options
     The remedy is a frequency change to the middle of the overlap of the two ellipses'
     ranges, the rescale there, and a frequency change back to the current omega (each with
     its ``reason``). It comes first near a range end (the hold keeps less than
-    tension_margin); elsewhere only when the direct rescale has no safe duration.
-
-    Parameters
-    ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    state : State
-        The exact state where the transition starts (the end of the previous segment).
-        Moving.
-    factor : float
-        F > 0: the amplitudes are multiplied by it.
-    options : Options
-        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
-        control period).
-    duration : float, optional
-        A duration [s] to use as given (verified against the limits); None lets
-        ``options.mode`` choose.
-        It is the direct rescale's (no remedy then).
+    tension_margin); elsewhere only when the direct rescale has no safe duration. The
+    parameters are ``plan_rescale``'s; a given duration is the direct rescale's.
 
     Returns
     -------
     list of Segment
-        The transitions in time order, each starting where the previous one ends.
-
-    Raises
-    ------
-    Infeasible
-        When neither way has a safe plan: the direct plan's reason, then the remedy's.
+        [the rescale], or [the change to mid-range, the rescale, the change back].
 
     """
     if duration is not None:
@@ -598,32 +500,16 @@ def plan_frequency(robot: Robot, state: State, omega_f: float, options: Options,
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    state : State
-        The exact state where the transition starts (the end of the previous segment).
-        Moving.
+    robot, state, options, duration
+        As for every planner (the module docstring); ``state`` moving.
     omega_f : float
         The target frequency [rad/s], in the ellipse's admissible range.
-    options : Options
-        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
-        control period).
-    duration : float, optional
-        A duration [s] to use as given (verified against the limits); None lets
-        ``options.mode`` choose.
 
     Returns
     -------
     Segment
-        The transition, its duration chosen and verified, with its report (``bound``,
-        ``bound_paper``, ``exact``, the margins, ``window``, ``psi_ddot_max`` of eq. (31) and the
-        ellipse's ``range``; msg_docs/requests.md).
-
-    Raises
-    ------
-    Infeasible
-        With the reason and the numbers, when omega is outside the target's admissible range
-        or no duration (or not the given one) keeps every limit.
+        The frequency change; its report adds ``psi_ddot_max`` (eq. 31, certifying
+        tension_min) and the ellipse's admissible ``range`` [rad/s].
 
     """
     ev = state.ellipse_vectors()
@@ -646,31 +532,15 @@ def plan_shift(robot: Robot, state: State, center_f: np.ndarray, options: Option
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    state : State
-        The exact state where the transition starts (the end of the previous segment).
-        Moving.
+    robot, state, options, duration
+        As for every planner (the module docstring); ``state`` moving.
     center_f : array of shape (3,)
         The target centre [m]; omega must be admissible on the shifted ellipse too.
-    options : Options
-        How the duration is chosen (mode, tension_margin, duration_tolerance, the laws, the
-        control period).
-    duration : float, optional
-        A duration [s] to use as given (verified against the limits); None lets
-        ``options.mode`` choose.
 
     Returns
     -------
     Segment
-        The transition, its duration chosen and verified, with its report (``bound``,
-        ``bound_paper``, ``exact``, the margins, ``window``; msg_docs/requests.md).
-
-    Raises
-    ------
-    Infeasible
-        With the reason and the numbers, when omega is outside the target's admissible range
-        or no duration (or not the given one) keeps every limit.
+        The centre shift (kind ``move_center``), the paper's bound that of eqs. (44)-(52).
 
     """
     ev = state.ellipse_vectors()
