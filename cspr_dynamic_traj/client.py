@@ -18,6 +18,7 @@ import sys
 import time
 from typing import Any, Callable, Optional, Sequence, Tuple
 
+from .report import yaml_mapping
 from .request_params import KEYS, REQUEST_PARAMETERS, unset_value
 
 SERVICES = ('check', 'start', 'change_frequency', 'rescale', 'move_center', 'stop')
@@ -102,12 +103,8 @@ class GeneratorClient:
 
     def _on_status(self, msg: Any) -> None:
         """Keep the last status that parses as a YAML mapping."""
-        import yaml
-        try:
-            status = yaml.safe_load(msg.data)
-        except yaml.YAMLError:
-            return
-        if isinstance(status, dict):
+        status = yaml_mapping(msg.data)
+        if status is not None:
             self.status = status
 
     def _state_required(self) -> bool:

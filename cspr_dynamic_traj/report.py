@@ -51,6 +51,16 @@ def check_text(report: dict) -> str:
     return '\n'.join(lines)
 
 
+def yaml_mapping(text: str) -> Optional[dict]:
+    """Return the mapping a YAML text holds (the generator's ``~/status``), or None if none."""
+    import yaml
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return None
+    return data if isinstance(data, dict) else None
+
+
 def to_json(report: Any) -> str:
     """JSON with inf as "inf" (-inf as "-inf"), NaN as null, every number <= 17 digits."""
     return json.dumps(plain_data(report, 'text'), indent=2)

@@ -17,6 +17,7 @@ import sys
 from typing import Any, Optional
 
 from .core.plain import plain_data
+from .report import yaml_mapping
 
 GENERATOR = 'trajectory_generator'
 SIMULATOR_HARDWARE_ID = 'cspr_winch_simulator'
@@ -59,12 +60,8 @@ class StatusWatch:
 
     def _on_status(self, msg: Any) -> None:
         """Keep the last status that parses as a YAML mapping."""
-        import yaml
-        try:
-            status = yaml.safe_load(msg.data)
-        except yaml.YAMLError:
-            return
-        if isinstance(status, dict):
+        status = yaml_mapping(msg.data)
+        if status is not None:
             self.status = status
 
     def _on_diagnostics(self, msg: Any) -> None:
