@@ -13,7 +13,7 @@ from .core.durations import DEFAULT_TENSION_MARGIN, Options
 from .core.errors import Infeasible, InvalidInput
 from .core.laws import DEFAULT_FREQUENCY_LAW, DEFAULT_LAW
 from .core.plan import Plan, plan_sequence
-from .core.segments import margins
+from .core.solve import margins
 from .core.validate import finite_float
 from .report import fmt, to_json
 from .requests import load_request

@@ -4,7 +4,7 @@ import math
 
 from cspr_dynamic_traj.core import Limits
 from cspr_dynamic_traj.core import transitions as tr
-from cspr_dynamic_traj.core.segments import margins, margins_at, Sweep
+from cspr_dynamic_traj.core.solve import margins, margins_at, Sweep
 import numpy as np
 import pytest
 from transition_cases import dense, dense_window, fig2, first_cases, KINDS, random_case, tol

@@ -23,7 +23,8 @@ from .laws import DEFAULT_FREQUENCY_LAW, DEFAULT_LAW, get_frequency_law, get_law
 from .robot import Robot
 from .search import BISECT_REL, exact_minimum, MAX_DURATION, robust_minimum, verified_exact
 from .search import window_check
-from .segments import Margins, margins_at, Segment
+from .segments import Segment
+from .solve import Margins, margins_at
 from .validate import finite_float
 
 MODES = ('exact', 'bound')

@@ -6,7 +6,7 @@ durations with unsafe gaps between them. The exact minimum is the smallest durat
 dense solve keeps every limit of the robot; the robust choice is the smallest duration T
 that keeps every tension a margin above ``tension_min`` (and every other limit) for every
 duration in ``[T, T (1 + tolerance)]``, so a drive that runs the transition up to that much
-slower stays safe. Each search scans durations in batches (``segments.Sweep``: one direct
+slower stays safe. Each search scans durations in batches (``solve.Sweep``: one direct
 solve for all of them) and its answer is verified by a denser solve.
 
 Every search takes ``robot``, whose limits (tension_min, tension_max, cable_speed_max,
@@ -20,7 +20,8 @@ from typing import Callable, NamedTuple, Optional, Tuple
 import numpy as np
 
 from .robot import Robot
-from .segments import sample_counts, Segment, Sweep
+from .segments import Segment
+from .solve import sample_counts, Sweep
 
 MAX_DURATION = 600.0
 # Exact minimum: a geometric scan up from SCAN_SPAN below both the certificate and a period,
