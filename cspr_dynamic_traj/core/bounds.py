@@ -297,7 +297,7 @@ class OmegaRegion(NamedTuple):
         and, where E_{i,a} != 0, ``e_c / |E_{i,a}|`` (E_i > 0); 0 where (0, w) is outside.
         An array of w gives an array.
         """
-        if np.ndim(w) == 0:
+        if isinstance(w, float) or np.ndim(w) == 0:
             return self._half_width(float(w))
         return np.vectorize(self._half_width, otypes=[float])(w)
 
