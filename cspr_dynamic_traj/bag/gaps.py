@@ -26,7 +26,6 @@ never watched; the report lists which topics are. The floor keeps the recorder's
 """
 
 from collections import deque
-import struct
 from typing import Deque, Dict, List, NamedTuple, Optional
 
 from cspr_dynamic_traj.wire import NS
@@ -36,14 +35,6 @@ GAP_PERIODS = 10
 LEARN_INTERVALS = 20
 WINDOW = 256
 STEADY_RATIO = 3.0
-
-
-def header_stamp(data: bytes) -> Optional[int]:
-    """Return the header stamp [ns] of a CDR message whose first field is a std_msgs/Header."""
-    if len(data) < 12:
-        return None
-    sec, nanosec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
-    return sec * NS + nanosec
 
 
 class Gap(NamedTuple):

@@ -16,12 +16,12 @@ from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.errors import BagError
 from cspr_dynamic_traj.bag.gaps import GapDetector
-from cspr_dynamic_traj.bag.gaps import header_stamp
 from cspr_dynamic_traj.bag.reader import get_message_class
 from cspr_dynamic_traj.bag.recorder import default_output_dir
 from cspr_dynamic_traj.bag.recorder import NODE_NAME
 from cspr_dynamic_traj.bag.recorder import parse_topic_spec
 from cspr_dynamic_traj.bag.recorder import Recorder
+from cspr_dynamic_traj.wire import cdr_header_stamp
 
 ensure_ament_prefix_path()
 
@@ -196,7 +196,7 @@ class RunRecorder(Node):
         stamped = self._stamped.get(topic)
         if stamped is None:
             stamped = self._stamped[topic] = self._has_header(topic)
-        ended = self._gaps.arrival(topic, arrival_ns, header_stamp(data) if stamped else None)
+        ended = self._gaps.arrival(topic, arrival_ns, cdr_header_stamp(data) if stamped else None)
         if ended is not None:
             self.get_logger().warning(ended.text())
             self._record_gap(ended)

@@ -18,7 +18,7 @@ from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from ..wire import NS
+from ..wire import cdr_header_stamp, NS, stamp_parts
 
 ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR, little endian
 FIELDS = ('positions', 'velocities', 'accelerations', 'effort')
@@ -84,7 +84,7 @@ def encode(stamp_ns: int, frame_id: str, joint_names: Sequence[str],
             raise ValueError(f'{name}: shape {array.shape}, expected {(n, joints)}')
     if n and times.min() < 0:
         raise ValueError('time_from_start must be >= 0')
-    sec, nsec = divmod(int(stamp_ns), NS)
+    sec, nsec = stamp_parts(stamp_ns)
     head = bytearray(np.array([sec], _I32).tobytes() + np.array([nsec], _U32).tobytes())
     head += _string(frame_id, len(head))
     head += _pad(len(head), 4) + joints.to_bytes(4, 'little')
@@ -219,8 +219,7 @@ def header_stamp_ns(data: bytes) -> int:
     """
     if len(data) < 12 or data[:2] != ENCAPSULATION[:2]:
         raise ValueError('not little-endian CDR with a header stamp')
-    sec = int.from_bytes(data[4:8], 'little', signed=True)
-    return sec * NS + int.from_bytes(data[8:12], 'little')
+    return cdr_header_stamp(data)
 
 
 def _fast_points(reader: _Reader, n: int, joints: int) -> Optional[tuple]:
