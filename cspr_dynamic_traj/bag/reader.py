@@ -165,16 +165,6 @@ class Bag:
         """Return the number of readable messages."""
         return sum(self._scan.counts.values())
 
-    @property
-    def start_time_ns(self) -> Optional[int]:
-        """Return the earliest log time, or None when there is no message."""
-        return self._scan.start_ns
-
-    @property
-    def end_time_ns(self) -> Optional[int]:
-        """Return the latest log time, or None when there is no message."""
-        return self._scan.end_ns
-
     def schema_text(self, type_name: str) -> str:
         """Return the schema text stored for ``type_name`` ('' if none)."""
         for schema in self._scan.schemas.values():

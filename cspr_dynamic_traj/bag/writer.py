@@ -129,10 +129,6 @@ class BagWriter:
         """Return the number of messages written so far (flushed or not)."""
         return sum(t.count + t.pending for t in self._topics.values())
 
-    def topic_names(self) -> list[str]:
-        """Return the names of the topics added so far."""
-        return list(self._topics)
-
     def topic_counts(self) -> dict[str, int]:
         """Return the messages written so far per topic (flushed or not)."""
         return {name: t.count + t.pending for name, t in self._topics.items()}

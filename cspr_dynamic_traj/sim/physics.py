@@ -758,12 +758,6 @@ class WinchSimulator:
         return np.linalg.norm(self._anchors - self.position, axis=1)
 
     @property
-    def length_rates(self) -> np.ndarray:
-        """Geometric cable length rates rho_dot (m/s)."""
-        d = self._anchors - self.position
-        return -(d @ self.velocity) / np.linalg.norm(d, axis=1)
-
-    @property
     def unstretched_lengths(self) -> np.ndarray:
         """Unstretched cable lengths L paid out by the winches (m)."""
         self._require_ready()
