@@ -15,7 +15,6 @@ tail (``stop_tail``), takes one of those: a transition runs to its end, a hold t
 stop phase, then the verified stop.
 """
 
-import copy
 from dataclasses import dataclass, field
 import math
 from typing import Any, List, NamedTuple, Optional
@@ -23,15 +22,18 @@ from typing import Any, List, NamedTuple, Optional
 import numpy as np
 import yaml
 
+from . import request_params
 from .core import transitions as tr
+from .core.durations import Options
 from .core.ellipse import Ellipse, ellipse_from_mapping
-from .core.errors import InvalidInput
+from .core.errors import Infeasible, InvalidInput
 from .core.feasibility import full_check
+from .core.plain import plain_data
 from .core.plan import hold, Plan, plan_step, Sample
 from .core.robot import Robot
+from .core.search import MAX_DURATION
 from .core.segments import Segment
-from .core.transitions import choose_duration, end_state, held_margin, Infeasible, Options
-from .core.transitions import MAX_DURATION, plan_start
+from .core.transitions import end_state, start_segments
 from .core.validate import MAX_LENGTH, MAX_OMEGA, omega_value, optional_positive, vector
 from .report import fmt
 from .stops import shifted, STOP_PHASES, StopBook
@@ -66,16 +68,9 @@ class Request:
 
 
 def request_from_values(values: dict) -> Request:
-    """Validate request.* values (empty lists and 0.0 mean 'not set')."""
+    """Validate request.* values by key; an unset one (``request_params.given``) is None."""
     def given(key: str) -> Any:
-        value = values.get(key)
-        if value is None:
-            return None
-        if not isinstance(value, (str, bytes)) and hasattr(value, '__len__'):
-            return list(value) if len(value) else None
-        if isinstance(value, (int, float)) and not isinstance(value, bool) and value == 0.0:
-            return None
-        return value
+        return request_params.given(values.get(key))
 
     center = given('center')
     center = None if center is None else vector('request.center', center, limit=MAX_LENGTH)
@@ -88,8 +83,8 @@ def request_from_values(values: dict) -> Request:
         ellipse = ellipse_from_mapping({'center': center.tolist(), **form}, 'request')
     duration = _positive('request.duration', given('duration'))
     if duration is not None and duration > MAX_DURATION:
-        # Transitions are verified up to MAX_DURATION; far beyond, the time scaling
-        # overflows (a 1e200 s stop raised OverflowError in the service callback).
+        # Transitions are verified up to MAX_DURATION; far beyond it the polynomial time
+        # scaling overflows.
         raise InvalidInput('request.duration', f'got {duration:g} s',
                            f'a transition duration in (0, {MAX_DURATION:g}] s (0 = not set)')
     omega = given('omega')
@@ -232,12 +227,12 @@ class Generator:
                 return None
         dpsi = 2.0 * math.pi * turns
         moved = [shifted(s, dt, dpsi) for s in new]
-        plan = _copy_plan(proposal.plan)
-        _truncate(plan, proposal.first)
-        last = plan.segments[-1]
+        plan = proposal.plan.copy()
+        last = plan.segments[proposal.first - 1]
         if last.kind == waits.kind and last.t_start == waits.t_start:
-            plan.segments[-1] = last.with_duration(last.duration + dt)
+            plan.cut_after(proposal.first - 1, last.duration + dt)
         else:  # a transition ran up to the start: its hold (or rest) fills the delay
+            plan.cut_after(proposal.first - 1)
             plan.append([hold(plan, dt)], open_end=False)
         plan.append(moved, open_end=False)
         # the base's entries hold the stops of a hold that now fills the delay
@@ -262,7 +257,7 @@ class Generator:
 
     def _trial(self, kind: str, t: float) -> tuple:
         """Return a copy of the plan cut where a request made for time t starts, and then."""
-        trial = _copy_plan(self.plan)
+        trial = self.plan.copy()
         k = trial.index_at(t)
         running = trial.segments[k]
         if math.isinf(running.duration):
@@ -273,7 +268,7 @@ class Generator:
             waiting = next(s.kind for s in pending if math.isfinite(s.duration))
             raise Infeasible(f'a {waiting} request is already pending after the running '
                              f'{running.kind}; wait for it to start (only stop may replace it)')
-        _truncate(trial, k + 1)
+        trial.cut_after(k)
         return trial, running.t_end
 
     def _stop_trial(self, t: float, request: Request) -> tuple:
@@ -284,10 +279,8 @@ class Generator:
             if not any(math.isfinite(s.duration) for s in self.plan.segments[k + 1:]):
                 raise Infeasible('the robot is already at rest')
             # A request waits after a rest (a start not begun yet): the stop cancels it.
-            trial = _copy_plan(self.plan)
-            _truncate(trial, k + 1)
-            trial.segments[k] = running.with_duration(math.inf) if running.kind == 'rest' \
-                else running
+            trial = self.plan.copy()
+            trial.cut_after(k, math.inf if running.kind == 'rest' else None)
             if running.kind != 'rest':
                 trial.append([], open_end=True)
             return trial, t, trial.segments[k:]
@@ -311,13 +304,11 @@ class Generator:
         k = self.plan.index_at(t)
         running = self.plan.segments[k]
         if running.scale1 == 0.0 or _stopping(self.plan, k):
-            trial = _copy_plan(self.plan)
+            trial = self.plan.copy()
             if running.kind == 'rest':
-                _truncate(trial, k + 1)
-                trial.segments[k] = running.with_duration(math.inf)
+                trial.cut_after(k, math.inf)
                 return Tail(trial, math.inf, False)
-            last = _rest_index(trial, k)
-            _truncate(trial, last + 1)
+            trial.cut_after(_rest_index(trial, k))
             trial.append([], open_end=True)
             return Tail(trial, math.inf, True)
         trial, t_switch, stop = _stopped(self, t, None)
@@ -359,16 +350,8 @@ class Generator:
                                'request.amplitude/phase or request.semi_axes/normal')
         if request.omega is None:
             raise InvalidInput('request.omega', 'not set', 'a frequency > 0 [rad/s]')
-        out: List[Segment] = []
-        ellipse = request.ellipse
-        center = np.array(ellipse.center)
-        if np.linalg.norm(center - state.center) > 1e-9:
-            # At rest elsewhere: a verified rest-to-rest move to the centre comes first.
-            out.append(reposition(self.robot, state, center, self.options))
-            state = end_state(out[-1])
-        out.append(plan_start(self.robot, state, ellipse.p_dc, ellipse.p_ds, request.omega,
-                              self.options, request.duration))
-        return out
+        return start_segments(self.robot, state, request.ellipse, request.omega, self.options,
+                              request.duration)
 
     # ------------------------------------------------------------------ evaluation
 
@@ -412,16 +395,16 @@ def _stopped(gen: Generator, t: float, duration: Optional[float]) -> tuple:
     A periodic hold runs on to its next verified stop phase; any other segment finishes.
     Without a duration the stop is the one verified when the motion was accepted.
     """
-    trial = _copy_plan(gen.plan)
+    trial = gen.plan.copy()
     k = trial.index_at(t)
     running = trial.segments[k]
     if running.kind == 'hold':
         t_stop = gen.stops.next_phase(running, t)
-        cut = running.with_duration(t_stop - running.t_start)
+        trial.cut_after(k, t_stop - running.t_start)
     else:
-        t_stop, cut = running.t_end, running
-    _truncate(trial, k + 1)
-    trial.segments[k] = cut
+        t_stop = running.t_end
+        trial.cut_after(k)
+    cut = trial.segments[k]
     if duration is not None:
         stop = tr.stop_segments(gen.robot, end_state(cut), gen.options, duration)
     elif running.kind == 'hold':
@@ -445,18 +428,6 @@ def _params(request: Request, keys: tuple) -> dict:
     if request.duration is not None:
         out['duration'] = request.duration
     return out
-
-
-def _copy_plan(plan: Plan) -> Plan:
-    trial = copy.copy(plan)
-    trial.segments = list(plan.segments)
-    trial._starts = list(plan._starts)
-    return trial
-
-
-def _truncate(plan: Plan, count: int) -> None:
-    del plan.segments[count:]
-    del plan._starts[count:]
 
 
 def _check_summary(report: dict) -> str:
@@ -488,35 +459,3 @@ def _accepted_summary(kind: str, segments: List[Segment]) -> str:
     if not parts:  # a stop that cancels a request not begun yet
         return f'accepted {kind}: the pending request is cancelled; the robot stays at rest'
     return f'accepted {kind}: ' + '; '.join(parts)
-
-
-def plain_data(value: Any) -> Any:
-    """Plain Python data for YAML (numpy scalars and arrays converted, inf as .inf)."""
-    if isinstance(value, dict):
-        return {str(k): plain_data(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [plain_data(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return plain_data(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
-def reposition(robot: Robot, state: Any, center: np.ndarray, options: Options) -> Segment:
-    """Plan a rest-to-rest move along a straight line, verified by a dense solve."""
-    if not bool(robot.in_static_workspace(center)):
-        raise Infeasible(f'the ellipse centre {np.round(center, 6).tolist()} is outside the '
-                         'static workspace: the robot cannot rest there')
-
-    def build(duration: float) -> Segment:
-        return Segment('move_center', state.t, duration, state.p_dc, state.p_ds, state.center,
-                       np.asarray(center, dtype=float), 0.0, 0.0, 0.0, 0.0, state.psi,
-                       options.law, options.frequency_law)
-
-    distance = float(np.linalg.norm(center - state.center))
-    hint = max(0.5, 2.0 * math.sqrt(distance / robot.gravity))
-    held = (held_margin(robot, state),
-            float(np.min(robot.static_tensions(center))) - robot.limits.tension_min)
-    return choose_duration(robot, build, math.inf, hint, options, None, 'reposition',
-                           held=held)

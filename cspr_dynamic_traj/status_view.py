@@ -16,6 +16,9 @@ import math
 import sys
 from typing import Any, Optional
 
+from .core.plain import plain_data
+from .report import yaml_mapping
+
 GENERATOR = 'trajectory_generator'
 SIMULATOR_HARDWARE_ID = 'cspr_winch_simulator'
 SIMULATOR_SUFFIX = ': simulated cable drive'
@@ -36,8 +39,9 @@ class StatusWatch:
 
     def __init__(self, node: Any, namespace: str = '/cspr') -> None:
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import String
+
+        from .ros.qos import latched_qos
         self.namespace = namespace
         self.generator = f'{namespace}/{GENERATOR}'
         self.status: Optional[dict] = None
@@ -45,9 +49,8 @@ class StatusWatch:
         self.simulator: Optional[dict] = None
         # Depth 10, not the writer's 1: phase changes 0.1 s apart must each be seen by a
         # follow loop held up for longer.
-        latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        node.create_subscription(String, f'{self.generator}/status', self._on_status, latched)
+        node.create_subscription(String, f'{self.generator}/status', self._on_status,
+                                 latched_qos(10))
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
 
     @property
@@ -57,12 +60,8 @@ class StatusWatch:
 
     def _on_status(self, msg: Any) -> None:
         """Keep the last status that parses as a YAML mapping."""
-        import yaml
-        try:
-            status = yaml.safe_load(msg.data)
-        except yaml.YAMLError:
-            return
-        if isinstance(status, dict):
+        status = yaml_mapping(msg.data)
+        if status is not None:
             self.status = status
 
     def _on_diagnostics(self, msg: Any) -> None:
@@ -314,7 +313,7 @@ def _first_view(watch: StatusWatch, executor: Any, timeout: float, stop: Any) ->
 
 def _json_text(view: dict) -> str:
     """Render the view as one line of JSON (NaN and inf as null)."""
-    return json.dumps(_finite(view))
+    return json.dumps(plain_data(view, 'null'))
 
 
 def _print(text: str, as_json: bool) -> None:
@@ -325,14 +324,3 @@ def _print(text: str, as_json: bool) -> None:
         print(f'{{"time": {stamp}, {text[1:]}', flush=True)
     else:
         print(f'{now:%H:%M:%S.%f}'[:-3] + '  ' + text + '\n', flush=True)
-
-
-def _finite(value: Any) -> Any:
-    """Return plain data with NaN and inf as None (JSON has no such numbers)."""
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value

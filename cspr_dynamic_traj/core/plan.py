@@ -8,15 +8,19 @@ the next request); ``close_at`` ends it when the next segment must start.
 """
 
 import bisect
+import copy
 import math
 from typing import Any, List, NamedTuple, Optional
 
 import numpy as np
 
 from . import transitions as tr
+from .connections import connect
+from .durations import Options
 from .dynamics import cable_kinematics, tensions
-from .errors import InvalidInput
+from .errors import Infeasible, InvalidInput
 from .robot import Robot
+from .search import MAX_DURATION
 from .segments import Segment
 
 
@@ -42,17 +46,38 @@ class Sample(NamedTuple):
 
 
 class Plan:
-    """A timeline of segments starting at rest at a point, with the options that plan it."""
+    """
+    A timeline of segments starting at rest at a point, with the options that plan it.
 
-    def __init__(self, robot: Robot, rest_at: Any, options: tr.Options = tr.Options(),
+    Parameters
+    ----------
+    robot : Robot
+        The robot every segment is planned and sampled for.
+    rest_at : array_like, shape (3,)
+        Where the robot rests at ``t0`` [m].
+    options : Options
+        How the transitions appended are planned (the laws of the rest and holds too).
+    t0 : float
+        The plan time [s] of the first, open-ended rest.
+
+    Attributes
+    ----------
+    segments : list of Segment
+        In time order, each starting where the previous one ends; read it, change it only
+        through ``append``, ``close_at`` and ``cut_after``.
+
+    """
+
+    def __init__(self, robot: Robot, rest_at: Any, options: Options = Options(),
                  t0: float = 0.0) -> None:
         self.robot = robot
         self.options = options
         point = np.asarray(rest_at, dtype=float)
         zero = np.zeros(3)
         self.segments: List[Segment] = [Segment(
-            'rest', t0, math.inf, zero, zero, point, point, 0.0, 0.0, 0.0, 0.0, 0.0,
-            options.law, options.frequency_law)]
+            kind='rest', t_start=t0, duration=math.inf, p_dc=zero, p_ds=zero, center0=point,
+            center1=point, scale0=0.0, scale1=0.0, omega0=0.0, omega1=0.0, psi0=0.0,
+            law=options.law, frequency_law=options.frequency_law)]
         self._starts = [t0]
 
     @property
@@ -72,7 +97,16 @@ class Plan:
         return math.isinf(self.segments[-1].duration)
 
     def end_state(self) -> tr.State:
-        """Return the exact state where the next segment will start."""
+        """
+        Return the exact state where the next segment will start.
+
+        Raises
+        ------
+        RuntimeError
+            When the plan ends in an open-ended hold (``close_at`` it first): an open rest ends
+            where it starts.
+
+        """
         last = self.segments[-1]
         if math.isinf(last.duration):
             if last.kind != 'rest':
@@ -80,8 +114,27 @@ class Plan:
             last = last.with_duration(0.0)
         return tr.end_state(last)
 
+    def copy(self) -> 'Plan':
+        """Return a copy whose timeline changes apart from this one's (segments are shared)."""
+        other = copy.copy(self)
+        other.segments = list(self.segments)
+        other._starts = list(self._starts)
+        return other
+
+    def cut_after(self, index: int, duration: Optional[float] = None) -> None:
+        """
+        Drop every segment after segment ``index``; give that one ``duration`` [s] if given.
+
+        ``math.inf`` makes it open-ended again (a rest or hold that lasts until the next
+        request).
+        """
+        del self.segments[index + 1:]
+        del self._starts[index + 1:]
+        if duration is not None:
+            self.segments[index] = self.segments[index].with_duration(duration)
+
     def close_at(self, t: float) -> None:
-        """End an open-ended last segment at time t (not before its start)."""
+        """End an open-ended last segment at plan time t [s] (not before its start)."""
         last = self.segments[-1]
         if not math.isinf(last.duration):
             return
@@ -90,7 +143,18 @@ class Plan:
         self.segments[-1] = last.with_duration(t - last.t_start)
 
     def append(self, segments: List[Segment], open_end: bool = True) -> None:
-        """Add planned segments, then an open-ended rest or hold from their end state."""
+        """
+        Add planned segments, then (``open_end``) an open-ended rest or hold from their end state.
+
+        Parameters
+        ----------
+        segments : list of Segment
+            Planned from this plan's end state, in time order; an open-ended last segment is
+            closed where the first of them starts.
+        open_end : bool
+            Whether to end the plan with an open-ended rest (at rest) or periodic hold.
+
+        """
         for segment in segments:
             self._push(segment)
         if open_end:
@@ -106,11 +170,21 @@ class Plan:
         self._starts.append(segment.t_start)
 
     def index_at(self, t: float) -> int:
-        """Index of the segment running at time t (the first one before the plan starts)."""
+        """Return the index of the segment running at plan time t [s] (0 before the start)."""
         return max(bisect.bisect_right(self._starts, t) - 1, 0)
 
     def sample(self, t: Any) -> Sample:
-        """Evaluate the plan at times t (any 1-D array or scalar)."""
+        """
+        Evaluate the plan at plan times t [s] (a scalar or a 1-D array of n times).
+
+        Returns
+        -------
+        Sample
+            Kinematics, cable lengths and rates, their second derivatives and the tensions of
+            a direct solve at each time (shapes in ``Sample``). A time on a boundary belongs to
+            the later segment; the last segment is held at its end.
+
+        """
         times = np.atleast_1d(np.asarray(t, dtype=float))
         index = np.maximum(np.searchsorted(self._starts, times, side='right') - 1, 0)
         p, v, a = (np.empty((times.size, 3)) for _ in range(3))
@@ -128,19 +202,20 @@ class Plan:
                       rho_ddot)
 
     def reports(self) -> List[dict]:
-        """Each segment's plain-data description and feasibility report."""
+        """Return each segment as ``Segment.to_dict``: its shape, laws and report."""
         return [s.to_dict() for s in self.segments]
 
 
-def _static(kind: str, state: tr.State, options: tr.Options) -> Segment:
+def _static(kind: str, state: tr.State, options: Options) -> Segment:
     scale = 1.0 if state.moving else 0.0
-    return Segment(kind, state.t, math.inf, state.p_dc, state.p_ds, state.center,
-                   state.center, scale, scale, state.omega, state.omega, state.psi,
-                   options.law, options.frequency_law)
+    return Segment(kind=kind, t_start=state.t, duration=math.inf, p_dc=state.p_dc,
+                   p_ds=state.p_ds, center0=state.center, center1=state.center, scale0=scale,
+                   scale1=scale, omega0=state.omega, omega1=state.omega, psi0=state.psi,
+                   law=options.law, frequency_law=options.frequency_law)
 
 
 def hold(plan: Plan, duration: float) -> Segment:
-    """Return a periodic hold, or a rest, of the given duration from the end state."""
+    """Return a periodic hold, or a rest, of the given duration [s] from the plan's end state."""
     state = plan.end_state()
     return _static('hold' if state.moving else 'rest', state, plan.options) \
         .with_duration(duration)
@@ -158,26 +233,51 @@ STEP_KEYS = {
 
 def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
               default_omega: Optional[float] = None) -> List[Segment]:
-    """Plan one step from the plan's end state; raises InvalidInput or Infeasible."""
+    """
+    Plan one step of a request sequence from the plan's end state.
+
+    Parameters
+    ----------
+    plan : Plan
+        The plan so far (its robot and options plan the step).
+    kind : str
+        start, hold, change_frequency, rescale, move_center or stop (``STEP_KEYS``).
+    params : dict
+        The step's validated parameters (``parse_step``): omega [rad/s], duration [s],
+        periods, factor, center [m].
+    ellipse : Ellipse, optional
+        The request's ellipse (a start ramps up to it, repositioning first at rest elsewhere:
+        ``transitions.start_segments``).
+    default_omega : float, optional
+        The request's omega [rad/s], for a start without its own.
+
+    Returns
+    -------
+    list of Segment
+        The step's segments, planned from the plan's end state (not yet appended).
+
+    Raises
+    ------
+    InvalidInput
+        A parameter missing, or a duration given where the planner chooses them.
+    Infeasible
+        The step is not possible from this state, or has no safe duration.
+
+    """
     state = plan.end_state()
     robot, options = plan.robot, plan.options
     duration = params.get('duration')
     if kind == 'start':
         if state.moving:
-            raise tr.Infeasible('start: the robot is already moving; stop first')
+            raise Infeasible('start: the robot is already moving; stop first')
         if ellipse is None:
             raise InvalidInput('ellipse', 'missing', 'an ellipse to start on')
         omega = params.get('omega', default_omega)
         if omega is None:
             raise InvalidInput('omega', 'missing', 'an omega [rad/s] for start')
-        if np.any(np.abs(np.array(ellipse.center) - state.center) > 1e-9):
-            raise tr.Infeasible('start: the robot rests at '
-                                f'{np.round(state.center, 6).tolist()}, not at the ellipse '
-                                f'centre {list(ellipse.center)}')
-        return [tr.plan_start(robot, state, ellipse.p_dc, ellipse.p_ds, omega, options,
-                              duration)]
+        return tr.start_segments(robot, state, ellipse, omega, options, duration)
     if not state.moving:
-        raise tr.Infeasible(f'{kind}: the robot is at rest; a start must come first')
+        raise Infeasible(f'{kind}: the robot is at rest; a start must come first')
     if kind == 'hold':
         periods = params.get('periods')
         seconds = duration if periods is None else periods * 2 * math.pi / state.omega
@@ -198,9 +298,9 @@ def plan_step(plan: Plan, kind: str, params: dict, ellipse: Any = None,
 
 
 def _move_center(robot: Robot, state: tr.State, center: np.ndarray, omega: Optional[float],
-                 options: tr.Options, duration: Optional[float]) -> List[Segment]:
+                 options: Options, duration: Optional[float]) -> List[Segment]:
     """
-    Plan a direct shift when omega suits both ellipses, else the connection of tr.connect.
+    Plan a direct shift when omega suits both ellipses, else ``connections.connect``.
 
     A direct shift without a safe duration (and without a given one) is replaced by the
     connection too: three steps, or a chain of intermediate ellipses.
@@ -211,28 +311,56 @@ def _move_center(robot: Robot, state: tr.State, center: np.ndarray, omega: Optio
         lo_s, hi_s, _ = tr.periodic_range(robot, state.ellipse_vectors())
         lo_f, hi_f, why = tr.periodic_range(robot, ev_f)
         if lo_f is None:
-            raise tr.Infeasible(f'move_center: the ellipse about {center.tolist()} is '
-                                f'infeasible: {why}')
+            raise Infeasible(f'move_center: the ellipse about {center.tolist()} is '
+                             f'infeasible: {why}')
         if max(lo_s, lo_f) <= state.omega <= min(hi_s, hi_f):
             if duration is not None:
                 return [tr.plan_shift(robot, state, center, options, duration)]
             try:
                 return [tr.plan_shift(robot, state, center, options)]
-            except tr.Infeasible as err:
+            except Infeasible as err:
                 try:
-                    return tr.connect(robot, state, center, target, options)
-                except tr.Infeasible:
+                    return connect(robot, state, center, target, options)
+                except Infeasible:
                     raise err from None
     if duration is not None:
         raise InvalidInput('move_center.duration', 'given for a three-step connection',
                            'no duration: omega is outside the overlap of the two ranges, so '
                            'the shift needs three steps whose durations the planner chooses')
-    return tr.connect(robot, state, center, target, options)
+    return connect(robot, state, center, target, options)
 
 
 def plan_sequence(robot: Robot, ellipse: Any, omega: Optional[float], steps: list,
-                  options: tr.Options = tr.Options()) -> Plan:
-    """Plan a whole request sequence from rest at the ellipse centre; all or nothing."""
+                  options: Options = Options()) -> Plan:
+    """
+    Plan a whole request sequence from rest at the ellipse centre; all or nothing.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    ellipse : Ellipse
+        The request's ellipse: the robot starts at rest at its centre.
+    omega : float or None
+        The request's omega [rad/s], for a start without its own.
+    steps : list of dict
+        The sequence, each entry ``{kind: {parameters}}`` (msg_docs/requests.md).
+    options : Options
+        How durations are chosen.
+
+    Returns
+    -------
+    Plan
+        Every step planned, ending with an open-ended rest (after a stop) or hold.
+
+    Raises
+    ------
+    InvalidInput
+        A malformed step or sequence (found before anything is planned), naming the step.
+    Infeasible
+        A step with no safe plan: ``step N (kind): ...``.
+
+    """
     # Every step is validated before any is planned: malformed input is reported as such.
     if not isinstance(steps, list):
         raise InvalidInput('sequence', f'got a {type(steps).__name__}',
@@ -243,8 +371,8 @@ def plan_sequence(robot: Robot, ellipse: Any, omega: Optional[float], steps: lis
     for number, (kind, params) in enumerate(parsed, 1):
         try:
             segments = plan_step(plan, kind, params, ellipse, omega)
-        except tr.Infeasible as err:
-            raise tr.Infeasible(f'step {number} ({kind}): {err}', err.report) from None
+        except Infeasible as err:
+            raise Infeasible(f'step {number} ({kind}): {err}', err.report) from None
         except InvalidInput as err:
             # Found while planning (a missing omega, a duration for a three-step shift).
             raise InvalidInput(f'sequence[{number}].{err.field}', err.problem,
@@ -270,7 +398,7 @@ def check_order(parsed: list, home: Any) -> None:
             if moving:
                 raise InvalidInput(where, f'the robot is already moving (since sequence[{since}])',
                                    'a stop before the next start')
-            if np.any(np.abs(center - home) > 1e-9):
+            if not tr.same_point(center, home):
                 raise InvalidInput(where, f'the robot rests at {np.round(center, 6).tolist()} '
                                    f'(since sequence[{since}]), not at the ellipse centre '
                                    f'{home.tolist()}',
@@ -288,7 +416,7 @@ def check_order(parsed: list, home: Any) -> None:
 
 
 def parse_step(number: int, step: Any) -> tuple:
-    """Validate one sequence entry {kind: {params}}: kind, parameters."""
+    """Validate one sequence entry ``{kind: {params}}``: return its kind and parameters."""
     where = f'sequence[{number}]'
     if not isinstance(step, dict) or len(step) != 1:
         raise InvalidInput(where, f'got {step!r}', 'a mapping with one step, e.g. {start: {}}')
@@ -318,11 +446,11 @@ def _step_values(where: str, kind: str, params: dict) -> dict:
         number = finite_float(f'{where}.{key}', value, 'a finite number > 0')
         if number <= 0.0:
             raise InvalidInput(f'{where}.{key}', f'got {number}', 'a finite number > 0')
-        if key == 'duration' and kind != 'hold' and number > tr.MAX_DURATION:
-            # The planner verifies transitions up to MAX_DURATION; far beyond, the
-            # polynomial time scaling overflows (1e200 s raised OverflowError).
+        if key == 'duration' and kind != 'hold' and number > MAX_DURATION:
+            # The planner verifies transitions up to MAX_DURATION; far beyond it the
+            # polynomial time scaling overflows.
             raise InvalidInput(f'{where}.duration', f'got {number:g} s',
-                               f'a transition duration in (0, {tr.MAX_DURATION:g}] s')
+                               f'a transition duration in (0, {MAX_DURATION:g}] s')
         out[key] = number
     required = {'change_frequency': 'omega', 'rescale': 'factor', 'move_center': 'center'}
     if kind in required and required[kind] not in out:

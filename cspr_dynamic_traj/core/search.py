@@ -6,8 +6,12 @@ durations with unsafe gaps between them. The exact minimum is the smallest durat
 dense solve keeps every limit of the robot; the robust choice is the smallest duration T
 that keeps every tension a margin above ``tension_min`` (and every other limit) for every
 duration in ``[T, T (1 + tolerance)]``, so a drive that runs the transition up to that much
-slower stays safe. Each search scans durations in batches (``segments.Sweep``: one direct
+slower stays safe. Each search scans durations in batches (``solve.Sweep``: one direct
 solve for all of them) and its answer is verified by a denser solve.
+
+Every search takes ``robot``, whose limits (tension_min, tension_max, cable_speed_max,
+accel_max) the dense solve checks, and ``build``: duration [s] -> the transition's segment,
+changing nothing but its duration.
 """
 
 import math
@@ -16,7 +20,8 @@ from typing import Callable, NamedTuple, Optional, Tuple
 import numpy as np
 
 from .robot import Robot
-from .segments import sample_counts, Segment, Sweep
+from .segments import Segment
+from .solve import sample_counts, Sweep
 
 MAX_DURATION = 600.0
 # Exact minimum: a geometric scan up from SCAN_SPAN below both the certificate and a period,
@@ -61,7 +66,23 @@ class Exact(NamedTuple):
 
 
 class Window(NamedTuple):
-    """The check of one duration over its tolerance window, by dense direct solve."""
+    """
+    The check of one duration over its tolerance window, by dense direct solve.
+
+    Attributes
+    ----------
+    start, end : float
+        The window [T, T (1 + tolerance)] [s].
+    count, samples : int
+        The durations solved in it, and the samples of each (at least).
+    low : float
+        The lowest tension minus tension_min over the window [N].
+    ok : bool
+        Every limit holds, tensions the margin above tension_min, at every duration.
+    last_failure : float
+        The last duration where a limit broke [s] (NaN if none).
+
+    """
 
     start: float
     end: float
@@ -87,10 +108,8 @@ def exact_minimum(robot: Robot, build: Callable[[float], Segment], bound: float,
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    build : callable
-        duration [s] -> the segment; it must change only the duration.
+    robot, build
+        As for every search (the module docstring).
     bound : float
         A certified duration [s] (inf if none): the scan starts far below it.
     hint : float
@@ -169,6 +188,20 @@ def verified_exact(robot: Robot, build: Callable[[float], Segment], found: Exact
 
     The scan's samples may miss a sharp dip; the denser solve (with the parabola through
     each sampled extreme) does not, so the minimum reported is one that holds.
+
+    Parameters
+    ----------
+    robot, build
+        As for every search (the module docstring).
+    found : Exact
+        ``exact_minimum``'s answer.
+
+    Returns
+    -------
+    Exact
+        The same when infinite or below the floor; else at most VERIFY_STEPS steps of
+        BISECT_REL above.
+
     """
     hi = found.duration
     if not math.isfinite(hi) or found.below_floor:
@@ -223,6 +256,22 @@ def window_check(robot: Robot, build: Callable[[float], Segment], duration: floa
     The window's durations are spaced so that the phase at the transition's end moves by at
     most WINDOW_PHASE of a revolution between two of them (WINDOW_MIN to WINDOW_MAX
     durations), each solved densely (WINDOW_DENSITY times the samples of the search).
+
+    Parameters
+    ----------
+    robot, build
+        As for every search (the module docstring).
+    duration : float
+        T [s].
+    tolerance : float
+        The relative slow-down the window covers.
+    margin : float
+        How far above tension_min every tension must stay [N].
+
+    Returns
+    -------
+    Window
+
     """
     end = duration * (1.0 + tolerance)
     segment = build(duration)
@@ -248,10 +297,8 @@ def robust_minimum(robot: Robot, build: Callable[[float], Segment], start: float
 
     Parameters
     ----------
-    robot : Robot
-        The robot: anchors, mass, gravity and limits.
-    build : callable
-        duration [s] -> the segment; it must change only the duration.
+    robot, build
+        As for every search (the module docstring).
     start : float
         Where to start looking [s]: the exact minimum, or the floor.
     margin : float

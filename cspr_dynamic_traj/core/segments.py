@@ -9,16 +9,18 @@ Motion laws have zero first and second derivatives at both ends, so position, ve
 acceleration are continuous where segments meet.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 import math
-from typing import Any, List, NamedTuple, Optional
+from types import MappingProxyType
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
 from .errors import InvalidInput
 from .laws import DEFAULT_FREQUENCY_LAW, DEFAULT_LAW, FREQUENCY_LAW_NAMES, get_frequency_law
 from .laws import get_law, LAWS, UnknownLawError
-from .robot import Robot
+from .plain import plain_data
 from .validate import array_of, finite_float
 
 KINDS = ('rest', 'start', 'hold', 'change_frequency', 'rescale', 'move_center', 'stop')
@@ -26,27 +28,23 @@ PHASES = {'rest': 'REST', 'start': 'RAMP_UP', 'hold': 'PERIODIC',
           'change_frequency': 'FREQUENCY_CHANGE', 'rescale': 'RESCALE',
           'move_center': 'CENTER_SHIFT', 'stop': 'RAMP_DOWN'}
 
-# Dense checks: samples per revolution of psi and per segment, and the refinement zoom:
-# each round spans +-1 step of the previous grid with ZOOM_POINTS points, so two rounds of
-# 33 end on a grid 256 times finer than the samples (as four rounds of 9, in half the solves).
-SAMPLES_PER_REV = 48
-MIN_SAMPLES = 96
-MAX_SAMPLES = 4000
-ZOOM_POINTS = 33
-ZOOM_ROUNDS = 2
-MAX_CANDIDATES = 64
-# Columns of a dense solve: -tau_1..3, tau_1..3, |rho_dot_1..3| and |p_ddot| (three times, so
-# every limit is a group of three columns that the zoom treats alike).
-COLUMNS = 12
-# margins_at refines an upper limit's extreme only where the samples come this close to it.
-NEAR_LIMIT = 0.05
 # The keys of Segment.to_dict that rebuild the segment; every other key is its report.
 SHAPE_KEYS = ('kind', 't_start', 'duration', 'omega', 'scale', 'center', 'psi0', 'p_dc', 'p_ds',
               'law', 'frequency_law', 'phase')
 
 
 class Kinematics(NamedTuple):
-    """Position, velocity, acceleration (shape (..., 3)) and the phase and its rate."""
+    """
+    The kinematics of a segment at times of some shape S.
+
+    Attributes
+    ----------
+    p, v, a : arrays of shape S + (3,)
+        Position [m], velocity [m/s] and acceleration [m/s^2].
+    psi, psi_dot : arrays of shape S
+        The phase [rad] and its rate [rad/s].
+
+    """
 
     p: np.ndarray
     v: np.ndarray
@@ -55,9 +53,38 @@ class Kinematics(NamedTuple):
     psi_dot: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Segment:
-    """A timed piece of trajectory; duration is inf for an open-ended rest or hold."""
+    """
+    A timed piece of trajectory: ``p(t) = C(t) + s(t) p_d(psi(t))`` on one ellipse shape.
+
+    Built by keyword only, and immutable: its vectors are read-only float arrays of shape
+    (3,) and its report a read-only mapping (``with_report`` returns a new segment).
+
+    Attributes
+    ----------
+    kind : str
+        One of ``KINDS``: rest, start, hold, change_frequency, rescale, move_center, stop.
+    t_start, duration : float
+        Plan time of the start and the duration [s]; duration is inf for an open-ended rest
+        or hold.
+    p_dc, p_ds : arrays of shape (3,)
+        The shape ``p_d = p_dc sin(psi) + p_ds cos(psi)`` (eq. 22) [m].
+    center0, center1 : arrays of shape (3,)
+        The centre C at the start and the end [m], moved along ``law`` (eq. 44).
+    scale0, scale1 : float
+        The scale s on the shape at the start and the end (0: at rest), along ``law``
+        (eq. 32).
+    omega0, omega1 : float
+        psi_dot at the start and the end [rad/s], along ``frequency_law`` (Sec. 5).
+    psi0 : float
+        The phase at the start [rad].
+    law, frequency_law : str
+        The motion laws (``laws.get_law``, ``laws.get_frequency_law``).
+    report : mapping
+        What the planner found: bound, exact, margins, ... (msg_docs/requests.md).
+
+    """
 
     kind: str
     t_start: float
@@ -73,7 +100,13 @@ class Segment:
     psi0: float
     law: str = DEFAULT_LAW
     frequency_law: str = DEFAULT_FREQUENCY_LAW
-    report: dict = field(default_factory=dict, compare=False)
+    report: Mapping[str, Any] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        """Freeze the vectors (float arrays of shape (3,)) and the report."""
+        for name in ('p_dc', 'p_ds', 'center0', 'center1'):
+            object.__setattr__(self, name, _frozen_vector(getattr(self, name)))
+        object.__setattr__(self, 'report', MappingProxyType(dict(self.report)))
 
     @property
     def t_end(self) -> float:
@@ -87,15 +120,19 @@ class Segment:
 
     def with_duration(self, duration: float) -> 'Segment':
         """Return the same segment with another duration (to close an open-ended one)."""
-        return _replace(self, duration=duration)
+        return dataclasses.replace(self, duration=duration)
+
+    def with_report(self, entries: Mapping[str, Any]) -> 'Segment':
+        """Return the same segment with its report extended (or overridden) by entries."""
+        return dataclasses.replace(self, report={**self.report, **entries})
 
     def at(self, t: Any) -> Kinematics:
-        """Kinematics at absolute times t (clamped to the segment)."""
+        """Return the kinematics at plan times t [s] (scalar or array), clamped to the segment."""
         tau = np.asarray(t, dtype=float) - self.t_start
         return self.local(tau)
 
     def local(self, tau: Any) -> Kinematics:
-        """Kinematics at local times tau in [0, duration] (a 1-D array or a scalar)."""
+        """Return the kinematics at local times tau [s] in [0, duration] (a scalar or array)."""
         tau = np.asarray(tau, dtype=float)
         shape = tau.shape
         tau = np.ravel(tau)
@@ -129,11 +166,19 @@ class Segment:
                  'psi0': float(self.psi0), 'p_dc': np.asarray(self.p_dc, float).tolist(),
                  'p_ds': np.asarray(self.p_ds, float).tolist(), 'law': self.law,
                  'frequency_law': self.frequency_law, 'phase': self.phase}
-        return {**shape, **{k: _plain(v) for k, v in self.report.items() if k not in shape}}
+        return {**shape, **{k: plain_data(v) for k, v in self.report.items() if k not in shape}}
 
     @classmethod
     def from_dict(cls, data: Any) -> 'Segment':
-        """Rebuild a segment from ``to_dict`` output; InvalidInput names a bad or missing key."""
+        """
+        Rebuild a segment from ``to_dict`` output (or its JSON or YAML); other keys: its report.
+
+        Raises
+        ------
+        InvalidInput
+            Naming the bad or missing key (``segment.<key>``) and what is accepted.
+
+        """
         if not isinstance(data, dict):
             raise InvalidInput('segment', f'got {type(data).__name__}', 'a mapping (to_dict)')
         missing = [key for key in SHAPE_KEYS if key not in data and key != 'phase']
@@ -153,23 +198,23 @@ class Segment:
         scales = array_of('segment.scale', data['scale'], (2,), '[scale0, scale1]')
         centers = array_of('segment.center', data['center'], (2, 3), '[[x, y, z], [x, y, z]]')
         report = {k: v for k, v in data.items() if k not in SHAPE_KEYS}
-        return cls(kind, finite_float('segment.t_start', data['t_start']), duration,
-                   array_of('segment.p_dc', data['p_dc'], (3,), '[x, y, z] [m]'),
-                   array_of('segment.p_ds', data['p_ds'], (3,), '[x, y, z] [m]'),
-                   centers[0], centers[1], float(scales[0]), float(scales[1]),
-                   float(pairs[0]), float(pairs[1]), finite_float('segment.psi0', data['psi0']),
-                   data['law'], data['frequency_law'], report)
+        return cls(kind=kind, t_start=finite_float('segment.t_start', data['t_start']),
+                   duration=duration,
+                   p_dc=array_of('segment.p_dc', data['p_dc'], (3,), '[x, y, z] [m]'),
+                   p_ds=array_of('segment.p_ds', data['p_ds'], (3,), '[x, y, z] [m]'),
+                   center0=centers[0], center1=centers[1], scale0=float(scales[0]),
+                   scale1=float(scales[1]), omega0=float(pairs[0]), omega1=float(pairs[1]),
+                   psi0=finite_float('segment.psi0', data['psi0']), law=data['law'],
+                   frequency_law=data['frequency_law'], report=report)
 
 
-def _plain(value: Any) -> Any:
-    """Plain Python data: numpy scalars and arrays, and tuples, as floats and lists."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+def _frozen_vector(value: Any) -> np.ndarray:
+    """Return value as a read-only float array (itself, if it is one already)."""
+    if isinstance(value, np.ndarray) and value.dtype == float and not value.flags.writeable:
+        return value
+    array = np.array(value, dtype=float)
+    array.setflags(write=False)
+    return array
 
 
 def _check_law(field_name: str, name: Any, names: tuple, lookup: Any) -> None:
@@ -186,12 +231,12 @@ def kinematics(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) ->
 
     big_t is the segment's duration or one per sample (a batch of durations at once).
     """
-    p, v, a, psi, psi_dot = _motion(segment, tau, xi, big_t, True)
+    p, v, a, psi, psi_dot = motion(segment, tau, xi, big_t, True)
     return Kinematics(p.T, v.T, a.T, psi, psi_dot)
 
 
-def _motion(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any,
-            velocity: bool) -> tuple:
+def motion(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any,
+           velocity: bool) -> tuple:
     """
     Return p, v (None unless velocity), a as (3, n) arrays, psi and psi_dot at tau.
 
@@ -238,327 +283,3 @@ def _phase(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) -> tup
     table = get_frequency_law(segment.frequency_law).table(xi)
     psi = segment.psi0 + omega0 * tau + delta * big_t * table[:, 3]
     return psi, omega0 + delta * table[:, 0], delta * table[:, 1] / big_t
-
-
-def _replace(segment: Segment, **changes: Any) -> Segment:
-    from dataclasses import replace
-    return replace(segment, **changes)
-
-
-class Margins(NamedTuple):
-    """Extremes of a segment from a dense direct solve: the binding values and where."""
-
-    tension_min: float
-    tension_min_t: float
-    tension_min_cable: int
-    tension_max: float
-    speed_max: float
-    accel_max: float
-
-    def feasible(self, robot: Robot, margin: float = 0.0) -> bool:
-        """Whether every limit of the robot holds, tensions at least margin [N] above the floor."""
-        lim = robot.limits
-        return (self.tension_min >= lim.tension_min + margin
-                and self.tension_max <= lim.tension_max
-                and self.speed_max <= lim.cable_speed_max and self.accel_max <= lim.accel_max)
-
-
-def sample_count(segment: Segment, duration: Optional[float] = None) -> int:
-    """Dense sample count: proportional to the revolutions of psi, bounded."""
-    big_t = segment.duration if duration is None else duration
-    revolutions = 0.5 * (abs(segment.omega0) + abs(segment.omega1)) * big_t / (2 * math.pi)
-    return int(min(MAX_SAMPLES, max(MIN_SAMPLES, SAMPLES_PER_REV * revolutions + MIN_SAMPLES)))
-
-
-def _columns(robot: Robot, segment: Segment, tau: np.ndarray, big_t: Any = None,
-             speeds: bool = True) -> np.ndarray:
-    """Per sample the COLUMNS maximised: -tau_1..3, tau_1..3, |rho_dot_1..3|, |p_ddot| x 3."""
-    big_t = segment.duration if big_t is None else big_t
-    xi = np.minimum(np.maximum(tau / big_t, 0.0), 1.0)
-    p, v, a, _, _ = _motion(segment, tau, xi, big_t, True)
-    solver = Cramer(robot)
-    p = p - solver.origin[:, None]
-    force, rho = solver.tensions(p, a)
-    out = np.empty((tau.shape[0], COLUMNS))
-    out[:, 3:6] = force.T
-    out[:, 0:3] = -out[:, 3:6]
-    out[:, 6:9] = np.abs(np.einsum('jn,jn->n', p, v) - solver.anchors @ v).T / rho.T \
-        if speeds else 0.0
-    out[:, 9:12] = np.sqrt(np.einsum('jn,jn->n', a, a))[:, None]
-    return out
-
-
-def margins(robot: Robot, segment: Segment, samples: Optional[int] = None,
-            early_exit: bool = False) -> Margins:
-    """
-    Minimum and maximum tension [N] and max cable speed along a finite segment.
-
-    With early_exit the samples are not refined by zooming, only by parabolic interpolation
-    through each sampled extreme: cheap enough for a search, whose result is verified after.
-    """
-    if not early_exit:
-        return margins_at(robot, segment, [segment.duration], samples)[0]
-    n = samples or sample_count(segment)
-    tau = np.linspace(0.0, segment.duration, n)
-    values = _columns(robot, segment, tau, speeds=math.isfinite(robot.limits.cable_speed_max))
-    return Margins(*_summary(values, tau))
-
-
-def margins_at(robot: Robot, segment: Segment, durations: Any,
-               samples: Optional[int] = None) -> List[Margins]:
-    """
-    Return margins(robot, segment with each duration), the durations solved together.
-
-    Every duration is sampled densely, then every sampled maximum that may hold the global
-    one (per limit: low tension, high tension, cable speed) is zoomed on; each stage is one
-    direct solve over all the durations and limits at once.
-    """
-    durations = [float(big_t) for big_t in durations]
-    lim = robot.limits
-    counts = [samples or sample_count(segment, big_t) for big_t in durations]
-    taus = [np.linspace(0.0, big_t, n) for big_t, n in zip(durations, counts)]
-    values = _columns(robot, segment, np.concatenate(taus), np.repeat(durations, counts),
-                      math.isfinite(lim.cable_speed_max))
-    limits = {3: lim.tension_max, 6: lim.cable_speed_max, 9: lim.accel_max}
-    bounds = np.cumsum([0] + counts)
-    coarse, zoom, pairs = [], _Zoom(), []
-    for k, tau in enumerate(taus):
-        own = values[bounds[k]:bounds[k + 1]]
-        coarse.append(_summary(own, tau))
-        # the low tension is always refined (it is reported with its cable and time); an
-        # upper limit only where its sampled extreme comes within NEAR_LIMIT of it
-        near = [g for g, limit in limits.items()
-                if math.isfinite(limit) and coarse[k][2 + g // 3] >= (1.0 - NEAR_LIMIT) * limit]
-        for g in [0] + near:
-            zoom.add(own, tau, durations[k], g)
-            pairs.append((k, g))
-    found = dict(zip(pairs, zoom.run(robot, segment, math.isfinite(lim.cable_speed_max))))
-    out = []
-    for k, big_t in enumerate(durations):
-        low_v, low_t, low_cable = found[(k, 0)]
-        high, speed, accel = (found[(k, g)][0] if (k, g) in found else coarse[k][2 + g // 3]
-                              for g in (3, 6, 9))
-        out.append(Margins(-low_v, segment.t_start + low_t, low_cable, high, speed, accel))
-    return out
-
-
-def sample_counts(segment: Segment, durations: np.ndarray, density: float = 1.0) -> np.ndarray:
-    """Return sample_count of the segment at each duration (times density), vectorised."""
-    revolutions = 0.5 * (abs(segment.omega0) + abs(segment.omega1)) * durations / (2 * math.pi)
-    n = np.minimum(MAX_SAMPLES, np.maximum(MIN_SAMPLES, SAMPLES_PER_REV * revolutions
-                                           + MIN_SAMPLES))
-    return np.maximum(density * n, 3).astype(np.intp)
-
-
-class Sweep:
-    """
-    The slack of margins(early_exit=True) of one segment at many durations, batched.
-
-    The slack is the signed distance to the nearest limit (mixed units): >= 0 iff every
-    limit holds at the samples, and ``parts`` gives the tension floor's share apart, so one
-    solve answers for several tension margins. All durations are solved in one pass over
-    their concatenated sample grids (the grids of margins, ``density`` times denser), which
-    costs little more than one duration: the duration searches call this, and verify their
-    result with margins.
-    """
-
-    def __init__(self, robot: Robot, segment: Segment, density: float = 1.0) -> None:
-        """Keep the robot's Cramer solver, the segment and the sampling density."""
-        self.robot, self.segment, self.density = robot, segment, density
-        self.solver = Cramer(robot)
-
-    def __call__(self, durations: Any, margin: float = 0.0) -> np.ndarray:
-        """Return the slack at each duration (a 1-D array), tensions margin [N] above the floor."""
-        low, other = self.parts(durations)
-        return np.minimum(low - margin, other)
-
-    def parts(self, durations: Any) -> tuple:
-        """Return per duration the lowest tension minus tension_min [N], and the other slack."""
-        durations = np.asarray(durations, dtype=float)
-        counts = sample_counts(self.segment, durations, self.density)
-        starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
-        big_t = np.repeat(durations, counts)
-        index = np.arange(big_t.size) - np.repeat(starts, counts)
-        # as np.linspace: i * step, and the last sample exactly at the duration
-        tau = index * np.repeat(durations / (counts - 1), counts)
-        tau[starts + counts - 1] = durations
-        lim = self.robot.limits
-        speeds = math.isfinite(lim.cable_speed_max)
-        p, v, a, _, _ = _motion(self.segment, tau, np.minimum(tau / big_t, 1.0), big_t, speeds)
-        p = p - self.solver.origin[:, None]
-        force, rho = self.solver.tensions(p, a)
-        low = -_sampled_max(-force, starts) - lim.tension_min
-        # every other limit as value - limit, maximised in one pass; samples that all stay
-        # NEAR_LIMIT below their limits need no parabola to tell the slack's sign
-        rows, limits = [], []
-        if math.isfinite(lim.tension_max):
-            rows.append(force - lim.tension_max)
-            limits.append(lim.tension_max)
-        if speeds:
-            # rho_dot_i = (p - a_i) . v / rho_i
-            speed = np.abs(np.einsum('jn,jn->n', p, v) - self.solver.anchors @ v) / rho
-            rows.append(speed - lim.cable_speed_max)
-            limits.append(lim.cable_speed_max)
-        if math.isfinite(lim.accel_max):
-            rows.append(np.sqrt(np.einsum('jn,jn->n', a, a))[None, :] - lim.accel_max)
-            limits.append(lim.accel_max)
-        if not rows:
-            return low, np.full(durations.shape, np.inf)
-        stacked = np.concatenate(rows)
-        plain = np.maximum.reduceat(stacked.max(axis=0), starts)
-        if np.any(plain >= -NEAR_LIMIT * min(limits)):
-            plain = _sampled_max(stacked, starts)
-        return low, -plain
-
-
-class Cramer:
-    """Newton's law (eqs. 6-7) solved by Cramer's rule for one robot, anchor terms precomputed."""
-
-    def __init__(self, robot: Robot) -> None:
-        """Precompute the anchor terms, about the anchors' centroid (nothing large cancels)."""
-        self.robot = robot
-        self.origin = robot.anchors.mean(axis=0)
-        a = robot.anchors - self.origin
-        a_j, a_k = a[[1, 2, 0]], a[[2, 0, 1]]
-        # With w_i = a_i - p and f = m (p_ddot - g), sum_i (tau_i / rho_i) w_i = f gives
-        # tau_i / rho_i = f . (w_j x w_k) / det W, and w_j x w_k = a_j x a_k + p x (a_j - a_k):
-        # f . (w_j x w_k) = (a_j x a_k) . f + (a_j - a_k) . (f x p), det W affine in p.
-        nu = _cross_rows(a_j, a_k)
-        self.numerator = np.concatenate((nu, a_j - a_k), axis=1).T
-        self.det0 = float(a[0] @ nu[0])
-        self.det_p = _cross_rows(a[1:2] - a[2:3], a[0:1])[0] - nu[0]
-        self.anchors = a
-        self.anchor_norm2 = np.einsum('ij,ij->i', a, a)
-
-    def tensions(self, p: np.ndarray, acc: np.ndarray) -> tuple:
-        """Tensions [N] (3, n) at p [m] (3, n, from the anchor centroid), and rho [m] (3, n)."""
-        robot = self.robot
-        fp = np.empty((6, p.shape[1]))
-        f = fp[:3]
-        np.multiply(acc, robot.mass, out=f)
-        f[2] += robot.mass * robot.gravity
-        fp[3] = f[1] * p[2] - f[2] * p[1]
-        fp[4] = f[2] * p[0] - f[0] * p[2]
-        fp[5] = f[0] * p[1] - f[1] * p[0]
-        det = self.det_p @ p + self.det0
-        rho = np.sqrt(np.einsum('jn,jn->n', p, p) - 2.0 * (self.anchors @ p)
-                      + self.anchor_norm2[:, None])
-        return (self.numerator.T @ fp) * (rho / det), rho
-
-
-def _cross_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of (n, 3) arrays (np.cross costs more on a few rows)."""
-    return np.stack((u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1], u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
-                     u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), axis=1)
-
-
-def _sampled_max(values: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Per grid (columns from each start on): _parabolic_max over every row, then the max."""
-    left, mid, right = values[:, :-2], values[:, 1:-1], values[:, 2:]
-    curve = left - 2.0 * mid + right
-    with np.errstate(divide='ignore', invalid='ignore'):
-        vertex = mid - (right - left) ** 2 / (8.0 * curve)
-    interior = (mid >= left) & (mid >= right) & (curve < 0.0)
-    # a parabola through the last sample of one grid and the first of the next is no sample
-    interior[:, starts[1:] - 1] = False
-    interior[:, starts[1:] - 2] = False
-    best = values.max(axis=0)
-    best[1:-1] = np.maximum(best[1:-1], np.where(interior, vertex, -np.inf).max(axis=0))
-    return np.maximum.reduceat(best, starts)
-
-
-def _summary(values: np.ndarray, tau: np.ndarray) -> tuple:
-    """Return the sampled extremes, each sharpened by a parabola through its neighbours."""
-    peak = _parabolic_max(values)
-    cable = int(np.argmax(peak[:3]))
-    k = int(np.argmax(values[:, cable]))
-    return (-float(peak[cable]), float(tau[k]), cable + 1, float(peak[3:6].max()),
-            float(peak[6:9].max()), float(peak[9:12].max()))
-
-
-def _parabolic_max(values: np.ndarray) -> np.ndarray:
-    """Per column: the max of the samples and of the parabolas through interior maxima."""
-    left, mid, right = values[:-2], values[1:-1], values[2:]
-    curve = left - 2.0 * mid + right
-    with np.errstate(divide='ignore', invalid='ignore'):
-        vertex = mid - (right - left) ** 2 / (8.0 * curve)
-    interior = (mid >= left) & (mid >= right) & (curve < 0.0)
-    vertex = np.where(interior, np.maximum(vertex, mid), -np.inf)
-    return np.maximum(values.max(axis=0), vertex.max(axis=0))
-
-
-def _candidates(per_t: np.ndarray) -> list:
-    """
-    Return the sample indices to zoom on: the best three separated maxima, and every local one.
-
-    A local maximum can hold the global one when it plus its rise over the lower neighbour
-    reaches the best sample (a bound for smooth peaks and for corners alike); on long
-    segments, sampled coarsely, many revolutions have nearly equal extremes.
-    """
-    chosen: list = []
-    for k in np.argsort(per_t)[::-1][:24]:
-        if all(abs(int(k) - c) > 2 for c in chosen):
-            chosen.append(int(k))
-        if len(chosen) == 3:
-            break
-    left = np.concatenate(([per_t[0]], per_t[:-1]))
-    right = np.concatenate((per_t[1:], [per_t[-1]]))
-    peak = (per_t >= left) & (per_t >= right)
-    reach = per_t + np.maximum(per_t - left, per_t - right)
-    extra = np.flatnonzero(peak & (reach >= per_t.max()))
-    extra = extra[np.argsort(reach[extra])[::-1]]
-    for k in extra[:MAX_CANDIDATES].tolist():
-        if all(abs(k - c) > 2 for c in chosen):
-            chosen.append(k)
-    return chosen
-
-
-class _Zoom:
-    """Zoom on the candidate maxima of several (duration, column group) pairs at once."""
-
-    def __init__(self) -> None:
-        """Start with no candidates."""
-        self.parts: list = []
-
-    def add(self, values: np.ndarray, tau: np.ndarray, big_t: float, group: int) -> None:
-        """Add every sampled maximum of columns group..group+2 that may hold the global one."""
-        cols = values[:, group:group + 3]
-        per_t = cols.max(axis=1)
-        chosen = _candidates(per_t)
-        self.parts.append((tau[chosen], per_t[chosen], cols[chosen].argmax(axis=1),
-                           tau[1] - tau[0], big_t, group))
-
-    def run(self, robot: Robot, segment: Segment, speeds: bool) -> list:
-        """Return, per added pair, (max value, its local time, its cable 1..3)."""
-        sizes = [len(part[0]) for part in self.parts]
-        centers = np.concatenate([part[0] for part in self.parts])
-        best_v = np.concatenate([part[1] for part in self.parts])
-        best_col = np.concatenate([part[2] for part in self.parts])
-        h = np.repeat([part[3] for part in self.parts], sizes)
-        big_t = np.repeat([part[4] for part in self.parts], sizes)
-        group = np.repeat([part[5] for part in self.parts], sizes)
-        # each candidate sees only its group's three columns
-        hidden = np.abs(np.arange(COLUMNS)[None, :] - 1 - group[:, None]) > 1
-        offsets = np.linspace(-1.0, 1.0, ZOOM_POINTS)
-        rows = np.arange(centers.size)
-        for _ in range(ZOOM_ROUNDS):
-            grid = np.minimum(np.maximum(centers[:, None] + h[:, None] * offsets, 0.0),
-                              big_t[:, None])
-            vals = _columns(robot, segment, grid.ravel(), np.repeat(big_t, ZOOM_POINTS),
-                            speeds).reshape(centers.size, ZOOM_POINTS, COLUMNS)
-            vals[np.broadcast_to(hidden[:, None, :], vals.shape)] = -np.inf
-            flat = vals.reshape(centers.size, -1)
-            idx = flat.argmax(axis=1)
-            top = flat[rows, idx]
-            better = top >= best_v
-            point, col = np.divmod(idx, COLUMNS)
-            centers = np.where(better, grid[rows, point], centers)
-            best_col = np.where(better, col - group, best_col)
-            best_v = np.where(better, top, best_v)
-            h = 2.0 * h / (ZOOM_POINTS - 1)
-        out, start = [], 0
-        for size in sizes:
-            k = start + int(np.argmax(best_v[start:start + size]))
-            out.append((float(best_v[k]), float(centers[k]), int(best_col[k]) + 1))
-            start += size
-        return out

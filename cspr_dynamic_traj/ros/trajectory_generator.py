@@ -23,7 +23,6 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -33,27 +32,22 @@ import yaml
 
 from . import messages, stop_signals
 from .params import declare, declare_robot_parameters
+from .qos import LATCHED_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
 from .spin import spin_events
+from ..core.durations import Options
 from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
+from ..core.plain import plain_data
 from ..core.robot import default_rest_position
-from ..core.transitions import Options
-from ..generator import Generator, KINDS, plain_data, Request, request_from_values, Verdict
+from ..generator import Generator, KINDS, Request, request_from_values, Verdict
+from ..request_params import bad_value, REQUEST_PARAMETERS
 from ..state_watch import Change, RobotStateWatch
 from ..stream import Lapse, SetpointBuffer, Stream, Trajectory
+from ..wire import NS
 
-STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-REQUEST_KEYS = ('center', 'amplitude', 'phase', 'semi_axes', 'normal', 'major_axis', 'omega',
-                'factor', 'duration')
-REQUEST_SIZES = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'normal': 3,
-                 'major_axis': 3}
 HORIZON_MAX = 10.0  # s
 TRAJECTORY_RATE_RANGE = (1.0, 200.0)  # Hz
 STAMP_OFFSET_MAX = 3600.0  # s
-NS = 1_000_000_000
 
 
 class TrajectoryGenerator(Node):
@@ -125,7 +119,7 @@ class TrajectoryGenerator(Node):
     def _declare_options(self) -> Options:
         """Declare how durations are chosen (msg_docs/interfaces.md) and return the Options."""
         from ..core.laws import DEFAULT_FREQUENCY_LAW, DEFAULT_LAW
-        from ..core.transitions import DEFAULT_DURATION_TOLERANCE, DEFAULT_TENSION_MARGIN
+        from ..core.durations import DEFAULT_DURATION_TOLERANCE, DEFAULT_TENSION_MARGIN
 
         mode = self.declare_parameter('duration_mode', 'exact', ParameterDescriptor(
             description='how transition durations are chosen: exact (the shortest duration '
@@ -153,15 +147,9 @@ class TrajectoryGenerator(Node):
             raise InvalidInput(f'parameter {err.field}', err.problem, err.accepted) from None
 
     def _declare_requests(self) -> None:
-        units = {'center': 'm', 'amplitude': 'm', 'phase': 'rad', 'semi_axes': 'm',
-                 'normal': '', 'major_axis': '', 'omega': 'rad/s', 'factor': '',
-                 'duration': 's (0 = chosen by duration_mode)'}
-        for key in REQUEST_KEYS:
-            size = REQUEST_SIZES.get(key)
-            what = f'{size} numbers' if size else 'a number'
-            self.declare_parameter(f'request.{key}', None, ParameterDescriptor(
-                description=f'request {key} [{units[key]}]: {what}, read at each trigger',
-                dynamic_typing=True))
+        for param in REQUEST_PARAMETERS:
+            self.declare_parameter(f'request.{param.key}', None, ParameterDescriptor(
+                description=param.description, dynamic_typing=True))
         self.declare_parameter('length_command_topic', '', ParameterDescriptor(
             description='Float64MultiArray topic for cable lengths [m]; empty = off',
             read_only=True))
@@ -235,11 +223,9 @@ class TrajectoryGenerator(Node):
 
     def _make_interfaces(self) -> None:
         # The writer keeps a burst's worth of samples, so a burst is not overwritten.
-        burst_qos = QoSProfile(depth=max(10, self.catch_up_periods + 10),
-                               reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
+        burst_qos = stream_qos(max(10, self.catch_up_periods + 10))
         self.trajectory_pub = self.create_publisher(JointTrajectory, 'cable_trajectory',
-                                                    messages.TRAJECTORY_QOS)
+                                                    TRAJECTORY_QOS)
         self.setpoint_pub = self.create_publisher(JointState, 'cable_setpoints', burst_qos)
         self.position_pub = self.create_publisher(PointStamped, 'reference/position',
                                                   STREAM_QOS)
@@ -604,7 +590,7 @@ class TrajectoryGenerator(Node):
             if param.type_ == Parameter.Type.NOT_SET:
                 return SetParametersResult(successful=False, reason=(
                     f'{param.name}: cannot be undeclared; accepted: [] or 0.0 to clear it'))
-            reason = _bad_request_value(param.name[len('request.'):], param.value)
+            reason = bad_value(param.name[len('request.'):], param.value)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
@@ -748,27 +734,6 @@ def _measured(msg: JointState) -> Optional[tuple]:
     if not (np.all(np.isfinite(lengths)) and np.all(np.isfinite(rates))):
         return None
     return lengths, rates
-
-
-def _bad_request_value(key: str, value) -> Optional[str]:
-    """Return why a request value is unacceptable, or None."""
-    if value is None:
-        return None
-    if key in REQUEST_SIZES:
-        size = REQUEST_SIZES[key]
-        if isinstance(value, (str, bytes, bool)) or not hasattr(value, '__len__'):
-            return f'request.{key}: got {value!r}; accepted: {size} numbers or []'
-        if len(value) not in (0, size):
-            return f'request.{key}: got {len(value)} numbers; accepted: {size} numbers or []'
-        numbers = list(value)
-    else:
-        numbers = [value]
-    for x in numbers:
-        if isinstance(x, (bool, str, bytes)) or not isinstance(x, (int, float)):
-            return f'request.{key}: got {value!r}; accepted: finite numbers'
-        if not math.isfinite(x):
-            return f'request.{key}: got {value!r}; accepted: finite numbers'
-    return None
 
 
 def _realtime(priority: int, logger) -> None:

@@ -8,7 +8,8 @@ The message is read by duck typing (``name``, ``position``, ``velocity``, ``effo
 import math
 from typing import NamedTuple, Tuple
 
-from .commands import BadCommand, cable_order, NS
+from .commands import BadCommand, cable_order
+from ..wire import stamp_ns
 
 Vec3 = Tuple[float, float, float]
 ZERO3 = (0.0, 0.0, 0.0)
@@ -24,11 +25,6 @@ class Setpoint(NamedTuple):
     tau: Vec3  # N
 
 
-def stamp_ns(stamp) -> int:
-    """Return a builtin_interfaces/Time (or anything with sec and nanosec) in integer ns."""
-    return int(stamp.sec) * NS + int(stamp.nanosec)
-
-
 def parse_setpoint(msg, max_tension: float = math.inf) -> 'Setpoint | BadCommand':
     """
     Validate a JointState setpoint and return it in anchor order, or why it is bad.
@@ -36,7 +32,7 @@ def parse_setpoint(msg, max_tension: float = math.inf) -> 'Setpoint | BadCommand
     Names must be cable_1..3 (any order); position must hold 3 lengths > 0; velocity and
     effort hold 3 values each, or none (rate 0, tension 0: no stretch compensation); every
     tension is below ``max_tension`` in magnitude (the node passes the cable's EA: a tension
-    of EA is a strain of 100 %, and 1e308 N overflowed the interpolated feed-forward).
+    of EA is a strain of 100 %, and far larger ones overflow the interpolated feed-forward).
     """
     order = cable_order(msg.name)
     if isinstance(order, BadCommand):
