@@ -20,7 +20,9 @@ horizon already sent (``committed``), and when the stream runs again after a sta
 than the horizon of its last trajectory, the robot is on that trajectory's tail, so the
 generator adopts exactly that tail as its plan (``check_lapse``), before anything else is
 sent or planned. A stall shorter than the horizon changes nothing the robot follows: the
-next trajectory agrees with the last one up to its horizon.
+next trajectory agrees with the last one up to its horizon. A generator that ran on while
+its messages did not reach the drive learns it from the drive's joint_states
+(``check_drive``, ``follow_watch.py``) and adopts the tail the robot is on in the same way.
 """
 
 import math
@@ -30,6 +32,7 @@ import numpy as np
 
 from .core.plan import Plan
 from .core.transitions import Infeasible
+from .follow_watch import FollowWatch, Found, Measurement
 from .generator import Generator, Tail
 from .interpolation import between
 
@@ -76,13 +79,17 @@ class Trajectory(NamedTuple):
 
 
 class Lapse(NamedTuple):
-    """A lapse of the stream: the robot went onto the last trajectory's tail (plan times)."""
+    """A lapse of the stream: the robot went onto a sent trajectory's tail (plan times)."""
 
-    sent_at: float      # the last trajectory was built then [s]
+    sent_at: float      # the trajectory whose tail the robot is on was built then [s]
     horizon_end: float  # the robot entered its tail then [s]
-    detected_at: float  # the generator ran again then [s]
+    detected_at: float  # the generator ran again (or its joint_states showed it) then [s]
     stop_at: float      # the tail's stop starts then [s] (inf: the plan was stopping anyway)
     rest_at: float      # the robot is at rest from then on [s]
+    # 'clock': the generator stalled (its own clock); 'joint_states': its messages did not
+    # reach the drive, whose joint_states show the robot on that tail (follow_watch.py)
+    detected_by: str = 'clock'
+    found: Optional[Found] = None
 
 
 class Outbox(Protocol):
@@ -102,6 +109,12 @@ class Outbox(Protocol):
 
     def trajectory_failed(self, reason: str) -> None:
         """Report that no trajectory could be built (nothing went out)."""
+
+    def measurement(self) -> Optional[Measurement]:
+        """Return the drive's newest joint state (asked only when a FollowWatch is set)."""
+
+    def follow_changed(self) -> None:
+        """Report that the FollowWatch's state changed (asked only when one is set)."""
 
 
 class ControlGrid:
@@ -315,6 +328,8 @@ class Stream:
         self.barrier_step: Optional[float] = None
         self.skipped = 0
         self.lateness = LatenessStats()
+        # Set by a node whose drive publishes joint_states: see check_drive.
+        self.follow: Optional[FollowWatch] = None
 
     def check_lapse(self, now: float, out: Outbox) -> Optional[Lapse]:
         """Apply the lapse rule at plan time now; report a lapse that changed the motion."""
@@ -327,6 +342,32 @@ class Stream:
             self.buffer.invalidate()
         if lapse is not None:
             out.lapsed(lapse)
+        return lapse
+
+    def check_drive(self, now: float, out: Outbox) -> Optional[Lapse]:
+        """
+        Adopt the sent tail the drive's joint_states show the robot on (follow_watch.py).
+
+        The generator ran on, but its messages stopped reaching the drive, which went on
+        along the last one it accepted: that tail is the plan now, as after a lapse of the
+        generator's own, and the next trajectory continues it.
+        """
+        follow = self.follow
+        if follow is None:
+            return None
+        before = follow.state
+        found = follow.observe(self.generator.plan, out.measurement(), now)
+        if found is None:
+            if follow.state != before:
+                out.follow_changed()
+            return None
+        sent = found.sent
+        self.generator.adopt(sent.tail)
+        self.trajectories.last = None  # its tail is not the one the robot is on
+        self.buffer.invalidate()
+        lapse = Lapse(sent.first_built, sent.horizon_end, now, sent.tail.stop_at, sent.rest_at,
+                      'joint_states', found)
+        out.lapsed(lapse)
         return lapse
 
     def send_setpoint(self, index: int, now: float, out: Outbox) -> None:
@@ -347,8 +388,9 @@ class Stream:
         self.barrier += need if step == 0.0 else math.ceil(need / step) * step
 
     def send_trajectory(self, now: float, out: Outbox) -> Optional[Trajectory]:
-        """Build and send the trajectory of plan time now (the lapse rule first)."""
+        """Build and send the trajectory of plan time now (the lapse rules first)."""
         self.check_lapse(now, out)
+        self.check_drive(now, out)
         self.advance_barrier(now)
         try:
             trajectory = self.trajectories.build(now, self.barrier)
@@ -359,6 +401,8 @@ class Stream:
         if trajectory is None or not out.trajectory(trajectory):
             return None
         self.trajectories.sent(trajectory)
+        if self.follow is not None:
+            self.follow.sent(trajectory.tail, trajectory.built_at, trajectory.horizon_end)
         return trajectory
 
     def step(self, now: float, out: Outbox, early: float = 0.0) -> float:

@@ -14,7 +14,8 @@ import pytest
                                     'cspr_dynamic_traj.sim.lockstep',
                                     'cspr_dynamic_traj.requests', 'cspr_dynamic_traj.stops',
                                     'cspr_dynamic_traj.stream', 'cspr_dynamic_traj.state_watch',
-                                    'cspr_dynamic_traj.interpolation'])
+                                    'cspr_dynamic_traj.interpolation',
+                                    'cspr_dynamic_traj.follow_watch'])
 def test_importing_does_not_import_rclpy(module):
     """A fresh interpreter imports the module without pulling in rclpy or any rosidl code."""
     code = (f'import sys, {module}; bad = [m for m in sys.modules if m.startswith("rclpy") '
