@@ -168,8 +168,7 @@ def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted,
         Parameter('stream_mode', value='manual')])
     node = rclpy.create_node('robot_driver', context=context)
     pub = node.create_publisher(JointState, '/cspr/joint_states', 10)
-    # main() spins the generator with the EventsExecutor: the same adoption must work there,
-    # down to dropping the joint_states subscription from a timer once the state is known.
+    # main() spins the generator with the EventsExecutor: the same adoption must work there.
     executor = (EventsExecutor if kind == 'events' else SingleThreadedExecutor)(context=context)
     executor.add_node(gen)
     executor.add_node(node)
@@ -186,8 +185,11 @@ def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted,
         if adopted:
             np.testing.assert_allclose(gen.core.plan.segments[0].center0, elsewhere, atol=1e-9)
             assert gen.may_stream()
-            assert _spin_until(executor, lambda: gen._state_sub is None)
-            assert not [s for s in gen.subscriptions if s.topic_name == '/cspr/joint_states']
+            # Kept once known: the follow watch reads the drive's joint_states from then on.
+            assert [s for s in gen.subscriptions if s.topic_name == '/cspr/joint_states']
+            count = gen._joint_count
+            assert _spin_until(executor, lambda: (pub.publish(_robot_joint_state(
+                node, gen.robot, elsewhere)) or gen._joint_count > count))
             moved = {**ELLIPSE, 'center': elsewhere.tolist()}
             ok, message = client.request('start', omega=2.4, **moved)
             assert ok, message
@@ -564,6 +566,70 @@ def test_a_lapse_adopts_the_last_tail_and_says_so(manual):
     assert ok, message
     assert not manual.status()['stream']['lapsed'] or _spin_until(
         manual.executor, lambda: not manual.status()['stream']['lapsed'])
+
+
+def _diagnostic(rig, test):
+    """Return (status, values) of the generator's last diagnostics passing test, or None."""
+    for array in reversed(rig.got['diagnostics']):
+        for status in array.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if 'trajectory_generator' in status.name and test(status, values):
+                return status, values
+    return None
+
+
+def test_joint_states_on_an_old_tail_make_the_generator_adopt_it(manual):
+    """A drive cut off mid-ellipse: silent (WARN), then resting at a sent tail's end: adopted."""
+    gen = manual.gen
+    pub = manual.node.create_publisher(JointState, '/cspr/joint_states', 10)
+    assert manual.client.request('start', omega=2.6, **ELLIPSE)[0]
+    hold = gen.core.plan.segments[-1].t_start
+    manual.advance(hold + 1.0)
+
+    def measured(t: float, rho) -> None:
+        pub.publish(messages_state(gen.stamp_ns(t), rho))
+        count = gen._joint_count
+        assert _spin_until(manual.executor, lambda: gen._joint_count > count)
+
+    t = hold + 1.0
+    for _ in range(10):  # the drive follows: its joint_states are on the plan
+        measured(t - 0.002, gen.core.sample([t - 0.002]).rho[0])
+        gen.publish_trajectory(t)
+        t += 0.05
+    assert gen.stream.follow.state == 'following'
+    last = gen.publish_trajectory(t)  # the last one the drive gets: the link goes down
+    cut = t
+    while t < cut + 4.0:  # nothing comes back; the generator streams on
+        t += 0.05
+        gen.publish_trajectory(t)
+    assert not gen.lapses and gen.core.phase(t) == 'PERIODIC'
+    assert _spin_until(manual.executor, lambda: _diagnostic(
+        manual, lambda s, v: v['follow_state'] == 'silent' and s.level == DiagnosticStatus.WARN))
+    rest = last.tail.plan.sample([last.tail.plan.end_time]).rho[0]
+    for _ in range(4):  # the link is back: the robot rests where that tail ended
+        measured(t - 0.002, rest)
+        t += 0.05
+        gen.publish_trajectory(t)
+    assert len(gen.lapses) == 1 and gen.lapses[0].detected_by == 'joint_states'
+    assert gen.core.phase(t) == 'REST'
+    np.testing.assert_allclose(gen.core.sample([t]).rho[0], rest, atol=1e-9)
+    assert _spin_until(manual.executor, lambda: manual.status()['stream']['lapsed'])
+    lapse = manual.status()['stream']['last_lapse']
+    print(f"\nadopted from joint_states: {lapse['message']}")
+    assert lapse['detected_by'] == 'joint_states' and lapse['sent_at'] <= cut
+    assert 'the stream lapsed at the drive' in lapse['message']
+    assert _spin_until(manual.executor, lambda: _diagnostic(
+        manual, lambda s, v: v['stream_lapsed'] == 'True'))
+    status, _ = _diagnostic(manual, lambda s, v: v['stream_lapsed'] == 'True')
+    assert status.level == DiagnosticStatus.WARN and 'lapsed at the drive' in status.message
+    ok, message = manual.client.request('start', omega=2.4, **ELLIPSE)
+    assert ok, message
+
+
+def messages_state(stamp_ns: int, rho):
+    """Return a drive's JointState of cable_1..3 at rest with lengths rho."""
+    from cspr_dynamic_traj.ros import messages
+    return messages.cable_state(stamp_ns, list(rho), [0.0] * 3, [5.0] * 3)
 
 
 def test_a_request_starts_after_the_horizon_already_sent(manual):

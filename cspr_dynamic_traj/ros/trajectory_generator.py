@@ -2,10 +2,11 @@
 Node ``trajectory_generator``: ellipse and transition requests in, cable commands out.
 
 A thin adapter: ``generator.Generator`` plans (ROS-free), ``stream.Stream`` decides what to
-send when (the control grid, look-ahead trajectories with their stop tails, the lapse rule)
-and ``state_watch.RobotStateWatch`` decides when the robot's state allows streaming. This
-node declares the parameters, reads ``request.*`` at each Trigger call, subscribes to
-``joint_states`` and publishes. Contract: msg_docs/interfaces.md.
+send when (the control grid, look-ahead trajectories with their stop tails, the lapse rule),
+``state_watch.RobotStateWatch`` decides when the robot's state allows streaming and
+``follow_watch.FollowWatch`` whether the drive follows what was sent. This node declares the
+parameters, reads ``request.*`` at each Trigger call, subscribes to ``joint_states`` and
+publishes. Contract: msg_docs/interfaces.md.
 """
 
 import math
@@ -24,6 +25,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -38,6 +40,7 @@ from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
 from ..core.robot import default_rest_position
 from ..core.transitions import Options
+from ..follow_watch import FollowWatch, Measurement, OFF_PLAN_STATE, SILENT_STATE
 from ..generator import Generator, KINDS, plain_data, Request, request_from_values, Verdict
 from ..state_watch import Change, RobotStateWatch
 from ..stream import Lapse, SetpointBuffer, Stream, Trajectory
@@ -74,6 +77,13 @@ class TrajectoryGenerator(Node):
         self.core = Generator(self.robot, options, rest, lead=max(float(lead), 2.0 / self.rate))
         self.origin_ns = self.get_clock().now().nanoseconds
         self.stream = self._declare_stream()
+        self.stream.follow = FollowWatch()
+        # The newest joint_states bytes and a count of arrivals (the callback does no more:
+        # it runs at the drive's rate); decoded once a trajectory period (measurement()).
+        self._joint_bytes: Optional[bytes] = None
+        self._joint_count = 0
+        self._measured_count = 0
+        self._measurement: Optional[Measurement] = None
         self.last_phase = None
         self.published = 0
         self.trajectories_published = 0
@@ -253,7 +263,7 @@ class TrajectoryGenerator(Node):
         self.length_pub = self._optional_array('length_command_topic')
         self.tension_pub = self._optional_array('tension_command_topic')
         self._state_sub = self.create_subscription(JointState, 'joint_states',
-                                                   self._on_joint_states, STREAM_QOS)
+                                                   self._on_joint_states, STREAM_QOS, raw=True)
         self.create_service(Trigger, '~/check', self._on_check)
         for kind in KINDS:
             self.create_service(Trigger, f'~/{kind}', self._trigger(kind))
@@ -310,11 +320,13 @@ class TrajectoryGenerator(Node):
             self._state_changed(change)
         return allowed
 
-    def _on_joint_states(self, msg: JointState) -> None:
-        """Learn the robot's state from measured lengths and rates (cable_1..3)."""
+    def _on_joint_states(self, data: bytes) -> None:
+        """Keep the newest joint state; until the robot is known, learn its state from it."""
+        self._joint_bytes = data
+        self._joint_count += 1
         if self.watch.known:
             return
-        measured = _measured(msg)
+        measured = _measured(deserialize_message(data, JointState))
         if measured is None:
             return
         lengths, rates = measured
@@ -337,8 +349,6 @@ class TrajectoryGenerator(Node):
         text = f'robot state {change.state}: {change.detail}'
         if change.level == 'info':
             log.info(text)
-            # From here on joint_states would only take the GIL from the stream (1 kHz).
-            self._drop_timer = self.create_timer(0.0, self._drop_state_watch)
         elif change.level == 'warn':
             log.warning(text)
         elif change.state != self._logged_state:
@@ -349,13 +359,6 @@ class TrajectoryGenerator(Node):
         if change.state != self._logged_state or change.level != 'error':
             self._logged_state = change.state
             self.publish_status()
-
-    def _drop_state_watch(self) -> None:
-        """Unsubscribe joint_states once the state is known (outside its own callback)."""
-        self.destroy_timer(self._drop_timer)
-        if self._state_sub is not None:
-            self.destroy_subscription(self._state_sub)
-            self._state_sub = None
 
     # ------------------------------------------------------------------ time
 
@@ -500,6 +503,38 @@ class TrajectoryGenerator(Node):
         self.get_logger().error(f'cable_trajectory not published: {reason}',
                                 throttle_duration_sec=1.0)
 
+    def measurement(self) -> Optional[Measurement]:
+        """Return the newest joint state on the plan's timeline (decoded once)."""
+        count = self._joint_count
+        if count != self._measured_count and self._joint_bytes is not None:
+            self._measured_count = count
+            msg = deserialize_message(self._joint_bytes, JointState)
+            measured = _measured(msg)
+            if measured is not None:
+                # The drive's stamp on the plan's timeline, as this generator's stamps map.
+                stamp = messages.to_nanoseconds(msg.header.stamp)
+                t = (stamp - self.origin_ns - self.offset_ns) / NS
+                self._measurement = Measurement(t, measured[0], self.plan_time())
+        return self._measurement
+
+    def follow_changed(self) -> None:
+        """Log and report what the drive's joint_states show, when it changes."""
+        follow = self.stream.follow
+        text = f'drive {follow.state}: {follow.detail}'
+        if self._follow_alarm():
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
+        self.publish_status()
+        self.publish_diagnostics()
+
+    def _follow_alarm(self) -> bool:
+        """Whether what the drive's joint_states show is a WARN: off plan, or silent moving."""
+        # A silent drive matters while the plan moves: it may be on its stop tail by now.
+        state = self.stream.follow.state
+        return state == OFF_PLAN_STATE or (state == SILENT_STATE and
+                                           self.core.phase(self._status_time()) != 'REST')
+
     # ------------------------------------------------------------------ services
 
     def _on_check(self, request: Trigger.Request, response: Trigger.Response):
@@ -610,12 +645,15 @@ class TrajectoryGenerator(Node):
         out = {'horizon': trajectories.horizon,
                'trajectory_rate': 1.0 / self.stream.trajectory_period,
                'stamp_offset': self.offset_ns / NS, 'lapsed': self.on_tail,
-               'lapses': len(self.lapses), 'last_lapse': None}
+               'lapses': len(self.lapses), 'last_lapse': None,
+               'follow_state': self.stream.follow.state,
+               'follow_detail': self.stream.follow.detail}
         if self.lapses:
             lapse = self.lapses[-1]
             out['last_lapse'] = {
                 'message': _lapse_text(lapse, trajectories.horizon),
-                'sent_at': lapse.sent_at, 'tail_from': lapse.horizon_end,
+                'detected_by': lapse.detected_by, 'sent_at': lapse.sent_at,
+                'tail_from': lapse.horizon_end,
                 'tail_from_stamp_ns': self.stamp_ns(lapse.horizon_end),
                 'detected_at': lapse.detected_at,
                 'detected_stamp_ns': self.stamp_ns(lapse.detected_at),
@@ -653,12 +691,15 @@ class TrajectoryGenerator(Node):
             self.subscribers_seen[topic] = max(self.subscribers_seen[topic], count)
             if count == 0 and self.subscribers_seen[topic]:
                 level, text = DiagnosticStatus.WARN, f'{topic} lost its subscriber'
+        follow = self.stream.follow
+        t = self._status_time()
+        if self._follow_alarm():
+            level, text = DiagnosticStatus.WARN, f'drive {follow.state}: {follow.detail}'
         if self.on_tail:
             level = DiagnosticStatus.WARN
             text = _lapse_text(self.lapses[-1], self.stream.trajectories.horizon)
         if self.watch.require and self.watch.state == 'unsafe':
             level, text = DiagnosticStatus.ERROR, f'robot state unsafe: {self.watch.detail}'
-        t = self._status_time()
         last = self.last_trajectory
         lapse = self.lapses[-1] if self.lapses else None
         status = messages.diagnostic(
@@ -668,6 +709,7 @@ class TrajectoryGenerator(Node):
              'trajectory_subscribers': counts['cable_trajectory'],
              'control_rate': self.rate, 'skipped_ahead': self.late,
              'robot_state': self.watch.state, 'robot_state_detail': self.watch.detail,
+             'follow_state': follow.state, 'follow_detail': follow.detail,
              'trajectories_published': self.trajectories_published,
              'trajectory_points': 0 if last is None else last.t.size,
              'tail_spacing_ms': 0.0 if last is None else 1e3 * last.spacing,
@@ -684,10 +726,25 @@ def _lapse_text(lapse: Lapse, horizon: float) -> str:
     """Say what a lapse did: when, for how long, and where the robot stops."""
     stop = (f'its ramp-down from t = {lapse.stop_at:.3f} s' if math.isfinite(lapse.stop_at)
             else 'the stop it was already on')
+    if lapse.detected_by == 'joint_states':
+        return _missed_text(lapse, stop)
     return (f'the stream lapsed: nothing went out from t = {lapse.sent_at:.3f} s to '
             f'{lapse.detected_at:.3f} s, longer than the horizon ({horizon:g} s); the robot '
             f'stops on the last tail ({stop}, at rest from t = {lapse.rest_at:.3f} s), which is '
             'now the plan: nothing moves until a new request')
+
+
+def _missed_text(lapse: Lapse, stop: str) -> str:
+    """Say what the drive's joint_states showed: the stream lapsed at the drive."""
+    found = lapse.found
+    where = (f'at rest at the end of the stop tail of the trajectory sent at t = '
+             f'{lapse.sent_at:.3f} s ({found.matches} sent tails end there)' if found.at_rest
+             else f'on the stop tail of the trajectory sent at t = {lapse.sent_at:.3f} s ({stop})')
+    return (f'the stream lapsed at the drive: its joint_states put the robot {where}, '
+            f'{found.off_plan:.3g} m off the plan from t = {found.at:.3f} s (the messages after '
+            f'it did not reach the drive, or it refused them: see its diagnostics); the robot '
+            f'stopped on that tail (at rest from t = {lapse.rest_at:.3f} s), which is now the '
+            'plan: nothing moves until a new request')
 
 
 class StreamMessages:
