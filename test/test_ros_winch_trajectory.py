@@ -185,7 +185,7 @@ def test_a_stream_that_stops_mid_motion_leaves_the_robot_at_rest_taut(make, lab)
     """
     robot, plan = lab
     h = make()
-    origin = h.now() + round(0.3 * NS)
+    origin = h.now() + round(0.2 * NS)  # ahead, within the drive's stamp_tolerance
     sent = _stream(h, robot, plan, origin, 2.4, settle=0.6)
     stats = h.sim.stats()
     assert sent == 49 and h.sim.commands_accepted == 49, h.sim.bad.last
@@ -211,12 +211,12 @@ def test_a_stream_that_stops_mid_motion_leaves_the_robot_at_rest_taut(make, lab)
 
 
 def test_a_new_trajectory_replaces_the_old_at_its_first_point(make, lab):
-    """A rest in force; a motion stamped 0.4 s ahead: at rest until then, on the plan after."""
+    """A rest in force; a motion stamped 0.2 s ahead: at rest until then, on the plan after."""
     robot, plan = lab
     h = make()
     now = h.now()
     h.send(rest_message(robot, plan, now, 2.0))
-    t0 = now + round(0.4 * NS)
+    t0 = now + round(0.2 * NS)  # ahead, within the drive's stamp_tolerance (0.25 s)
     h.send(message(robot, plan, t0, 0.0, horizon=1.0, tail_step=0.02))
     assert h.sim.commands_accepted == 2 and h.sim.bad.count == 0
     assert h.spin_until(lambda: h.sim.sim_time_ns > t0 + round(1.0 * NS), 5.0)
@@ -234,6 +234,21 @@ def test_a_new_trajectory_replaces_the_old_at_its_first_point(make, lab):
 
 
 # ------------------------------------------------------------------- bad messages
+@pytest.mark.parametrize('offset_s, taken', [(0.2, True), (-0.2, True), (0.3, False),
+                                             (-0.3, False)])
+def test_the_default_stamp_tolerance_is_half_the_horizon(make, lab, offset_s, taken):
+    """0.2 s off the drive clock either way is taken; 0.3 s is another clock, and says so."""
+    robot, plan = lab
+    h = make()
+    h.send(rest_message(robot, plan, h.now() + round(offset_s * NS), 2.0))
+    assert h.sim.stamp_tolerance == 0.25
+    assert (h.sim.commands_accepted == 1) == taken, h.sim.bad.last
+    if not taken:
+        side = 'ahead of' if offset_s > 0 else 'behind'
+        assert h.sim.bad.kinds == {'stamp': 1}
+        assert f'{side} the drive clock (more than stamp_tolerance 0.25 s)' in h.sim.bad.last
+
+
 def test_stale_off_clock_and_bad_trajectories_are_refused_and_reported(make, lab):
     """Each is counted by kind and reported; the robot stays on the trajectory in force."""
     robot, plan = lab
@@ -242,9 +257,11 @@ def test_stale_off_clock_and_bad_trajectories_are_refused_and_reported(make, lab
     h.send(rest_message(robot, plan, now, 3.0))
     end = h.sim.follower.end_ns
     early = plan_points(robot, plan, np.zeros(41)) | {'t': np.arange(41) * 0.01}
+    # on the clock (0.2 s behind, within stamp_tolerance) but every point past
+    past = plan_points(robot, plan, np.zeros(11)) | {'t': np.arange(11) * 0.01}
     cases = [('stamp', message(robot, plan, now - 5 * NS, 0.0)),
              ('stamp', message(robot, plan, now + 3 * NS, 0.0)),
-             ('stale', encode(h.now() - round(0.9 * NS), early)),
+             ('stale', encode(h.now() - round(0.2 * NS), past)),
              ('not at rest', message(robot, plan, h.now(), 0.5, tail_step=None)),
              ('jump', message(robot, plan, h.now(), 2.0)),
              ('names', encode(h.now(), early, ('cable_1', 'cable_2', 'winch_3'))),
@@ -524,7 +541,7 @@ def _run_both(robot, plan, sims: dict, feeders: dict, seconds: float) -> dict:
         for feeder in feeders.values():
             feeder.executor.spin_once(timeout_sec=0.02)
     built = {mode: f.messages(robot, plan, seconds + 3.0) for mode, f in feeders.items()}
-    origin = time.time_ns() + round(0.3 * NS)
+    origin = time.time_ns() + round(0.2 * NS)  # within the drives' stamp_tolerance
     sends = sorted((origin + at, mode, _restamped(data, origin + at))
                    for mode, items in built.items() for at, data in items)
     first = next(i for i, s in enumerate(sends) if s[1] == 'trajectory')

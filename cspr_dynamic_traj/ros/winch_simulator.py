@@ -78,6 +78,10 @@ CATCH_UP_S = 0.1
 DIAGNOSTICS_PERIOD_S = 0.5
 # Bad commands may come at the stream rate: report them at most this often.
 BAD_REPORT_INTERVAL_S = 0.1
+# Half the generator's default horizon (0.5 s): a trajectory stamped that far behind still
+# has half its look-ahead ahead of the drive. Far above what synchronised clocks (chrony or
+# PTP: below 1 ms) and the network add (msg_docs/deployment.md, section 2.5, measured).
+STAMP_TOLERANCE = 0.25  # s
 
 
 def to_ns(stamp: Time) -> int:
@@ -195,9 +199,9 @@ class WinchSimulatorNode(Node):
             'behind the node clock, so a setpoint arriving up to this late still takes effect '
             'at its stamp', 's', 0.0, 1.0, read_only=True))
         self.stamp_tolerance = float(declare(
-            self, 'stamp_tolerance', 1.0, 'wall clock: a command stamped further than this from '
-            'the node clock is refused (another clock: a replay, a host whose clock is off)',
-            's', 1e-3, 1e6, read_only=True))
+            self, 'stamp_tolerance', STAMP_TOLERANCE, 'wall clock: a command stamped further '
+            'than this from the node clock is refused (another clock: a replay, a host whose '
+            'clock is off)', 's', 1e-3, 1e6, read_only=True))
         self.join_tolerance = float(declare(
             self, 'join_tolerance', 1e-4, 'a command that differs from the one in force (at '
             'first: the robot at rest) by more than this cable length where it takes over is '
