@@ -18,8 +18,8 @@ its plan at that time (``FollowWatch.observe``):
   hold share one until the hold reaches its next stop phase) and looks for the one on
   which every such measurement lies (within ``MATCH``): first the tails that had come to
   rest by then (the robot rests where that tail ends; of several, which end at the same
-  point and so have the same future, the last sent before the last measurement on the
-  plan), then those still running, newest first. Found: the generator adopts that tail as
+  point and so have the same future, one at rest by now, and of those the last sent before
+  the last measurement on the plan), then those still running, newest first. Found: the generator adopts that tail as
   its plan, as after its own stall, so its next trajectory continues what the drive does
   and is accepted (``Found``). Not found:
   state ``off plan`` (reported; the drive's own diagnostics say what it follows instead);
@@ -149,7 +149,7 @@ class FollowWatch:
         if len(self._misses) < MISSES or now < self._next_search or \
                 self._misses[-1][0].t - self._misses[0][0].t < MISS_SPAN:
             return None
-        found = self._search()
+        found = self._search(now)
         if found is not None:
             self._misses.clear()
             self._set(FOLLOWING, 'joint_states follow the plan (a sent stop tail, adopted)')
@@ -160,7 +160,7 @@ class FollowWatch:
                   'else (see its diagnostics)')
         return None
 
-    def _search(self) -> Optional[Found]:
+    def _search(self, now: float) -> Optional[Found]:
         """Return the sent tail every miss lies on (resting ones first), or None."""
         times = np.array([m.t for m, _ in self._misses])
         rho = np.array([m.rho for m, _ in self._misses])
@@ -171,11 +171,14 @@ class FollowWatch:
             err = np.max(np.abs(rho[None, :, :] - ends[:, None, :]), axis=(1, 2))
             hits = np.flatnonzero(err <= MATCH)
             if hits.size:
-                # They all rest there: the same future. Most likely the drive's is the last
-                # one sent before the last measurement on the plan (a link cut both ways).
+                # They all rest there: the same future. One at rest by now, if any (stamps
+                # ahead of now mean the drive's clock is ahead: it did not move meanwhile);
+                # of those, most likely the last sent before the last measurement on the
+                # plan (a link cut both ways).
+                hits = [k for k in hits if resting[k].rest_at <= now] or list(hits)
                 before = [k for k in hits if resting[k].first_built <= self._on_plan_at]
                 pick = before[-1] if before else hits[-1]
-                return Found(resting[pick], off, times[0], True, int(hits.size))
+                return Found(resting[pick], off, times[0], True, len(hits))
         for record in reversed(self.records):
             if record.rest_at <= times[0] or record.first_built > times[0]:
                 continue

@@ -201,7 +201,7 @@ def test_off_every_tail_is_reported_and_searched_sparingly(rig, monkeypatch):
     plan = gen.plan
     searches = []
     real = stream.follow._search
-    monkeypatch.setattr(stream.follow, '_search', lambda: searches.append(1) or real())
+    monkeypatch.setattr(stream.follow, '_search', lambda now: searches.append(1) or real(now))
     for t in np.arange(t0, t0 + 2.0, CHECK):
         drive.latest = fw.Measurement(t, rest + 0.3, t)
         stream.send_trajectory(t, drive)
@@ -228,3 +228,29 @@ def test_records_one_per_distinct_tail_and_old_ones_merge_per_rest_point(rig):
     print(f'\nrecords: {before} for {t0 + 3.0:.1f} s, {len(in_hold)} in 3 s of the hold; '
           f'{len(watch.records)} after merging the old ones')
     assert len(centre) == 1 and centre[0] is watch.records[-1]
+
+
+def test_a_drive_clock_ahead_leaves_the_generator_at_rest_at_once():
+    """Stamps 2 s ahead of the plan: the plan's rest is taken, not a tail that ends later."""
+    robot = robot_from_file('config/lab_robot.yaml')
+    gen = Generator(robot, Options(), ELLIPSE['center'], lead=0.1)
+    stream = Stream(gen, RATE, 10, 0.5, TRAJECTORY_RATE)
+    stream.follow = fw.FollowWatch()
+    drive = Drive()
+    drive.refuse = True
+    rest = gen.plan.sample(np.array([0.0])).rho[0]
+    run((gen, stream, drive, rest), 0.0, 1.0)
+    assert gen.handle('start', request_from_values({**ELLIPSE, 'omega': 2.0}), 1.0).success
+    ramp = gen.plan.segments[1].t_start
+    for t in np.arange(1.0, 4.0, CHECK):
+        drive.latest = fw.Measurement(t + 2.0, rest, t)  # its clock 2 s ahead of ours
+        stream.send_trajectory(t, drive)
+        if drive.lapses:
+            break
+    assert len(drive.lapses) == 1
+    lapse = drive.lapses[0]
+    print(f'\ndrive clock 2 s ahead: adopted at t = {lapse.detected_at:.3f} s (the ramp-up '
+          f'from {ramp:.3f} s), a tail at rest from {lapse.rest_at:.3f} s '
+          f'({lapse.found.matches} matching)')
+    assert lapse.rest_at <= lapse.detected_at and gen.phase(lapse.detected_at) == 'REST'
+    assert len(gen.plan.segments) == 1  # the rest sent before the start

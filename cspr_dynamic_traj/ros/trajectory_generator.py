@@ -736,15 +736,19 @@ def _lapse_text(lapse: Lapse, horizon: float) -> str:
 
 def _missed_text(lapse: Lapse, stop: str) -> str:
     """Say what the drive's joint_states showed: the stream lapsed at the drive."""
-    found = lapse.found
-    where = (f'at rest at the end of the stop tail of the trajectory sent at t = '
-             f'{lapse.sent_at:.3f} s ({found.matches} sent tails end there)' if found.at_rest
-             else f'on the stop tail of the trajectory sent at t = {lapse.sent_at:.3f} s ({stop})')
+    found, sent = lapse.found, f'the trajectory sent at t = {lapse.sent_at:.3f} s'
+    if not found.at_rest:
+        where = f'on the stop tail of {sent} ({stop})'
+    elif found.sent.tail.moving:
+        where = (f'at rest at the end of the stop tail of {sent} (one of {found.matches} '
+                 'sent tails that end there)')
+    else:
+        where = f'at rest where {sent} holds it (nothing sent after it moved the robot)'
     return (f'the stream lapsed at the drive: its joint_states put the robot {where}, '
             f'{found.off_plan:.3g} m off the plan from t = {found.at:.3f} s (the messages after '
-            f'it did not reach the drive, or it refused them: see its diagnostics); the robot '
-            f'stopped on that tail (at rest from t = {lapse.rest_at:.3f} s), which is now the '
-            'plan: nothing moves until a new request')
+            'it did not reach the drive, or it refused them: see its diagnostics); that is now '
+            f'the plan (at rest from t = {lapse.rest_at:.3f} s): nothing moves until a new '
+            'request')
 
 
 class StreamMessages:
