@@ -13,6 +13,13 @@ drive is 10.213.12.2 towards the planner and 10.213.23.2 towards the logger). Th
 inside the namespaces, which have no other interface and no route elsewhere (IPv6 is off in
 them, so not even a link-local address): nothing sent inside can leave them.
 
+ARP: taking a link down flushes its neighbour entries, so the first datagram after it comes
+back waits for ARP, and an ARP request that goes unanswered is retried after
+``retrans_time_ms``, 1 s by default. Measured with 0.3 s cuts of planner-drive: in 5 of 10
+nothing crossed for a further second, and with the 1 s lease 2 of 8 dropped the peers (no
+announcement crossed either): the kernel's retry, not the outage. The hosts retry after ``ARP_RETRY_MS``
+instead (msg_docs/deployment.md recommends the same on a robot's network).
+
 Namespaces are named ``cspr-h<pid>-<run>-<host>`` after the process that made them, so a
 sweep (``sweep_leftovers``) removes those of a killed earlier run (its pid is gone) and never
 those of a run going on beside it. Every process started with ``Hosts.popen`` runs under
@@ -42,6 +49,7 @@ PACKAGE_PARENT = Path(__file__).resolve().parents[1]
 PROFILE_NAME = 'fastdds_hosts.xml'
 PR_SET_PDEATHSIG = 1
 CLONE_NEWNET = 0x40000000
+ARP_RETRY_MS = 100
 
 
 def hosts_profile() -> str:
@@ -159,13 +167,16 @@ class Hosts:
             for host, peer in ((a, b), (b, a)):
                 ns = self.namespace(host)
                 _ip('-n', ns, 'addr', 'add', f'{address(host, peer)}/24', 'dev', interface(peer))
+                # An unanswered ARP request retried after 0.1 s, not 1 s (module docstring).
+                self.run(host, ['sysctl', '-q', '-w', f'net.ipv4.neigh.{interface(peer)}.'
+                                f'retrans_time_ms={ARP_RETRY_MS}'])
                 _ip('-n', ns, 'link', 'set', interface(peer), 'up')
         self.wait_links(True)
 
-    def link_states(self) -> Dict[str, str]:
-        """Return the operstate of every veth end, keyed 'a>b' (a's end of link a-b)."""
+    def link_states(self, hosts: Sequence[str] = HOSTS) -> Dict[str, str]:
+        """Return the operstate of the veth ends in ``hosts``, keyed 'a>b' (a's end of a-b)."""
         states = {}
-        for host in HOSTS:
+        for host in hosts:
             out = _ip('-n', self.namespace(host), '-j', 'link', 'show', check=False).stdout
             for entry in json.loads(out or '[]'):
                 name = entry['ifname'].split('@')[0]
@@ -183,8 +194,10 @@ class Hosts:
         """
         deadline = time.monotonic() + timeout
         wanted = ends or [f'{a}>{b}' for a, b in LINKS] + [f'{b}>{a}' for a, b in LINKS]
+        # Only the namespaces asked about: each look is an ip command (slow under load).
+        where = sorted({end.split('>')[0] for end in wanted})
         while True:
-            states = self.link_states()
+            states = self.link_states(where)
             if all((states.get(end) == 'UP') == up for end in wanted):
                 return
             if time.monotonic() > deadline:
@@ -254,11 +267,11 @@ class Hosts:
             os.close(here)
             os.close(there)
 
-    def set_link(self, a: str, b: str, up: bool) -> int:
-        """Take link a-b down or up at a's end (the peer loses carrier); return time_ns."""
+    def set_link(self, a: str, b: str, up: bool) -> Tuple[int, int]:
+        """Take link a-b down or up at a's end (the peer loses carrier): time_ns before, after."""
         at_ns = time.time_ns()
         _ip('-n', self.namespace(a), 'link', 'set', interface(b), 'up' if up else 'down')
-        return at_ns
+        return at_ns, time.time_ns()
 
     def kill_host(self, host: str) -> int:
         """SIGKILL every process inside ``host`` (the host is gone); return time_ns."""
