@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
   Fast DDS participant profile for the split deployment (planner, drive, logger hosts):
-  UDPv4 only, and the 1 s lease of fastdds_short_lease.xml.
+  UDPv4 only, the 1 s lease of fastdds_short_lease.xml, a 50 ms writer heartbeat.
 
   UDPv4 only: Fast DDS's built-in transports are shared memory plus UDPv4, and it sends
   through shared memory to every participant it takes for one on the same host (same
@@ -14,6 +14,13 @@
 
   1 s lease announced every 0.25 s: a host that is gone (power, cable, SIGKILL) is dropped
   by its peers within about a second instead of Fast DDS's default 20 s.
+
+  Writers' heartbeat every 50 ms (Fast DDS's default is 3 s): a reliable reader delivers in
+  order, so after a link outage the samples that follow a lost one wait until the writer's
+  heartbeat lets the reader ask for it again. Measured on the test hosts, 10 cuts of 0.3 s
+  each: the first fresh cable_trajectory reached the drive 0.05-0.16 s (median 0.12 s)
+  after the link was back with the default, 0.04-0.17 s (median 0.06 s) with 50 ms; a
+  trajectory's horizon leaves 0.15-0.2 s after a 0.3 s cut.
 
   Discovery is left to rmw_fastrtps: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST plus
   ROS_STATIC_PEERS (the other hosts' addresses) gives unicast discovery of exactly those
@@ -53,4 +60,12 @@
       </builtin>
     </rtps>
   </participant>
+  <data_writer profile_name="cspr_hosts_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod>
+        <sec>0</sec>
+        <nanosec>50000000</nanosec>
+      </heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>
