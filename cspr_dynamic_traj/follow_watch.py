@@ -19,9 +19,9 @@ its plan at that time (``FollowWatch.observe``):
   which every such measurement lies (within ``MATCH``): first the tails that had come to
   rest by then (the robot rests where that tail ends; of several, which end at the same
   point and so have the same future, one at rest by now, and of those the last sent before
-  the last measurement on the plan), then those still running, newest first. Found: the generator adopts that tail as
-  its plan, as after its own stall, so its next trajectory continues what the drive does
-  and is accepted (``Found``). Not found:
+  the last measurement on the plan), then those still running, newest first. Found: the
+  generator adopts that tail as its plan, as after its own stall, so its next trajectory
+  continues what the drive does and is accepted (``Found``). Not found:
   state ``off plan`` (reported; the drive's own diagnostics say what it follows instead);
   searched again every ``SEARCH_INTERVAL``.
 * no new measurement for ``SILENT`` (the horizon): state ``silent``. If the drive gets
