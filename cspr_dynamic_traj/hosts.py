@@ -17,8 +17,8 @@ ARP: taking a link down flushes its neighbour entries, so the first datagram aft
 back waits for ARP, and an ARP request that goes unanswered is retried after
 ``retrans_time_ms``, 1 s by default. Measured with 0.3 s cuts of planner-drive: in 5 of 10
 nothing crossed for a further second, and with the 1 s lease 2 of 8 dropped the peers (no
-announcement crossed either): the kernel's retry, not the outage. The hosts retry after ``ARP_RETRY_MS``
-instead (msg_docs/deployment.md recommends the same on a robot's network).
+announcement crossed either): the kernel's retry, not the outage. The hosts retry after
+``ARP_RETRY_MS`` instead (msg_docs/deployment.md recommends the same on a robot's network).
 
 Namespaces are named ``cspr-h<pid>-<run>-<host>`` after the process that made them, so a
 sweep (``sweep_leftovers``) removes those of a killed earlier run (its pid is gone) and never
