@@ -1,7 +1,8 @@
 """
 An observer that runs inside one test host and prints what it sees as JSON lines.
 
-``python test/hostprobe.py [--diag] [--status] [--drive]`` (inside ``ip netns exec``):
+``python test/hostprobe.py [--diag] [--status] [--drive] [--joints]`` (inside ``ip netns
+exec``):
 
 * ``--diag``: every /diagnostics status: ``{"ev": "diag", "arrival", "stamp", "name",
   "level", "message", "values"}``.
@@ -11,7 +12,10 @@ An observer that runs inside one test host and prints what it sees as JSON lines
   tracking error, the smallest measured tension, the last end-effector position), every
   break in the setpoint stamps longer than 1.5 control periods (``{"ev": "sp_gap", "last",
   "next", "arrival"}``), the same for the joint states (``js_gap``) and every slack-events
-  message (``{"ev": "slack", "events"}``).
+  message (``{"ev": "slack", "events"}``), and every ``cable_trajectory`` that arrives
+  (``{"ev": "tr", "stamp", "arrival"}``: read raw, its header stamp only).
+* ``--joints``: breaks in the joint_states stamps only (``js_gap``), as a host away from the
+  drive sees them.
 
 Times are ``time.time_ns()``: the hosts share one kernel clock, so they compare directly with
 the test's. At SIGINT it prints ``{"ev": "exit", "setpoints", "sp_first", "sp_last"}``.
@@ -76,13 +80,28 @@ def _stamp(msg) -> int:
     return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
 
 
+def _reliable(depth: int = 1000):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _trajectory(data: bytes) -> None:
+    sec, nanosec = struct.unpack_from('<iI', data, 4)
+    say(ev='tr', stamp=sec * NS + nanosec, arrival=time.time_ns())
+
+
+def _subscribe_joints(node, view: DriveView) -> None:
+    from sensor_msgs.msg import JointState
+    node.create_subscription(JointState, '/cspr/joint_states', view.joints, _reliable())
+
+
 def _subscribe_drive(node, view: DriveView) -> None:
     from geometry_msgs.msg import PointStamped
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, String
+    from trajectory_msgs.msg import JointTrajectory
     import yaml
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    qos = _reliable()
 
     def on_error(msg) -> None:
         if msg.data and msg.data[0] == msg.data[0]:
@@ -92,7 +111,9 @@ def _subscribe_drive(node, view: DriveView) -> None:
         view.p, view.p_stamp = [msg.point.x, msg.point.y, msg.point.z], _stamp(msg)
 
     node.create_subscription(JointState, '/cspr/cable_setpoints', view.setpoint, qos, raw=True)
-    node.create_subscription(JointState, '/cspr/joint_states', view.joints, qos)
+    node.create_subscription(JointTrajectory, '/cspr/cable_trajectory', _trajectory, qos,
+                             raw=True)
+    _subscribe_joints(node, view)
     node.create_subscription(Float64MultiArray, '/cspr/winch_simulator/tracking_error',
                              on_error, qos)
     node.create_subscription(PointStamped, '/cspr/winch_simulator/end_effector', on_point, qos)
@@ -130,6 +151,7 @@ def main() -> None:
     parser.add_argument('--diag', action='store_true')
     parser.add_argument('--status', action='store_true')
     parser.add_argument('--drive', action='store_true')
+    parser.add_argument('--joints', action='store_true')
     parser.add_argument('--rate', type=float, default=500.0, help='control rate [Hz]')
     args = parser.parse_args()
     import rclpy
@@ -140,6 +162,8 @@ def main() -> None:
     view = DriveView(int(round(NS / args.rate)))
     if args.drive:
         _subscribe_drive(node, view)
+    elif args.joints:
+        _subscribe_joints(node, view)
     if args.diag:
         _subscribe_diag(node)
     if args.status:

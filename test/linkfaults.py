@@ -2,20 +2,22 @@
 Link faults harness (issue 13): the split system on the test hosts, faults, their figures.
 
 ``Rig`` starts the system as a user deploys it: ``cspr-traj record`` in logger, the winch
-simulator (wall clock) in drive, the trajectory generator in planner, each from
-config/lab_robot.yaml with the deployment recipe's environment, plus an observer
-(test/hostprobe.py) in every host. ``Rig.cut`` takes a link down at one end (the peer loses
-carrier), holds it down for the fault's length, and brings it up; ``Rig.kill_host`` kills
-every process of a host. ``Rig.figures`` measures one fault from what the hosts saw:
+simulator in drive (wall clock, following ``cable_trajectory``, at rest where the generator
+starts), the trajectory generator in planner, each from config/lab_robot.yaml with the
+deployment recipe's environment, plus an observer (test/hostprobe.py) in every host.
+``Rig.cut`` takes a link down at one end (the peer loses carrier), holds it down for the
+fault's length, and brings it up; ``Rig.kill_host`` kills every process of a host.
+``Rig.figures`` measures one fault from what the hosts saw:
 
 * slack events: the simulator's own count (its /diagnostics, seen in drive) since the fault;
 * tracking error: the largest ``tracking_error`` (drive's observer, 50 ms bins) since then;
 * where the robot ended: the last end-effector position, its distance from the ellipse's
   centre and its largest speed over the last second;
 * time to detect: from the fault to the first report of each node that noticed it;
-* messages lost: grid points of ``cable_setpoints`` the drive never received (less those
-  the generator itself skipped: missing in the logger's bag too, which the planner-logger
-  link fed), and joint states missing in the logger's bag that the drive did publish.
+* messages lost: ``cable_trajectory`` messages the generator published (all in the logger's
+  bag, which the planner-logger link fed) that never reached the drive, in the outage and
+  elsewhere; ``joint_states`` that never reached the planner; and on the drive-logger link
+  the joint states missing in the logger's bag that the drive did publish.
 """
 
 import math
@@ -28,9 +30,11 @@ from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 from conftest import new_domain_id
 from cspr_dynamic_traj import hosts as nethosts
 from cspr_dynamic_traj.bag.reader import open_bag
-from nethosts import call, diag, HostProcess, plan_end_s, REST, start_node, start_probe, \
-    start_recorder, stop_all
+from cspr_dynamic_traj.demo import TOPICS
+from nethosts import call, diag, HostProcess, INITIAL, plan_end_s, REST, start_node, \
+    start_probe, start_recorder, stop_all, TRAJECTORY_TOPIC
 import numpy as np
+import yaml
 
 NS = 1_000_000_000
 RATE = 500.0  # control_rate of config/lab_robot.yaml (the default)
@@ -40,6 +44,7 @@ LAB = {'center': [0.0, 0.0, 1.5], 'amplitude': [1.1, 0.9, 0.25],
        'phase': [0.0, math.pi / 2, 0.6]}
 OMEGA = 2.0
 SETPOINTS = '/cspr/cable_setpoints'
+TRAJECTORY = '/cspr/cable_trajectory'
 JOINTS = '/cspr/joint_states'
 
 
@@ -55,18 +60,19 @@ class FaultFigures(NamedTuple):
     detect_s: Dict[str, Optional[float]]
     lost: Dict[str, int]
     udp_drops: Dict[str, int]  # datagrams each host's kernel dropped, its socket buffer full
+    load: Tuple[float, float, float]
 
     def text(self) -> str:
         """Return one printable line with every figure."""
         detect = ', '.join(f'{k} {"-" if v is None else f"{v:.3f} s"}'
                            for k, v in self.detect_s.items())
         return (f'{self.fault}: slack events {self.slack_events}; max tracking error '
-                f'{1e3 * self.tracking_error_m:.2f} mm; ended at '
-                f'{np.round(self.end_position, 3).tolist()} m ({self.end_from_center_m:.3f} m '
-                f'from the centre), speed {1e3 * self.end_speed_m_s:.1f} mm/s over the last '
+                f'{1e3 * self.tracking_error_m:.3f} mm; ended at '
+                f'{np.round(self.end_position, 3).tolist()} m ({self.end_from_center_m:.4f} m '
+                f'from the centre), speed {1e3 * self.end_speed_m_s:.2f} mm/s over the last '
                 f'second; detected: {detect}; messages lost {self.lost}; UDP datagrams '
                 f'dropped for full socket buffers (load, not the link) {self.udp_drops}; '
-                f'load average {os.getloadavg()[0]:.1f}')
+                f'load average {" ".join(f"{x:.1f}" for x in self.load)}')
 
 
 def _stamp(data: bytes) -> int:
@@ -83,6 +89,13 @@ def missing_between(stamps: Sequence[int], lo: int, hi: int) -> int:
     return int(np.clip(steps - 1, 0, None).sum())
 
 
+def kinds(text: str) -> Dict[str, int]:
+    """Return the simulator's 'bad commands by kind' ('jump: 3, stamp: 1') as a dict."""
+    if not text or text == 'none':
+        return {}
+    return {k: int(n) for k, n in (item.split(': ') for item in text.split(', '))}
+
+
 class Rig:
     """The generator, simulator and recorder on the three test hosts, and their observers."""
 
@@ -93,25 +106,29 @@ class Rig:
         self.procs: List[HostProcess] = []
         self._udp0 = self.udp_drops()
         self.recorder = self._add(start_recorder(hosts, 'logger', self.domain, self.bag,
-                                                 tmp_path))
+                                                 tmp_path, topics=TOPICS + [TRAJECTORY_TOPIC]))
         self.logger = self._add(start_probe(hosts, 'logger', self.domain, tmp_path, '--diag'))
         self.drive = self._add(start_probe(hosts, 'drive', self.domain, tmp_path, '--drive',
                                            '--diag'))
         self.planner = self._add(start_probe(hosts, 'planner', self.domain, tmp_path,
-                                             '--diag', '--status'))
+                                             '--diag', '--status', '--joints'))
         self.simulator = self._add(start_node(hosts, 'drive', 'simulator', self.domain,
-                                              tmp_path))
+                                              tmp_path, *INITIAL))
         self.generator = self._add(start_node(hosts, 'planner', 'generator', self.domain,
                                               tmp_path, *REST))
+        self.planner.wait_for(lambda: self.generator_status().get('robot_state') == 'known',
+                              60, 'the generator knowing the robot')
         self.drive.wait_for(lambda: diag(self.drive, 'winch_simulator',
-                                         lambda d: d['values'].get('state') == 'running'),
-                            60, 'a running simulator')
+                                         lambda d: d['values'].get('state', '').startswith(
+                                             'running')),
+                            60, 'the simulator following the trajectories')
         self.recorder.wait_for(lambda: self.recorder.log_text().count('subscribed to') >= 8,
                                30, 'the recorder subscribed')
         self.logger.wait_for(lambda: diag(self.logger, 'run_recorder', lambda d: JOINTS in
                                           d['values'].get('topics watched for gaps', '')),
                              30, 'the recorder watching joint_states')
         self.stopped = False
+        self.outages: List[Tuple[int, int]] = []
 
     def _add(self, proc: HostProcess) -> HostProcess:
         self.procs.append(proc)
@@ -129,7 +146,6 @@ class Rig:
         called = time.time_ns()
         code, verdict = call(self.hosts, 'planner', self.domain, service, **values)
         assert code == 0, f'{service} refused ({code}): {verdict[:600]}'
-        import yaml
         report = yaml.safe_load(verdict.split('\n', 1)[1])
         last = [s for s in report['segments'] if s.get('duration')][-1]
         middle = last['t_start'] + last['duration'] / 2 - report['requested_at']
@@ -141,12 +157,19 @@ class Rig:
                             (t_ns - time.time_ns()) / NS + 30, 'observation up to then')
 
     def cut(self, a: str, b: str, seconds: float) -> Tuple[int, int]:
-        """Take link a-b down for ``seconds`` (the fault's length), then up: (down, up) ns."""
-        down = self.hosts.set_link(a, b, False)
+        """
+        Take link a-b down for ``seconds`` (the fault's length), then up: (down, up) [ns].
+
+        ``down``: when the command that takes it down started; ``up``: when the command that
+        brings it up returned (an ``ip`` command takes tens of ms on a loaded machine; the
+        outage ``up - down`` is printed). Both ends are then seen UP before it returns.
+        """
+        down, _ = self.hosts.set_link(a, b, False)
         self.hosts.wait_links_of(a, b, False)
         time.sleep(max(0.0, seconds - (time.time_ns() - down) / NS))
-        up = self.hosts.set_link(a, b, True)
+        _, up = self.hosts.set_link(a, b, True)
         self.hosts.wait_links_of(a, b, True)
+        self.outages.append((down, up))
         return down, up
 
     def kill_host(self, host: str) -> int:
@@ -159,7 +182,17 @@ class Rig:
             self.stopped = True
             stop_all(*reversed(self.procs))
 
-    # -------------------------------------------------------------------- figures
+    # -------------------------------------------------------------------- what was seen
+
+    def generator_status(self, since_ns: int = 0) -> dict:
+        """Return the generator's last ~/status seen in planner (arrived since), or {}."""
+        seen = [e for e in self.planner.of('status') if e['arrival'] >= since_ns]
+        return yaml.safe_load(seen[-1]['data']) if seen else {}
+
+    def simulator_values(self, since_ns: int = 0) -> dict:
+        """Return the keys of the simulator's last diagnostics stamped since, or {}."""
+        seen = diag(self.drive, 'winch_simulator', since_ns=since_ns)
+        return seen[-1]['values'] if seen else {}
 
     def udp_drops(self) -> Dict[str, int]:
         """Return each host's UDP datagrams dropped for a full socket buffer so far."""
@@ -183,43 +216,47 @@ class Rig:
         return (last['p'], float(np.linalg.norm(np.array(last['p']) - LAB['center'])),
                 float(speeds.max()) if speeds.size else math.nan)
 
-    def first_report(self, probe: HostProcess, who: str, test, since_ns: int
-                     ) -> Optional[float]:
-        """Return seconds from ``since_ns`` to the first matching diagnostic's stamp."""
+    def tracking(self, since_ns: int, until_ns: Optional[int] = None) -> float:
+        """Return the largest tracking error [m] the drive reported in [since, until]."""
+        return max([b['track'] for b in self.drive.of('bin') if since_ns <= b['t'] <=
+                    (until_ns or time.time_ns())], default=math.nan)
+
+    def first_report(self, probe: HostProcess, who: str, test, since_ns: int,
+                     from_ns: Optional[int] = None) -> Optional[float]:
+        """Return seconds from ``from_ns`` (default since) to the first matching report."""
         found = diag(probe, who, test, since_ns)
-        return (found[0]['stamp'] - since_ns) / NS if found else None
+        return (found[0]['stamp'] - (from_ns or since_ns)) / NS if found else None
 
     def bag_stamps(self, topic: str) -> List[int]:
         """Return the header stamps of ``topic`` in the logger's bag (its complete chunks)."""
         with open_bag(self.bag) as bag:
             return [_stamp(m.data) for m in bag.messages([topic])]
 
-    def setpoints_lost(self, down: int, up: int, hi: int) -> Dict[str, int]:
+    def trajectories_lost(self, down: int, up: int, hi: int) -> Dict[str, int]:
         """
-        Grid points the drive missed: in the break that spans the outage, and elsewhere.
+        Trajectories the generator published (the logger's bag) that the drive never got.
 
-        Either count leaves out the points the generator itself skipped (missing in the
-        logger's bag too). Elsewhere, from a second before the cut to ``hi``, a loaded
-        machine loses some (a reader late to acknowledge outlasts the writer's 10 samples).
+        In the outage: stamped from the cut to the link's return; elsewhere: from a second
+        before the cut to ``hi``. The bag must be complete up to ``hi`` (chunks flushed).
         """
-        lo = down - NS
-        gaps = [g for g in self.drive.of('sp_gap') if lo <= g['last'] and g['next'] <= hi]
-        bag = self.bag_stamps(SETPOINTS)
+        got = {e['stamp'] for e in self.drive.of('tr')}
+        sent = [s for s in self.bag_stamps(TRAJECTORY) if down - NS <= s <= hi]
+        inside = [s for s in sent if down <= s <= up]
+        return {f'{TRAJECTORY} in the outage': sum(s not in got for s in inside),
+                f'{TRAJECTORY} published in the outage': len(inside),
+                f'{TRAJECTORY} elsewhere': sum(s not in got for s in sent if s not in inside)}
 
-        def missing(found) -> int:
-            drive = sum(max(0, round((g['next'] - g['last']) / PERIOD_NS) - 1) for g in found)
-            skipped = sum(missing_between(bag, g['last'], g['next']) for g in found)
-            return max(0, drive - skipped)
-        spans = [g for g in gaps if g['last'] <= up and g['next'] >= down]
-        return {f'{SETPOINTS} in the outage': missing(spans),
-                f'{SETPOINTS} elsewhere': missing([g for g in gaps if g not in spans])}
+    def joints_lost_towards(self, probe: HostProcess, down: int, up: int) -> int:
+        """Joint states missing in the breaks ``probe`` saw that span the outage."""
+        return sum(max(0, round((g['next'] - g['last']) / PERIOD_NS) - 1)
+                   for g in probe.of('js_gap') if g['last'] <= up and g['next'] >= down)
 
     def figures(self, fault: str, start_ns: int, lost: Dict[str, int],
                 detect: Dict[str, Optional[float]], slack_before: int) -> FaultFigures:
         """Return the figures of a fault that began at ``start_ns`` (observed until now)."""
-        track = max([b['track'] for b in self.drive.of('bin') if b['t'] >= start_ns],
-                    default=math.nan)
         end, distance, speed = self.end_state()
         drops = {h: n - self._udp0[h] for h, n in self.udp_drops().items()}
-        return FaultFigures(fault, self.slack_count() - slack_before, track, end, distance,
-                            speed, detect, lost, drops)
+        if self.outages:
+            fault += f' (down {(self.outages[-1][1] - self.outages[-1][0]) / NS:.3f} s)'
+        return FaultFigures(fault, self.slack_count() - slack_before, self.tracking(start_ns),
+                            end, distance, speed, detect, lost, drops, os.getloadavg())

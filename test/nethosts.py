@@ -18,7 +18,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Callable, Iterator, List, Optional, Tuple
+from typing import Callable, Iterator, List, Optional, Sequence, Tuple
 
 from cspr_dynamic_traj import hosts as nethosts
 from cspr_dynamic_traj.demo import TOPICS
@@ -29,6 +29,10 @@ ROOT = Path(__file__).resolve().parents[1]
 ROBOT_FILE = str(ROOT / 'config' / 'lab_robot.yaml')
 PROBE = str(ROOT / 'test' / 'hostprobe.py')
 REST = ['-p', 'rest_position:=[0.0, 0.0, 1.5]']
+# The simulator starts at rest where the generator does (it follows cable_trajectory).
+INITIAL = ['-p', 'initial_position:=[0.0, 0.0, 1.5]']
+TRAJECTORY_TOPIC = '/cspr/cable_trajectory:trajectory_msgs/msg/JointTrajectory'
+
 NS = 1_000_000_000
 
 
@@ -120,10 +124,10 @@ def start_node(hosts: nethosts.Hosts, host: str, kind: str, domain: int, log_dir
 
 
 def start_recorder(hosts: nethosts.Hosts, host: str, domain: int, bag: Path,
-                   log_dir: Path, peers=None) -> HostProcess:
-    """Start ``cspr-traj record`` of the demo's topics inside ``host``; wait until it records."""
+                   log_dir: Path, peers=None, topics: Sequence[str] = TOPICS) -> HostProcess:
+    """Start ``cspr-traj record`` of ``topics`` inside ``host``; wait until it records."""
     args = [sys.executable, '-m', 'cspr_dynamic_traj.cli', 'record', str(bag), '--topics',
-            *TOPICS]
+            *topics]
     rec = HostProcess(hosts, host, 'recorder', args, hosts.env(host, domain, peers=peers),
                       log_dir)
     rec.wait_for(lambda: 'recording to' in rec.log_text(), 60, 'recorder start-up')

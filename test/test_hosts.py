@@ -11,6 +11,7 @@ unicast only (no multicast reaches any veth), and nothing found without the stat
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -18,10 +19,13 @@ import time
 from conftest import new_domain_id
 from cspr_dynamic_traj import hosts as nethosts
 from cspr_dynamic_traj.bag.reader import open_bag
-from nethosts import call, diag, hosts_or_skip, plan_end_s, REST, start_node, start_probe, \
-    start_recorder, stop_all
+from cspr_dynamic_traj.demo import TOPICS
+from linkfaults import kinds
+from nethosts import call, diag, HostProcess, hosts_or_skip, INITIAL, plan_end_s, REST, \
+    start_node, start_probe, start_recorder, stop_all, TRAJECTORY_TOPIC
 import numpy as np
 import pytest
+import yaml
 
 SMALL = {'center': [0.0, 0.0, 1.5], 'amplitude': [0.3, 0.3, 0.1],
          'phase': [0.0, math.pi / 2, 0.6], 'omega': 2.26}
@@ -72,6 +76,9 @@ def test_hosts_have_only_test_addresses_and_leave_nothing(hosts):
         assert sorted(r['dst'] for r in routes) == sorted(
             f'{nethosts.address(host, p).rsplit(".", 1)[0]}.0/24' for p in peers), routes
         assert 'default' not in hosts.run(host, ['ip', 'route', 'show', 'table', 'all'])
+        for peer in peers:  # ARP retried after 0.1 s once a cut link is back
+            key = f'net.ipv4.neigh.{nethosts.interface(peer)}.retrans_time_ms'
+            assert hosts.run(host, ['sysctl', '-n', key]).strip() == str(nethosts.ARP_RETRY_MS)
     assert hosts.link_states() == {f'{a}>{b}': 'UP' for a in nethosts.HOSTS
                                    for b in nethosts.HOSTS if a != b}
     hosts.set_link('planner', 'drive', False)
@@ -176,9 +183,10 @@ def test_small_ellipse_across_hosts(hosts, tmp_path, machines):
     """
     Generator and operator in planner, wall-clock simulator in drive, recorder in logger.
 
-    With two machines the recorder runs in planner (a workstation and the robot computer;
-    each one's static peer is the other). Start the small ellipse, then stop: the simulator
-    follows (no slack, tracking error small), the bag holds the stream, and the veth
+    The simulator follows ``cable_trajectory`` (its default), at rest where the generator
+    starts. With two machines the recorder runs in planner (a workstation and the robot
+    computer; each one's static peer is the other). Start the small ellipse, then stop: the
+    simulator follows (no slack, within 1 mm), the bag holds the stream, and the veth
     counters show that it crossed, on the links of the deployment only.
     """
     domain = new_domain_id()
@@ -187,20 +195,17 @@ def test_small_ellipse_across_hosts(hosts, tmp_path, machines):
     where = 'logger' if machines == 3 else 'planner'
     procs = []
     try:
-        rec = start_recorder(hosts, where, domain, bag, tmp_path, peers=peers)
+        rec = start_recorder(hosts, where, domain, bag, tmp_path, peers=peers,
+                             topics=TOPICS + [TRAJECTORY_TOPIC])
         procs.append(rec)
         probe = start_probe(hosts, 'drive', domain, tmp_path, '--drive', '--diag', peers=peers)
         procs.append(probe)
-        # A 1 s jitter buffer: this test is about the network; a setpoint made late by a
-        # loaded 2-core machine (p99 0.7 s seen) is issue 10's fault, not the link's. (The
-        # generator keeps skipping what is late: catching up on all of it, it fell behind.)
-        procs.append(start_node(hosts, 'drive', 'simulator', domain, tmp_path,
-                                '-p', 'stream_delay:=1.0', peers=peers))
+        procs.append(start_node(hosts, 'drive', 'simulator', domain, tmp_path, *INITIAL,
+                                peers=peers))
         gen = start_node(hosts, 'planner', 'generator', domain, tmp_path, *REST, peers=peers)
         procs.append(gen)
-        probe.wait_for(lambda: diag(probe, 'winch_simulator',
-                                    lambda d: d['values'].get('state') == 'running'),
-                       60, 'a running simulator')
+        probe.wait_for(lambda: diag(probe, 'winch_simulator', _running), 60,
+                       'a running simulator')
         rec.wait_for(lambda: rec.log_text().count('subscribed to') >= 8, 30,
                      'recorder subscriptions')
         counters0, t0 = hosts.all_counters(), time.time_ns()
@@ -224,29 +229,107 @@ def test_small_ellipse_across_hosts(hosts, tmp_path, machines):
     path = np.array([b['p'] for b in bins if b['p'] is not None])
     span = path.max(axis=0) - path.min(axis=0)
     sim = diag(probe, 'winch_simulator')[-1]['values']
-    received = probe.of('exit')[0]['setpoints']
+    received = len([e for e in probe.of('tr') if e['arrival'] >= t0])
     with open_bag(bag) as recorded:
         counts = {t: i.count for t, i in recorded.topics.items()}
     sent = {k: counters1[k]['tx_bytes'] - counters0[k]['tx_bytes'] for k in counters1}
     print(f'\nacross {machines} hosts: small ellipse started and stopped; end-effector span '
-          f'{span.round(3)} m; max tracking error {1e3 * track:.2f} mm, min tension '
+          f'{span.round(3)} m; max tracking error {1e3 * track:.3f} mm, min tension '
           f'{tension:.2f} N, slack events {sim["slack events"]}, watchdog trips '
-          f'{sim["watchdog trips"]}, latency p50/p99 {sim["latency_p50_ms"]}/'
-          f'{sim["latency_p99_ms"]} ms; setpoints received in drive {received}, generator '
-          f'published {gen_diag["values"].get("setpoints_published")}; bag in {where}: '
-          f'{counts}; bytes sent per veth end during the run: {sent}')
-    assert sim['slack events'] == '0' and tension > 0.5
-    # Followed: within 2 cm of the commanded lengths' point on a 0.6 m ellipse (up to 9 mm
-    # seen at load 7, where the generator skips late grid points and the drive bridges them).
-    assert track < 0.02
+          f'{sim["watchdog trips"]}, commands accepted {sim["commands accepted"]}, refused '
+          f'{sim["bad commands by kind"]}, latency p50/p99 {sim["latency_p50_ms"]}/'
+          f'{sim["latency_p99_ms"]} ms; trajectories received in drive {received}, generator '
+          f'published {gen_diag["values"].get("trajectories_published")}; bag in {where}: '
+          f'{counts}; bytes sent per veth end during the run: {sent}; load '
+          f'{os.getloadavg()}')
+    assert sim['slack events'] == '0' and tension > 0.5 and sim['watchdog trips'] == '0'
+    assert track < 1e-3  # followed: within 1 mm of the trajectory in force
     assert span[0] > 0.5 and span[1] > 0.5  # the ellipse was run: 2 x 0.3 m amplitudes
-    assert counts['/cspr/cable_setpoints'] > 0.9 * received > 5000
+    assert counts['/cspr/cable_trajectory'] > 0.9 * received > 200
     assert counts['/cspr/joint_states'] > 5000 and counts['/cspr/winch_simulator/end_effector']
-    # Setpoints (~130 B each at 500 Hz) into the drive and the recorder, joint states out.
-    assert sent['planner>drive'] > 100 * received
+    # Trajectories (each at least the 0.5 s horizon at 500 Hz: 251 points, 26 kB) into the
+    # drive and the recorder, joint states (~130 B at 500 Hz) out.
+    assert sent['planner>drive'] > 26_000 * received
     assert sent['drive>planner'] > 100 * counts['/cspr/joint_states']
     if machines == 3:
-        assert sent['planner>logger'] > 100 * received
+        assert sent['planner>logger'] > 26_000 * received
         assert sent['drive>logger'] > 100 * counts['/cspr/joint_states']
     else:  # the logger is no peer of anybody: not one byte towards it
         assert sent['planner>logger'] == 0 and sent['drive>logger'] == 0, sent
+
+
+def _running(d: dict) -> bool:
+    return d['values'].get('state', '').startswith('running')
+
+
+def _status(probe: HostProcess, since_ns: int = 0) -> dict:
+    """Return the generator's last ~/status a probe saw (arrived since), or {}."""
+    seen = [e for e in probe.of('status') if e['arrival'] >= since_ns]
+    return yaml.safe_load(seen[-1]['data']) if seen else {}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('offset', [2.0, -2.0, 0.2, -0.2])
+def test_the_drive_refuses_trajectories_off_its_clock(hosts, tmp_path, offset):
+    """
+    The generator's stamps shifted by ``stamp_offset``: off the drive's clock or not.
+
+    Beyond the drive's stamp_tolerance (0.25 s) every trajectory is refused, its diagnostics
+    say why (kind ``stamp``, by how much, ahead or behind), the robot stays at rest, and
+    the generator learns from the drive's joint_states that its start was never followed.
+    Within the tolerance the trajectories are followed: the small ellipse runs.
+    """
+    domain = new_domain_id()
+    procs = []
+    try:
+        probe = start_probe(hosts, 'drive', domain, tmp_path, '--drive', '--diag')
+        planner = start_probe(hosts, 'planner', domain, tmp_path, '--diag', '--status')
+        procs += [probe, planner]
+        procs.append(start_node(hosts, 'drive', 'simulator', domain, tmp_path, *INITIAL))
+        procs.append(start_node(hosts, 'planner', 'generator', domain, tmp_path, *REST,
+                                '-p', f'stamp_offset:={offset}'))
+        planner.wait_for(lambda: _status(planner).get('robot_state') == 'known', 60,
+                         'the generator knowing the robot')
+        t0 = time.time_ns()
+        code, verdict = call(hosts, 'planner', domain, 'start', **SMALL)
+        assert code == 0, verdict
+        moving_s = plan_end_s(verdict) + 2 * math.pi / SMALL['omega']
+        probe.wait_for(lambda: probe.of('bin')[-1]['t'] > t0 + moving_s * 1e9, moving_s + 30,
+                       'the start and a period')
+        if abs(offset) > 0.25:
+            planner.wait_for(lambda: (_status(planner, t0).get('stream', {}).get(
+                'last_lapse') or {}).get('detected_by') == 'joint_states' and _status(
+                    planner).get('phase') == 'REST', 20,
+                'the generator learning that its start was not followed')
+        sim = diag(probe, 'winch_simulator')[-1]
+        status = _status(planner)
+    finally:
+        stop_all(*reversed(procs))
+    bins = [b for b in probe.of('bin') if b['t'] >= t0 and b['p'] is not None]
+    path = np.array([b['p'] for b in bins])
+    span = path.max(axis=0) - path.min(axis=0)
+    values = sim['values']
+    refused = kinds(values['bad commands by kind'])
+    lapse = status['stream']['last_lapse'] or {}
+    print(f"\nstamp_offset {offset:+g} s: drive {sim['message']!r}; accepted "
+          f"{values['commands accepted']}, refused {refused}; last refused: "
+          f"{values['last bad command']!r}; latency p50/p99 {values['latency_p50_ms']}/"
+          f"{values['latency_p99_ms']} ms; end-effector span {span.round(3)} m; generator: "
+          f"phase {status['phase']}, {lapse.get('message', 'no lapse')!r}; load "
+          f'{os.getloadavg()}')
+    if abs(offset) > 0.25:
+        side = 'ahead of' if offset > 0 else 'behind'
+        found = re.search(rf'stamp ([0-9.]+) s {side} the drive clock \(more than '
+                          r'stamp_tolerance 0.25 s\)', values['last bad command'])
+        assert found and abs(float(found.group(1)) - abs(offset)) < 0.2, values
+        assert values['commands accepted'] == '0' and refused.get('stamp', 0) > 20
+        assert set(refused) == {'stamp'} and sim['level'] == 1
+        assert np.all(span < 1e-4)  # never moved
+        assert lapse.get('detected_by') == 'joint_states' and status['phase'] == 'REST'
+    else:
+        # A trajectory 0.2 s off leaves the network 50 ms within the tolerance: on this loaded
+        # machine one may come later than that now and then (printed); the stream goes on.
+        assert refused.get('stamp', 0) < 0.5 * int(values['commands accepted'])
+        assert span[0] > 0.5 and span[1] > 0.5  # the ellipse ran
+        assert values['slack events'] == '0' and float(values['max tracking error [m]']) < 1e-3
+        assert status['phase'] == 'PERIODIC' and status['stream']['lapses'] == 0

@@ -1,28 +1,27 @@
 """
 The network failing between the hosts (issue 13): links cut mid-motion, a host gone.
 
-Lab robot, lab ellipse outside the static workspace (omega 2.0 rad/s), wall-clock simulator,
-every process on its test host (test/linkfaults.py). Each test prints its figures (slack
-events, tracking error, where the robot ended, time to detect, messages lost) before it
-asserts. The planner-drive faults and the planner host gone assert what the fail-safe stream
-of issue 10 (``cable_trajectory``, a stop tail) promises; until it lands they fail on today's
-per-period setpoint stream and are marked xfail(strict): the lead removes the marks after the
-merge.
+Lab robot, lab ellipse outside the static workspace (omega 2.0 rad/s), the winch simulator
+on the wall clock following ``cable_trajectory`` (the fail-safe stream of issue 10: each
+message holds 0.5 s of the plan and then a stop tail), every process on its test host
+(test/linkfaults.py). Each test prints its figures (slack events, tracking error, where the
+robot ended, time to detect, messages lost, the load) before it asserts.
 """
 
 import math
+import time
 
-from linkfaults import FaultFigures, JOINTS, LAB, missing_between, NS, OMEGA, PERIOD_NS, Rig, \
-    SETPOINTS
+from linkfaults import FaultFigures, JOINTS, kinds, LAB, missing_between, NS, OMEGA, \
+    PERIOD_NS, Rig, SETPOINTS, TRAJECTORY
 from nethosts import diag, hosts_or_skip
 import pytest
 import yaml
 
 pytestmark = pytest.mark.slow
-NEEDS_STREAM = pytest.mark.xfail(strict=True, reason='needs cable_trajectory (issue 10)')
 # After a link comes back, DDS has to match again once the 1 s lease dropped the peers
 # (announcements every 0.25 s): messages published before that cannot reach the reader.
 REMATCH_S = 2.0
+TRACKING_M = 1e-3  # the drive follows the trajectory in force within 1 mm (issue 10)
 
 
 @pytest.fixture
@@ -48,12 +47,15 @@ def _tripped(d: dict) -> bool:
     return d['values'].get('watchdog') == 'tripped'
 
 
-def _drive_detection(rig: Rig, since_ns: int) -> dict:
-    """Who noticed a planner-drive fault, and how long after ``since_ns``."""
+def _detection(rig: Rig, down: int, up: int) -> dict:
+    """Who noticed a planner-drive fault, and how long after the cut (or the link's return)."""
+    back = [e['arrival'] for e in rig.drive.of('tr') if e['arrival'] > up]
     return {'simulator watchdog': rig.first_report(rig.drive, 'winch_simulator', _tripped,
-                                                   since_ns),
-            'generator lost subscriber': rig.first_report(
-                rig.planner, 'trajectory_generator', lambda d: d['level'] >= 1, since_ns)}
+                                                   down),
+            'generator WARN': rig.first_report(rig.planner, 'trajectory_generator',
+                                               lambda d: d['level'] >= 1, down),
+            'trajectories at the drive again after the link came back':
+                (back[0] - up) / NS if back else None}
 
 
 def _generator_after(rig: Rig, since_ns: int) -> dict:
@@ -63,23 +65,50 @@ def _generator_after(rig: Rig, since_ns: int) -> dict:
     return found[-1]
 
 
-@NEEDS_STREAM
+def _sim_text(values: dict) -> str:
+    """Return the simulator's command figures: accepted, refused by kind, latency."""
+    return (f"drive: commands accepted {values.get('commands accepted')}, refused "
+            f"{values.get('bad commands by kind')}, stamp-to-receipt latency p50/p99 "
+            f"{values.get('latency_p50_ms')}/{values.get('latency_p99_ms')} ms")
+
+
 def test_planner_drive_down_300ms_mid_ellipse(rig):
     """0.3 s outage mid-ellipse: 0 slack events, the motion goes on along the plan."""
     _periodic(rig)
-    slack0 = rig.slack_count()
+    slack0, sim0 = rig.slack_count(), rig.simulator_values()
     down, up = rig.cut('planner', 'drive', 0.3)
     rig.wait_until(up + 5 * NS)
     generator = _generator_after(rig, up + 2 * NS)
-    detect = _drive_detection(rig, down)
-    rig.stop()
-    lost = rig.setpoints_lost(down, up, up + 5 * NS)
+    detect = _detection(rig, down, up)
+    sim = rig.simulator_values()
+    lost = rig.trajectories_lost(down, up, up + 3 * NS)
+    lost[f'{JOINTS} towards planner'] = rig.joints_lost_towards(rig.planner, down, up)
     figures = rig.figures('planner-drive down 0.3 s mid-ellipse', down, lost, detect, slack0)
-    print(f'\n{figures.text()}; generator after: {generator["values"].get("phase")}')
+    values = generator['values']
+    print(f'\n{figures.text()}; {_sim_text(sim)}; generator after: phase '
+          f"{values.get('phase')}, lapses {values.get('stream_lapses')}, drive "
+          f"{values.get('follow_state')}")
     assert figures.slack_events == 0
-    assert figures.tracking_error_m <= 1e-3
-    # Still on the ellipse: moving, and the generator's plan is still the periodic motion.
-    assert generator['values'].get('phase') == 'PERIODIC' and figures.end_speed_m_s > 0.5
+    assert figures.tracking_error_m <= TRACKING_M
+    # Still on the ellipse, along the plan: moving, no lapse, the drive's joint_states on
+    # the plan, and the drive took the generator's trajectories again (no jump refused).
+    assert values.get('phase') == 'PERIODIC' and values.get('stream_lapses') == '0'
+    assert values.get('follow_state') == 'following' and figures.end_speed_m_s > 0.5
+    jumps = kinds(sim['bad commands by kind']).get('jump', 0)
+    assert jumps == kinds(sim0['bad commands by kind']).get('jump', 0)
+    assert int(sim['commands accepted']) > int(sim0['commands accepted']) + 4 * 20
+
+
+def _lapse_seen(rig: Rig, since_ns: int) -> dict:
+    """Return the generator's status once it adopted a tail from joint_states, or {}."""
+    for event in reversed(rig.planner.of('status')):
+        if event['arrival'] < since_ns:
+            break
+        status = yaml.safe_load(event['data'])
+        lapse = status['stream'].get('last_lapse') or {}
+        if status['stream']['lapsed'] and lapse.get('detected_by') == 'joint_states':
+            return dict(status, arrival=event['arrival'])
+    return {}
 
 
 def _outage_3s(rig: Rig, start_ns: int, fault: str) -> FaultFigures:
@@ -88,34 +117,55 @@ def _outage_3s(rig: Rig, start_ns: int, fault: str) -> FaultFigures:
     slack0 = rig.slack_count()
     down, up = rig.cut('planner', 'drive', 3.0)
     at_up = rig.end_state()  # the robot as the drive saw it while the link was down
-    rig.wait_until(up + 4 * NS)
-    generator = _generator_after(rig, up + 2 * NS)
-    detect = _drive_detection(rig, down)
-    # The window ended 1 s ago: its chunks of the live bag are on disk (1 s flush).
-    lost = rig.setpoints_lost(down, up, up + 3 * NS)
+    rig.planner.wait_for(lambda: _lapse_seen(rig, down), 20, 'the generator learning that '
+                         'the robot is on a stop tail')
+    status = _lapse_seen(rig, down)
+    lapse = status['stream']['last_lapse']
+    rest_ns = status['origin_stamp_ns'] + int(lapse['rest_at'] * NS)
+    rig.wait_until(max(rest_ns, status['arrival']) + NS)
+    sim_then = rig.simulator_values()
+    rig.wait_until(time.time_ns() + NS)  # a second more: the drive takes what is sent
+    generator = _generator_after(rig, max(rest_ns, status['arrival']) + NS // 2)
+    detect = _detection(rig, down, up)
+    detect['generator adopted the tail, after the link came back'] = \
+        (status['arrival'] - up) / NS
+    sim = rig.simulator_values()
+    lost = rig.trajectories_lost(down, up, up + REMATCH_S * NS)
+    lost[f'{JOINTS} towards planner'] = rig.joints_lost_towards(rig.planner, down, up)
     figures = rig.figures(fault, down, lost, detect, slack0)
     values = generator['values']
-    report = f'{generator["message"]} {values}'.lower()
     print(f'\n{figures.text()}; when the link came back: {1e3 * at_up[2]:.1f} mm/s, '
-          f'{at_up[1]:.3f} m from the centre; generator then: {generator["message"]!r}, '
-          f'phase {values.get("phase")}, robot_state {values.get("robot_state")}')
+          f'{at_up[1]:.3f} m from the centre; {_sim_text(sim)}; generator then: '
+          f"{generator['message']!r}, phase {values.get('phase')}, drive "
+          f"{values.get('follow_state')}; the tail ended at rest "
+          f'{(rest_ns - down) / NS:.3f} s after the cut')
     assert figures.slack_events == 0
-    assert at_up[2] < 1e-3 and figures.end_speed_m_s < 1e-3  # at rest, on the tail
-    assert figures.end_from_center_m < 0.01  # the tail ends at rest at the centre
-    # The generator knows: its plan is the stop, and it says why (the words are issue 10's).
-    assert values.get('phase') in ('REST', 'RAMP_DOWN')
-    assert any(word in report for word in ('laps', 'tail', 'stopped')), report
-    rig.request('start', omega=OMEGA, **LAB)  # the operator starts again: accepted
+    assert figures.tracking_error_m <= TRACKING_M  # along the trajectory in force: the tail
+    assert figures.end_speed_m_s < 1e-3 and figures.end_from_center_m < 0.01  # at rest there
+    # The generator knows: its plan is the drive's tail, at rest now, and it says so.
+    assert values.get('phase') == 'REST' and values.get('stream_lapsed') == 'True'
+    assert generator['level'] == 1 and 'the stream lapsed at the drive' in generator['message']
+    assert values.get('follow_state') == 'following'
+    # The drive takes its trajectories again: they continue what it does.
+    assert kinds(sim['bad commands by kind']).get('jump', 0) == \
+        kinds(sim_then['bad commands by kind']).get('jump', 0)
+    assert int(sim['commands accepted']) > int(sim_then['commands accepted']) + 10
+    # The operator starts again: accepted, and the drive follows it.
+    started, ramped = rig.request('start', omega=OMEGA, **LAB)
+    rig.wait_until(ramped + NS)
+    moved = rig.end_state()
+    print(f'a new start: followed, {1e3 * moved[2]:.0f} mm/s over the last second, tracking '
+          f'{1e3 * rig.tracking(started):.3f} mm, slack events {rig.slack_count() - slack0}')
+    assert moved[2] > 0.5 and rig.tracking(started) <= TRACKING_M
+    assert rig.slack_count() == slack0
     return figures
 
 
-@NEEDS_STREAM
 def test_planner_drive_down_3s_mid_ellipse(rig):
     """3 s outage mid-ellipse: 0 slack, rest on the stop tail, reported, a new start works."""
     _outage_3s(rig, _periodic(rig), 'planner-drive down 3 s mid-ellipse')
 
 
-@NEEDS_STREAM
 def test_planner_drive_down_3s_mid_frequency_change(rig):
     """The same with the outage starting in the middle of a frequency change (2.0 -> 2.6)."""
     _periodic(rig)
@@ -129,8 +179,9 @@ def test_drive_logger_down_2s(rig):
 
     The recorder says so on /diagnostics (WARN while joint_states is silent), in its log and
     in the bag (``/run_recorder/gaps``); the bag holds every joint state the drive published
-    outside the outage (and the DDS re-match after it), and every setpoint (planner-logger
-    link, untouched).
+    outside the outage (and the DDS re-match after it), and every trajectory and setpoint
+    (planner-logger link, untouched). The robot does not notice: this link carries nothing
+    it needs.
     """
     _periodic(rig)
     slack0 = rig.slack_count()
@@ -150,10 +201,14 @@ def test_drive_logger_down_2s(rig):
     inside = missing_between(joints, window[0], window[1])
     with_gaps = [yaml.safe_load(m) for m in _gap_texts(rig)]
     log = rig.recorder.log_text()
+    trajectories = rig.bag_stamps(TRAJECTORY)
+    at_drive = sorted(e['stamp'] for e in rig.drive.of('tr'))
     lost = {JOINTS + ' inside': inside,
             JOINTS + ' outside': sum(round((b - a) / PERIOD_NS) - 1 for a, b in outside),
             SETPOINTS: missing_between(setpoints, window[0], window[1]) -
-            _drive_skipped(rig, window)}
+            _drive_skipped(rig, window),
+            TRAJECTORY + ' (in the bag, of those the drive got)': sum(
+                s not in set(trajectories) for s in at_drive if window[0] <= s <= window[1])}
     figures = rig.figures('drive-logger down 2 s', down, lost,
                           {'recorder WARN on /diagnostics': warned}, slack0)
     print(f'\n{figures.text()}; joint states back in the bag {rematch_s:.3f} s (stamp scale) '
@@ -172,9 +227,9 @@ def test_drive_logger_down_2s(rig):
     assert f'gap on {JOINTS}' in log
     assert not outside, [((a - up) / NS, (b - a) / NS) for a, b in outside]
     assert inside > 0.8 * 2.0 * 500  # the outage really cut the stream
-    assert lost[SETPOINTS] == 0
-    # Slack events and tracking error are printed, not asserted: this link carries nothing the
-    # robot needs, and today's wall-clock stream goes slack on a late setpoint (issue 10).
+    assert lost[SETPOINTS] == 0 and lost[TRAJECTORY + ' (in the bag, of those the drive got)'] \
+        == 0
+    assert figures.slack_events == 0 and figures.tracking_error_m <= TRACKING_M
 
 
 def _steps(stamps) -> list:
@@ -194,17 +249,31 @@ def _gap_texts(rig: Rig) -> list:
         return [deserialize(m.type, m.data).data for m in bag.messages(['/run_recorder/gaps'])]
 
 
-@NEEDS_STREAM
 def test_planner_host_gone_for_good(rig):
     """Every planner process killed mid-ellipse: the watchdog reports it, the robot rests."""
     _periodic(rig)
     slack0 = rig.slack_count()
     killed = rig.kill_host('planner')
     rig.wait_until(killed + 8 * NS)
+    last = max((e['arrival'] for e in rig.drive.of('tr')), default=None)
+
+    def level(d: dict, level: int, message: str) -> bool:
+        return d['level'] == level and d['message'] == message
     detect = {'simulator watchdog': rig.first_report(rig.drive, 'winch_simulator', _tripped,
-                                                     killed)}
-    figures = rig.figures('planner host gone', killed, {}, detect, slack0)
-    print(f'\n{figures.text()}')
+                                                     killed),
+              'drive ERROR trajectory stream lost': rig.first_report(
+                  rig.drive, 'winch_simulator',
+                  lambda d: level(d, 2, 'trajectory stream lost'), killed),
+              'drive WARN at rest on the last point': rig.first_report(
+                  rig.drive, 'winch_simulator', lambda d: level(
+                      d, 1, 'trajectory stream lost; at rest on the last point'), killed)}
+    sim = rig.simulator_values()
+    lost = {f'{TRAJECTORY}: the last reached the drive, s before the kill':
+            round((killed - last) / NS, 3) if last else None}
+    figures = rig.figures('planner host gone', killed, lost, detect, slack0)
+    print(f'\n{figures.text()}; {_sim_text(sim)}; drive now: {sim.get("state")!r}, follower '
+          f'{sim.get("follower")!r}')
     assert detect['simulator watchdog'] is not None and detect['simulator watchdog'] < 1.0
-    assert figures.slack_events == 0
+    assert detect['drive WARN at rest on the last point'] is not None
+    assert figures.slack_events == 0 and figures.tracking_error_m <= TRACKING_M
     assert figures.end_speed_m_s < 1e-3 and figures.end_from_center_m < 0.01
