@@ -168,7 +168,8 @@ def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted,
         Parameter('stream_mode', value='manual')])
     node = rclpy.create_node('robot_driver', context=context)
     pub = node.create_publisher(JointState, '/cspr/joint_states', 10)
-    # main() spins the generator with the EventsExecutor: the same adoption must work there.
+    # main() spins the generator with the EventsExecutor: the same adoption must work there,
+    # down to dropping the joint_states subscription from a timer once the state is known.
     executor = (EventsExecutor if kind == 'events' else SingleThreadedExecutor)(context=context)
     executor.add_node(gen)
     executor.add_node(node)
@@ -185,11 +186,13 @@ def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted,
         if adopted:
             np.testing.assert_allclose(gen.core.plan.segments[0].center0, elsewhere, atol=1e-9)
             assert gen.may_stream()
-            # Kept once known: the follow watch reads the drive's joint_states from then on.
-            assert [s for s in gen.subscriptions if s.topic_name == '/cspr/joint_states']
-            count = gen._joint_count
-            assert _spin_until(executor, lambda: (pub.publish(_robot_joint_state(
-                node, gen.robot, elsewhere)) or gen._joint_count > count))
+            assert _spin_until(executor, lambda: gen._state_sub is None)
+            assert not [s for s in gen.subscriptions if s.topic_name == '/cspr/joint_states']
+            # The follow watch reads them from then on, polled: the newest one, on request.
+            pub.publish(_robot_joint_state(node, gen.robot, elsewhere))
+            assert _spin_until(executor, lambda: gen.measurement() is not None)
+            lengths = _robot_joint_state(node, gen.robot, elsewhere).position
+            np.testing.assert_allclose(gen.measurement().rho, lengths)
             moved = {**ELLIPSE, 'center': elsewhere.tolist()}
             ok, message = client.request('start', omega=2.4, **moved)
             assert ok, message
@@ -588,8 +591,8 @@ def test_joint_states_on_an_old_tail_make_the_generator_adopt_it(manual):
 
     def measured(t: float, rho) -> None:
         pub.publish(messages_state(gen.stamp_ns(t), rho))
-        count = gen._joint_count
-        assert _spin_until(manual.executor, lambda: gen._joint_count > count)
+        # The generator polls its reader when it sends a trajectory: wait for the sample.
+        assert _spin_until(manual.executor, lambda: _arrived(gen, t))
 
     t = hold + 1.0
     for _ in range(10):  # the drive follows: its joint_states are on the plan
@@ -624,6 +627,12 @@ def test_joint_states_on_an_old_tail_make_the_generator_adopt_it(manual):
     assert status.level == DiagnosticStatus.WARN and 'lapsed at the drive' in status.message
     ok, message = manual.client.request('start', omega=2.4, **ELLIPSE)
     assert ok, message
+
+
+def _arrived(gen, t: float) -> bool:
+    """Whether the generator's newest joint state is the one measured at plan time t."""
+    measured = gen.measurement()
+    return measured is not None and abs(measured.t - t) < 1e-6
 
 
 def messages_state(stamp_ns: int, rho):

@@ -49,6 +49,8 @@ STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+FOLLOW_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
 REQUEST_KEYS = ('center', 'amplitude', 'phase', 'semi_axes', 'normal', 'major_axis', 'omega',
                 'factor', 'duration')
 REQUEST_SIZES = {'center': 3, 'amplitude': 3, 'phase': 3, 'semi_axes': 2, 'normal': 3,
@@ -78,11 +80,6 @@ class TrajectoryGenerator(Node):
         self.origin_ns = self.get_clock().now().nanoseconds
         self.stream = self._declare_stream()
         self.stream.follow = FollowWatch()
-        # The newest joint_states bytes and a count of arrivals (the callback does no more:
-        # it runs at the drive's rate); decoded once a trajectory period (measurement()).
-        self._joint_bytes: Optional[bytes] = None
-        self._joint_count = 0
-        self._measured_count = 0
         self._measurement: Optional[Measurement] = None
         self.last_phase = None
         self.published = 0
@@ -122,12 +119,14 @@ class TrajectoryGenerator(Node):
             self._thread.start()
 
     def destroy_node(self) -> None:
-        """Stop the stream thread before the node goes."""
+        """Stop the stream thread before the node goes (its follow reader with it)."""
         self._streaming = False
         with self._cond:
             self._cond.notify_all()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        if getattr(self, '_follow_node', None) is not None:
+            self._follow_node.destroy_node()
         super().destroy_node()
 
     # ------------------------------------------------------------------ set-up
@@ -263,10 +262,24 @@ class TrajectoryGenerator(Node):
         self.length_pub = self._optional_array('length_command_topic')
         self.tension_pub = self._optional_array('tension_command_topic')
         self._state_sub = self.create_subscription(JointState, 'joint_states',
-                                                   self._on_joint_states, STREAM_QOS, raw=True)
+                                                   self._on_joint_states, STREAM_QOS)
+        self._make_follow_reader()
         self.create_service(Trigger, '~/check', self._on_check)
         for kind in KINDS:
             self.create_service(Trigger, f'~/{kind}', self._trigger(kind))
+
+    def _make_follow_reader(self) -> None:
+        """Make the joint_states reader of the follow watch: polled, never called back."""
+        # The watch needs the newest joint state once a trajectory period. Each message
+        # through a callback (the drive's rate, 1 kHz) cost 13-15 % of a core; this reader
+        # costs about 3 % (A/B against the dropped subscription, 1 kHz, load 3): a node
+        # outside the executor keeps it out of the wait set, depth 1 keeps only the newest
+        # in DDS, best effort spares the acknowledgements. measurement() takes it.
+        self._follow_node = rclpy.create_node(
+            f'{self.get_name()}_follow', namespace=self.get_namespace(), context=self.context,
+            start_parameter_services=False, enable_rosout=False)
+        self._follow_sub = self._follow_node.create_subscription(
+            JointState, 'joint_states', _never_called, FOLLOW_QOS, raw=True)
 
     def _optional_array(self, parameter: str):
         topic = self.get_parameter(parameter).value
@@ -320,13 +333,11 @@ class TrajectoryGenerator(Node):
             self._state_changed(change)
         return allowed
 
-    def _on_joint_states(self, data: bytes) -> None:
-        """Keep the newest joint state; until the robot is known, learn its state from it."""
-        self._joint_bytes = data
-        self._joint_count += 1
+    def _on_joint_states(self, msg: JointState) -> None:
+        """Learn the robot's state from measured lengths and rates (cable_1..3)."""
         if self.watch.known:
             return
-        measured = _measured(deserialize_message(data, JointState))
+        measured = _measured(msg)
         if measured is None:
             return
         lengths, rates = measured
@@ -349,6 +360,9 @@ class TrajectoryGenerator(Node):
         text = f'robot state {change.state}: {change.detail}'
         if change.level == 'info':
             log.info(text)
+            # From here on joint_states would only take the GIL from the stream (1 kHz); the
+            # follow watch polls its own reader.
+            self._drop_timer = self.create_timer(0.0, self._drop_state_watch)
         elif change.level == 'warn':
             log.warning(text)
         elif change.state != self._logged_state:
@@ -359,6 +373,13 @@ class TrajectoryGenerator(Node):
         if change.state != self._logged_state or change.level != 'error':
             self._logged_state = change.state
             self.publish_status()
+
+    def _drop_state_watch(self) -> None:
+        """Unsubscribe joint_states once the state is known (outside its own callback)."""
+        self.destroy_timer(self._drop_timer)
+        if self._state_sub is not None:
+            self.destroy_subscription(self._state_sub)
+            self._state_sub = None
 
     # ------------------------------------------------------------------ time
 
@@ -504,11 +525,13 @@ class TrajectoryGenerator(Node):
                                 throttle_duration_sec=1.0)
 
     def measurement(self) -> Optional[Measurement]:
-        """Return the newest joint state on the plan's timeline (decoded once)."""
-        count = self._joint_count
-        if count != self._measured_count and self._joint_bytes is not None:
-            self._measured_count = count
-            msg = deserialize_message(self._joint_bytes, JointState)
+        """Return the newest joint state on the plan's timeline (taken from the reader)."""
+        newest, handle = None, self._follow_sub.handle
+        with handle:
+            while (taken := handle.take_message(JointState, True)) is not None:
+                newest = taken[0]
+        if newest is not None:
+            msg = deserialize_message(newest, JointState)
             measured = _measured(msg)
             if measured is not None:
                 # The drive's stamp on the plan's timeline, as this generator's stamps map.
@@ -799,6 +822,10 @@ def _measured(msg: JointState) -> Optional[tuple]:
     if not (np.all(np.isfinite(lengths)) and np.all(np.isfinite(rates))):
         return None
     return lengths, rates
+
+
+def _never_called(data: bytes) -> None:
+    """Stand in for the callback of a reader that is polled (measurement())."""
 
 
 def _bad_request_value(key: str, value) -> Optional[str]:
