@@ -1,15 +1,21 @@
 """
 The ``hosts`` bench section: latency of the command stream across test hosts and on one.
 
-The generator streams the lab ellipse at 1000 Hz to a wall-clock winch simulator; a probe
-next to the simulator takes every stamped command topic it finds published
-(``COMMAND_TOPICS``: ``cable_setpoints`` and, once a generator publishes it,
-``cable_trajectory``) raw, and notes receipt time less header stamp. The same run is made
-three ways: on this machine as the stream section runs (root namespace, Fast DDS's default
-transports, localhost discovery), inside one test host (UDP over its loopback, the hosts
-profile), and across hosts (generator in planner, simulator and probe in drive: UDP over
-the veth link). The difference between the last two is the link; between the first two the
-transport. The probe's own Python callback delay is in every figure alike.
+The generator streams the lab ellipse (control grid 1000 Hz, ``cable_trajectory`` at 20 Hz)
+to a wall-clock winch simulator following ``cable_trajectory``; a probe next to the
+simulator takes every stamped command topic it finds published (``COMMAND_TOPICS``:
+``cable_trajectory`` and ``cable_setpoints``) raw, and notes receipt time less header
+stamp. A setpoint is stamped with the grid time it is for and sent at it; a trajectory with
+its first point, the grid point at or before the time it is built, so its figure includes
+building, serialising and sending the ~550 points (75 kB, two UDP fragments; the bench's
+trajectory section times the building alone). The same run is made three ways:
+on this machine as the stream section runs (root namespace, Fast DDS's default transports,
+localhost discovery), inside one test host (UDP over its loopback, the hosts profile), and
+across hosts (generator in planner, simulator and probe in drive: UDP over the veth link).
+The difference between the last two is the link; between the first two the transport. The
+probe's own Python callback delay is in every figure alike. The section ends with a table of
+p50 / p99 per topic, one column per run, so the cross-host figures stand beside the
+localhost ones.
 
 Needs root for the test hosts (cspr_dynamic_traj/hosts.py); without, the section is
 skipped with the reason. Latencies are information, not targets: on this shared 2-core VM
@@ -29,8 +35,8 @@ from typing import Dict, List, Optional
 NS = 1_000_000_000
 RATE = 1000.0
 COMMAND_TOPICS = {
-    '/cspr/cable_setpoints': 'sensor_msgs/msg/JointState',
     '/cspr/cable_trajectory': 'trajectory_msgs/msg/JointTrajectory',
+    '/cspr/cable_setpoints': 'sensor_msgs/msg/JointState',
 }
 # (label, generator host, simulator and probe host, use the hosts profile); None: this host.
 RUNS = (('localhost (shm+udp)', None, None),
@@ -157,6 +163,7 @@ def latency_run(label: str, gen_host: Optional[str], sim_host: Optional[str], ho
     domain = domain_id()
     rest = ', '.join(f'{x:.1f}' for x in ELLIPSE['center'])
     ros = ['--ros-args', '--params-file', params, '-p', f'control_rate:={RATE}']
+    at_rest = ['-p', f'initial_position:=[{rest}]']  # where the generator starts
     with tempfile.TemporaryDirectory(prefix='cspr_bench_hosts_') as tmp:
         placed = _Placed(hosts, domain, tmp)
         out = os.path.join(tmp, 'latency.json')
@@ -166,7 +173,8 @@ def latency_run(label: str, gen_host: Optional[str], sim_host: Optional[str], ho
                                  stdout=subprocess.PIPE, text=True)
             assert probe.stdout.readline().strip() == 'up', 'the latency probe did not start'
             placed.start(sim_host, 'simulator', [sys.executable, '-m',
-                                                 'cspr_dynamic_traj.ros.winch_simulator', *ros])
+                                                 'cspr_dynamic_traj.ros.winch_simulator', *ros,
+                                                 *at_rest])
             placed.start(gen_host, 'generator', [
                 sys.executable, '-m', 'cspr_dynamic_traj.ros.trajectory_generator', *ros,
                 '-p', f'rest_position:=[{rest}]'])
@@ -218,7 +226,6 @@ def run(ctx) -> dict:
         raise SectionSkipped(f'test hosts unavailable: {why}')
     params = os.path.join(config_dir(), 'lab_robot.yaml')
     window = 3.0 if ctx.quick else 10.0
-    runs = RUNS[1:] if ctx.quick else RUNS
     ctx.say(f'hosts: stamp-to-receipt latency of the command topics at {RATE:g} Hz, lab '
             f'ellipse, probe beside the wall-clock simulator, {window:g} s per run; test '
             f'hosts are network namespaces joined by veth links (information, no target)')
@@ -226,14 +233,27 @@ def run(ctx) -> dict:
             f'{"max ms":>8s}  notes')
     results = []
     with nethosts.made_hosts() as hosts:
-        for label, gen_host, sim_host in runs:
+        for label, gen_host, sim_host in RUNS:
             run = latency_run(label, gen_host, sim_host, hosts, params, window)
             results.append(run)
             _say_run(ctx, run)
     missing = sorted(set.intersection(*(set(r['not_published']) for r in results)))
     if missing:
         ctx.say(f'  not published by this generator, so not measured: {", ".join(missing)}')
+    _say_beside(ctx, results)
     return {'rate_hz': RATE, 'window_s': window, 'runs': results}
+
+
+def _say_beside(ctx, results: List[dict]) -> None:
+    """Print p50 / p99 [ms] per topic, one column per run (localhost first)."""
+    ctx.say(f'  {"p50 / p99 ms":24s} ' + ' '.join(f'{r["run"]:>26s}' for r in results))
+    for topic in COMMAND_TOPICS:
+        cells = []
+        for run in results:
+            fig = run['topics'].get(topic)
+            cells.append('not published' if fig is None else
+                         f'{fig["p50_ms"]:.2f} / {fig["p99_ms"]:.2f}')
+        ctx.say(f'  {topic.rsplit("/", 1)[1]:24s} ' + ' '.join(f'{c:>26s}' for c in cells))
 
 
 def _say_run(ctx, run: dict) -> None:
