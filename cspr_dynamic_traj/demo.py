@@ -12,6 +12,13 @@ The simulator runs in lockstep, driven by the setpoint stamps, and the generator
 points instead of skipping them (``catch_up`` 1 s), so the physics is the same however loaded
 the machine is. DDS stays on localhost, on a domain id of the demo's own.
 
+``--hosts`` runs the same sequence split over the three test hosts (``hosts.py``; root only),
+the way a real split deployment runs: the simulator on its own clock following
+``cable_trajectory``, the fail-safe stream. Lockstep there would make the drive's physics
+wait on the network, which no drive does, and the per-period setpoints do not survive a
+link that drops; the look-ahead trajectory makes the result independent of the link's and
+the machine's delays as lockstep does on one machine.
+
 Sequence: rest, ramp-up to an ellipse that leaves the static workspace, periodic motion,
 frequency up, frequency down, back to the middle, a centre shift, ramp-down to rest. Then a
 table (duration used, bound, exact minimum, planned and simulated minimum tension, slack
@@ -120,9 +127,9 @@ def _test_hosts(wanted: bool) -> Iterator[Optional[object]]:
     from .hosts import as_process_on, made_hosts
     with made_hosts() as hosts, as_process_on(hosts, 'planner', int(os.environ['ROS_DOMAIN_ID'])):
         print(f'demo: on test hosts {hosts.prefix}-*: generator and this client in planner, '
-              'simulator in drive, recorder in logger (network namespaces joined by veth '
-              'links; discovery LOCALHOST + ROS_STATIC_PEERS, config/fastdds_hosts.xml)',
-              flush=True)
+              'simulator in drive (its own clock, following cable_trajectory), recorder in '
+              'logger (network namespaces joined by veth links; discovery LOCALHOST + '
+              'ROS_STATIC_PEERS, config/fastdds_hosts.xml)', flush=True)
         yield hosts
 
 
@@ -138,17 +145,19 @@ class Session:
 
         common = ['--ros-args', '--params-file', robot_file, '-p', f'control_rate:={rate}']
         center = ', '.join(f'{float(x):.9f}' for x in rest)
+        # One machine: lockstep on the setpoints. Across hosts: the drive's own clock and
+        # cable_trajectory (module docstring). Late points are sent, not skipped, either way:
+        # the references in the bag, which the table compares with the robot, stay whole.
+        sim_mode = ['-p', 'lockstep:=true'] if hosts is None else []
         python = [sys.executable, '-m']
         self.log_dir = log_dir
         self.processes: dict = {}
         # The recorder first, so it sees the latched status and the whole stream.
         self._launch('recorder', python + ['cspr_dynamic_traj.cli', 'record', str(bag_dir),
                                            '--topics', *TOPICS])
-        # The simulator rests where the generator starts from its first moment (lockstep
-        # follows cable_setpoints).
+        # The simulator rests where the generator starts from its first moment.
         self._launch('simulator', python + ['cspr_dynamic_traj.ros.winch_simulator', *common,
-                                            '-p', 'lockstep:=true',
-                                            '-p', f'initial_position:=[{center}]'])
+                                            *sim_mode, '-p', f'initial_position:=[{center}]'])
         self._launch('generator', python + [
             'cspr_dynamic_traj.ros.trajectory_generator', *common,
             '-p', f'rest_position:=[{center}]', '-p', 'catch_up:=1.0'])
