@@ -293,9 +293,10 @@ def test_the_drive_refuses_trajectories_off_its_clock(hosts, tmp_path, offset):
         t0 = time.time_ns()
         code, verdict = call(hosts, 'planner', domain, 'start', **SMALL)
         assert code == 0, verdict
-        moving_s = plan_end_s(verdict) + 2 * math.pi / SMALL['omega']
+        # The drive runs the plan |offset| later (or earlier) than the generator's clock.
+        moving_s = plan_end_s(verdict) + 2 * 2 * math.pi / SMALL['omega'] + abs(offset)
         probe.wait_for(lambda: probe.of('bin')[-1]['t'] > t0 + moving_s * 1e9, moving_s + 30,
-                       'the start and a period')
+                       'the start and two periods')
         if abs(offset) > 0.25:
             planner.wait_for(lambda: (_status(planner, t0).get('stream', {}).get(
                 'last_lapse') or {}).get('detected_by') == 'joint_states' and _status(

@@ -187,8 +187,9 @@ def test_drive_logger_down_2s(rig):
     slack0 = rig.slack_count()
     down, up = rig.cut('drive', 'logger', 2.0)
     rig.wait_until(up + 4 * NS)
-    warned = rig.first_report(rig.logger, 'run_recorder',
-                              lambda d: d['level'] == 1 and JOINTS in d['message'], down)
+    # WARN while silent; its message names the first silent topic, 'silent now' all of them
+    warned = rig.first_report(rig.logger, 'run_recorder', lambda d: d['level'] == 1 and
+                              JOINTS in d['values'].get('silent now', ''), down)
     rig.stop()
     joints = rig.bag_stamps(JOINTS)
     setpoints = rig.bag_stamps(SETPOINTS)
