@@ -17,10 +17,10 @@
 
   Writers' heartbeat every 50 ms (Fast DDS's default is 3 s): a reliable reader delivers in
   order, so after a link outage the samples that follow a lost one wait until the writer's
-  heartbeat lets the reader ask for it again. Measured on the test hosts, 10 cuts of 0.3 s
-  each: the first fresh cable_trajectory reached the drive 0.05-0.16 s (median 0.12 s)
-  after the link was back with the default, 0.04-0.17 s (median 0.06 s) with 50 ms; a
-  trajectory's horizon leaves 0.15-0.2 s after a 0.3 s cut.
+  heartbeat lets the reader ask for it again. Measured on the test hosts, cuts of 0.3 s:
+  the first fresh cable_trajectory reached the drive 0.05-0.16 s (median 0.12 s, 10 cuts)
+  after the link was back with the default, 0.02-0.16 s (median 0.04 s, 12 cuts) with
+  50 ms; a trajectory's horizon leaves 0.15-0.2 s after a 0.3 s cut.
 
   Discovery is left to rmw_fastrtps: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST plus
   ROS_STATIC_PEERS (the other hosts' addresses) gives unicast discovery of exactly those
