@@ -33,7 +33,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 import yaml
 
-from . import messages
+from . import messages, stop_signals
 from .params import declare, declare_robot_parameters
 from .spin import spin_events
 from ..core.dynamics import position_from_lengths
@@ -286,28 +286,38 @@ class TrajectoryGenerator(Node):
         return self.create_publisher(Float64MultiArray, topic, STREAM_QOS) if topic else None
 
     def _log_start_up(self) -> None:
-        """Say that the node is up, at what rates, on which robot, on which topics."""
-        log = self.get_logger()
+        """Say in one line that the node is up: its rates, its robot, its topics."""
         r = self.robot.to_dict()
-        limits = ', '.join(f'{k} {"none" if r[k] is None else f"{r[k]:g}"}'
-                           for k in ('tension_min', 'tension_max', 'cable_speed_max'))
-        trajectories = self.stream.trajectories
-        log.info(f'up: {self.get_fully_qualified_name()}, stream_mode {self.stream_mode}, '
-                 f'control_rate {self.rate:g} Hz, trajectory_rate '
-                 f'{1.0 / self.stream.trajectory_period:g} Hz, horizon '
-                 f'{trajectories.horizon:g} s')
-        log.info(f'robot: anchors {np.round(self.robot.anchors, 4).tolist()} m, mass '
-                 f'{r["mass"]:g} kg, gravity {r["gravity"]:g} m/s^2, {limits}; rest at '
-                 f'{np.round(self.watch.rest, 4).tolist()} m')
-        names = [self.trajectory_pub, self.setpoint_pub, self.position_pub,
-                 self.velocity_pub, self.accel_pub, self.length_pub, self.tension_pub,
-                 self.status_pub, self.marker_pub, self.diag_pub]
-        log.info(f'topics: publishing {", ".join(p.topic_name for p in names if p)}; '
-                 f'subscribed to {self._state_sub.topic_name}; services '
-                 f'{self.get_fully_qualified_name()}/{{{",".join(("check",) + KINDS)}}}')
-        if self.watch.require:
-            log.info(f'waiting for {self._state_sub.topic_name} to learn the state of the '
-                     f'robot (state_timeout {self.watch.timeout:g} s)')
+        units = {'tension_min': 'N', 'tension_max': 'N', 'cable_speed_max': 'm/s',
+                 'accel_max': 'm/s^2'}
+        limits = ', '.join(f'{k} {"none" if r[k] is None else f"{r[k]:g} {unit}"}'
+                           for k, unit in units.items())
+        outputs = [self.trajectory_pub, self.setpoint_pub, self.position_pub,
+                   self.velocity_pub, self.accel_pub, self.length_pub, self.tension_pub,
+                   self.status_pub, self.marker_pub, self.diag_pub]
+        name, state = self.get_fully_qualified_name(), self._state_sub.topic_name
+        waits = (f'robot state unknown until {state} shows it (state_timeout '
+                 f'{self.watch.timeout:g} s)' if self.watch.require else
+                 'require_state false: motion allowed before the robot is seen')
+        self.get_logger().info(
+            f'up: {name} at {self.rate:g} Hz (cable_trajectory '
+            f'{1.0 / self.stream.trajectory_period:g} Hz, horizon '
+            f'{self.stream.trajectories.horizon:g} s, stream {self.stream_mode}); robot: '
+            f'anchors {np.round(self.robot.anchors, 4).tolist()} m, mass {r["mass"]:g} kg, '
+            f'gravity {r["gravity"]:g} m/s^2, {limits}, rest at '
+            f'{np.round(self.watch.rest, 4).tolist()} m; topics: publishing '
+            f'{", ".join(p.topic_name for p in outputs if p)}, subscribed to {state}, '
+            f'services {name}/{{{",".join(("check",) + KINDS)}}}; {waits}')
+
+    def log_shutdown(self, reason: str) -> None:
+        """Say that the node shuts down, why, and where the plan is (before the context goes)."""
+        t = self.plan_time()
+        phase = self.core.phase(t)
+        robot = ('' if phase == 'REST' else
+                 ": the robot stops on the last cable_trajectory's stop tail")
+        self.get_logger().info(f'shutting down ({reason}) at t = {t:.3f} s in phase {phase}, '
+                               f'after {self.trajectories_published} trajectories and '
+                               f'{self.published} setpoints{robot}')
 
     # ------------------------------------------------------------------ robot state
 
@@ -860,25 +870,32 @@ def _realtime(priority: int, logger) -> None:
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Run the node until Ctrl-C or shutdown; return 1 if its parameters are refused."""
+    """Run the node until Ctrl-C, SIGTERM or shutdown; return 1 if its parameters are refused."""
     # The stream thread must get the GIL back quickly while a request is being planned (a
     # start or change plans for 0.1-0.3 s in Python, its stops included; the default 5 ms
     # interval would make the stream wait up to 5 ms at a time). Uncontended, it costs nothing.
     sys.setswitchinterval(2e-4)
-    rclpy.init(args=args)
-    try:
-        node = TrajectoryGenerator()
-    except InvalidInput as err:
-        rclpy.logging.get_logger('trajectory_generator').fatal(f'refusing to start: {err}')
-        rclpy.try_shutdown()
-        return 1
-    try:
-        spin_events(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # rclpy's own handlers shut the context down inside the signal handler: the stream
+    # thread then publishes into a dead context and the node cannot say that it stops.
+    # Here a signal only ends the spin; the node logs, stops its stream and is destroyed
+    # while the context is valid (ros/stop_signals.py).
+    with stop_signals.StopSignals() as signals:
+        stop_signals.init(args)
+        try:
+            node = TrajectoryGenerator()
+        except InvalidInput as err:
+            rclpy.logging.get_logger('trajectory_generator').fatal(f'refusing to start: {err}')
+            rclpy.try_shutdown()
+            return 1
+        try:
+            spin_events(node, stop=signals.requested.is_set)
+        except ExternalShutdownException:
+            pass
+        finally:
+            if node.context.ok():
+                node.log_shutdown(signals.signal_name or 'shutdown requested')
+            node.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 

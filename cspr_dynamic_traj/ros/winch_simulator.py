@@ -72,7 +72,8 @@ HOLD_RAMP_S = 0.1
 # (normally queued long before: stream_delay is 100 periods at 1 kHz), then hold.
 WALL_WAIT_PERIODS = 2
 # Wall clock: a physics further behind the clock than this (a suspended process, a clock
-# jump) is not simulated; a trajectory tick catches up at most CATCH_UP_S per tick.
+# jump) is not simulated (cable_trajectory: only where the trajectory in force is at rest,
+# Drive.follow); a trajectory tick catches up at most CATCH_UP_S per tick.
 MAX_TICK_S = 1.0
 CATCH_UP_S = 0.1
 DIAGNOSTICS_PERIOD_S = 0.5
@@ -122,12 +123,37 @@ class WinchSimulatorNode(Node):
             self.destroy_node()
             raise
         self._make_interfaces()
-        self.get_logger().info(
-            f'{"lockstep" if self.lockstep else "wall-clock"} mode at {self.control_rate:g} '
-            f'Hz on {self._command_sub.topic_name}; at rest at '
-            f'{np.round(self.drive.start_position, 4).tolist()} m, physics substep '
-            f'{self.drive.substep * 1e6:.1f} us')
+        self._log_start_up()
         self._publish_state(self.drive.rest.rho)
+
+    def _log_start_up(self) -> None:
+        """Say in one line that the node is up: its rate and mode, its robot, its topics."""
+        if self.trajectory:
+            timing = f'trajectory_timeout {self.trajectory_timeout:g} s'
+        else:
+            timing = f'watchdog {self.watchdog_periods:g} periods'
+            timing += '' if self.lockstep else f', stream_delay {self.stream_delay:g} s'
+        if not self.lockstep:
+            timing += f', stamp_tolerance {self.stamp_tolerance:g} s'
+        outputs = (self._joint_pub, self._point_pub, self._error_pub, self._slack_pub,
+                   self._diag_pub)
+        self.get_logger().info(
+            f'up: {self.get_fully_qualified_name()} at {self.control_rate:g} Hz, '
+            f'{"lockstep" if self.lockstep else "wall clock"}, commands on '
+            f'{self._command_sub.topic_name} ({timing}); robot: anchors '
+            f'{np.round(self.robot.anchors, 4).tolist()} m, mass {self.robot.mass:g} kg, '
+            f'cable EA {self.cable.ea:g} N, damping {self.cable.damping:g} N s/m, at rest at '
+            f'{np.round(self.drive.start_position, 4).tolist()} m, physics substep '
+            f'{self.drive.substep * 1e6:.1f} us ({self.integrator}); topics: publishing '
+            f'{", ".join(p.topic_name for p in outputs)}')
+
+    def log_shutdown(self, reason: str) -> None:
+        """Say that the node shuts down, why, and what it saw (before the context goes)."""
+        st = self.drive.sim.stats
+        self.get_logger().info(
+            f'shutting down ({reason}) at sim time {st.time:.3f} s, {self._state_text()}: '
+            f'{self.commands_accepted} commands accepted, {self.bad.count} bad, '
+            f'{st.slack_event_count} slack events, {self.watchdog_trips} watchdog trips')
 
     # ------------------------------------------------------------------ set-up
     def _declare(self) -> None:
@@ -332,6 +358,8 @@ class WinchSimulatorNode(Node):
             'watchdog_trips': self.watchdog_trips, 'clock_jumps': self.clock_jumps,
             'setpoints_late': self.scheduler.late,
             'follower': self.follower.state(self.sim_time_ns) if self.trajectory else None,
+            'starved_periods': self.drive.starved_periods,
+            'max_physics_lag_s': self.drive.max_lag_ns * 1e-9,
             **self.latency.to_dict(), 'latency_count': self.latency.count,
             'latency_max_ms': self.latency.max_ns * 1e-6,
             'sim_time': st.time, 'start_position': drive.start_position.tolist(),
@@ -462,12 +490,11 @@ class WinchSimulatorNode(Node):
         now_ns = self.get_clock().now().nanoseconds
         self._check_watchdog(now_ns)
         drive = self.drive
-        behind = now_ns - drive.sim_time_ns
-        if behind > MAX_TICK_S * NS:
-            # Not simulated (a suspended process, a clock jump): keep stamps on the clock.
-            self._skip(behind - self._period_ns)
         periods = max(1, int(CATCH_UP_S * self.control_rate))
-        if drive.step_along(self.follower.sample, now_ns, periods):
+        steps, skipped = drive.follow(self.follower, now_ns, periods, int(MAX_TICK_S * NS))
+        if skipped:
+            self._skipped(skipped)
+        if steps:
             self._publish_state(self.follower.sample(drive.sim_time_ns).rho)
         self._check_lost(now_ns)
 
@@ -488,9 +515,17 @@ class WinchSimulatorNode(Node):
         self._check_watchdog(self.drive.sim_time_ns)
 
     def _skip(self, span_ns: int) -> None:
-        """Move the simulated time over a span it cannot simulate, and say so."""
-        self.clock_jumps += 1
+        """Move the simulated time over a span it cannot simulate, and say so once running."""
         self.drive.skip(span_ns)
+        self._skipped(span_ns)
+
+    def _skipped(self, span_ns: int) -> None:
+        """Count and log a span of the clock the physics did not simulate, once running."""
+        if not self.running:
+            # Before the first command the robot is held at rest: the span changes nothing,
+            # and a process slow to reach its first tick (1-3 s at load 6) is no fault.
+            return
+        self.clock_jumps += 1
         self.get_logger().warning(f'physics {span_ns * 1e-9:.3f} s behind the clock (a '
                                   'suspended or starved process, or a clock jump): not '
                                   'simulated', throttle_duration_sec=1.0)
@@ -650,6 +685,8 @@ class WinchSimulatorNode(Node):
     def _follower_values(self) -> dict:
         follower, t_ns = self.follower, self.drive.sim_time_ns
         return {'follower': follower.state(t_ns),
+                'starved periods': self.drive.starved_periods,
+                'max physics lag [s]': self.drive.max_lag_ns * 1e-9,
                 'trajectory end [s]': follower.end_ns * 1e-9,
                 'at rest from [s]': follower.rest_from_ns * 1e-9}
 
@@ -724,8 +761,8 @@ def main(args: Optional[List[str]] = None) -> int:
     # whose next clock read or publish then fails with a FATAL line: here the signals only
     # ask the spin loop to stop between callbacks (ros/stop_signals.py), and the node is
     # destroyed before the context goes.
-    stop_signals.init(args)
     with stop_signals.StopSignals() as signals:
+        stop_signals.init(args)
         try:
             node = WinchSimulatorNode()
         except InvalidInput as err:
@@ -737,6 +774,8 @@ def main(args: Optional[List[str]] = None) -> int:
         except ExternalShutdownException:
             pass
         finally:
+            if node.context.ok():
+                node.log_shutdown(signals.signal_name or 'shutdown requested')
             node.destroy_node()
             rclpy.try_shutdown()
     return 0
