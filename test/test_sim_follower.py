@@ -14,7 +14,8 @@ from cspr_dynamic_traj.sim.commands import BadCommand, BadCommands
 from cspr_dynamic_traj.sim.follower import Follower, Points, take
 import numpy as np
 import pytest
-from trajectories import encode, lab_plan, message_times, NAMES, NS, plan_points, points
+from trajectories import encode, lab_plan, message, message_times, NAMES, NS, plan_points, \
+    points
 
 NOW = 1000 * NS  # the fake clock's present
 TOL = 1e-4  # join_tolerance [m], the node's default
@@ -446,3 +447,36 @@ def test_a_message_handled_late_by_a_lagging_drive_joins_at_the_robots_present(l
     print(f'\njoined at the physics present: {np.max(np.abs(got - truth)) * 1e6:.3f} um off the '
           'plan 0.3 s after t_a')
     assert np.max(np.abs(got - truth)) < 1e-9
+
+
+def test_the_stamp_check_counts_behind_from_a_lagging_drives_present(lab):
+    """
+    Behind the clock by more than the tolerance, but not behind the robot's present: taken.
+
+    A drive starved 0.7 s handles the messages queued meanwhile 0.7 s late, its physics
+    0.72 s behind the clock; those messages are on its timeline (the follower joins them at
+    the robot's present), and a clock check against the clock alone refused them, leaving
+    the robot on the tail. Ahead of the clock the tolerance is the same; a drive that does
+    not lag refuses the same message, saying by how much.
+    """
+    robot, plan = lab
+    tol = NS // 4  # stamp_tolerance 0.25 s, the simulator's default
+    follower = at_rest(robot, plan, NOW)  # plan time 0 at NOW
+    assert take(follower, message(robot, plan, NOW, 0.0), NOW, tol, EA, NOW) == NOW
+    late = message(robot, plan, NOW + NS // 20, 0.05)  # queued, handled 0.7 s late
+    clock, present = NOW + round(0.75 * NS), NOW + round(0.03 * NS)
+    fresh = Follower(*((0.0,) * 3,) * 2, NOW, TOL)  # any follower: the check comes first
+    refused = take(fresh, late, clock, tol, EA)
+    assert isinstance(refused, BadCommand) and refused.kind == 'stamp'
+    assert refused.text == ('stamp 0.7 s behind the drive clock (more than stamp_tolerance '
+                            '0.25 s)')
+    assert take(follower, late, clock, tol, EA, present) == NOW + NS // 20
+    # 0.3 s ahead of the clock is refused whatever the drive's lag.
+    ahead = take(follower, message(robot, plan, clock + round(0.3 * NS), 0.1), clock, tol,
+                 EA, present)
+    assert isinstance(ahead, BadCommand) and 'ahead of the drive clock' in ahead.text
+    # Further behind than its present by more than the tolerance: another clock.
+    old = take(follower, message(robot, plan, present - round(0.3 * NS), 0.0), clock, tol, EA,
+               present)
+    assert isinstance(old, BadCommand) and old.text.endswith(
+        'its physics 0.72 s behind it)'), old

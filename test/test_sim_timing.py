@@ -76,6 +76,14 @@ def test_off_clock_refuses_stamps_beyond_the_tolerance(offset_ns, bad):
         assert out.kind == 'stamp' and ('ahead of' in out.text or 'behind' in out.text)
 
 
+@pytest.mark.parametrize('offset_ns, bad', [(-NS - NS // 2, False), (-2 * NS, False),
+                                            (-2 * NS - 1, True), (NS, False), (NS + 1, True)])
+def test_off_clock_counts_behind_from_the_robots_present(offset_ns, bad):
+    """A physics 1 s behind the clock: behind by 2 s (1 s + the tolerance) is on its timeline."""
+    out = off_clock(100 * NS + offset_ns, 100 * NS, NS, lag_ns=NS)
+    assert (out is not None) == bad
+
+
 def test_cable_order_and_bad_command_counts():
     """Names in any order map to anchor order; others are counted by kind."""
     assert cable_order(['cable_2', 'cable_3', 'cable_1']) == (2, 0, 1)

@@ -35,14 +35,24 @@ def cable_order(names: Sequence[str]) -> 'Tuple[int, int, int] | BadCommand':
     return BadCommand('names', f'names must be cable_1..3, got {names}')
 
 
-def off_clock(stamp_ns: int, now_ns: int, tolerance_ns: int) -> Optional[BadCommand]:
-    """Return why a stamp is off the drive's clock by more than the tolerance, else None."""
+def off_clock(stamp_ns: int, now_ns: int, tolerance_ns: int,
+              lag_ns: int = 0) -> Optional[BadCommand]:
+    """
+    Return why a stamp is off the drive's clock by more than the tolerance, else None.
+
+    ``lag_ns``: how far the drive's physics (the robot's present) is behind its clock. A
+    drive that was itself starved handles its messages late, and its physics lags as much:
+    a message stamped between the robot's present and the clock is on the drive's timeline
+    (the follower joins it at the robot's present), so the tolerance behind counts from the
+    present. Ahead it counts from the clock.
+    """
     offset = stamp_ns - now_ns
-    if abs(offset) <= tolerance_ns:
+    if -tolerance_ns - max(lag_ns, 0) <= offset <= tolerance_ns:
         return None
     side = 'ahead of' if offset > 0 else 'behind'
+    lag = f', its physics {lag_ns / NS:.3g} s behind it' if lag_ns > 0 and offset < 0 else ''
     return BadCommand('stamp', f'stamp {abs(offset) / NS:.6g} s {side} the drive clock (more '
-                               f'than stamp_tolerance {tolerance_ns / NS:g} s)')
+                               f'than stamp_tolerance {tolerance_ns / NS:g} s{lag})')
 
 
 class BadCommands:

@@ -82,7 +82,7 @@ class Sample(NamedTuple):
 
 
 def validate(traj, now_ns: int, stamp_tolerance_ns: int,
-             max_tension: float = math.inf) -> 'Points | BadCommand':
+             max_tension: float = math.inf, lag_ns: int = 0) -> 'Points | BadCommand':
     """
     Return a decoded trajectory (``trajectory_cdr.Trajectory``) as Points, or why it is bad.
 
@@ -90,7 +90,8 @@ def validate(traj, now_ns: int, stamp_tolerance_ns: int,
     velocities or accelerations missing; effort may be absent: tension 0), ``empty`` (no
     points), ``non-finite``, ``times`` (time_from_start not strictly increasing, or < 0),
     ``lengths`` (<= 0), ``tensions`` (magnitude ``max_tension`` or more), ``stamp`` (header
-    stamp further than the tolerance from ``now_ns``), ``stale`` (every point in the past),
+    stamp further than the tolerance from ``now_ns``, or behind the robot's present,
+    ``lag_ns`` before it: ``commands.off_clock``), ``stale`` (every point in the past),
     ``not at rest`` (the last point moves: the drive would stop dead there).
     """
     order = cable_order(traj.joint_names)
@@ -104,7 +105,7 @@ def validate(traj, now_ns: int, stamp_tolerance_ns: int,
         return fields
     bad = _check_values(traj.time_from_start_ns, fields, max_tension)
     if bad is None:
-        bad = off_clock(traj.stamp_ns, now_ns, stamp_tolerance_ns)
+        bad = off_clock(traj.stamp_ns, now_ns, stamp_tolerance_ns, lag_ns)
     if bad is not None:
         return bad
     t_ns = traj.stamp_ns + traj.time_from_start_ns.astype(np.int64)
@@ -128,16 +129,17 @@ def take(follower: 'Follower', data: bytes, now_ns: int, stamp_tolerance_ns: int
     ``decode`` for bytes that are no JointTrajectory, else as ``validate`` and ``offer``):
     a refused message changes nothing.
     """
+    lag = 0 if keep_from_ns is None else max(now_ns - keep_from_ns, 0)
     try:
         # The stamp first, from the first bytes: a replay's flood of messages of another
         # hour costs no decoding.
-        bad = off_clock(trajectory_cdr.header_stamp_ns(data), now_ns, stamp_tolerance_ns)
+        bad = off_clock(trajectory_cdr.header_stamp_ns(data), now_ns, stamp_tolerance_ns, lag)
         if bad is not None:
             return bad
         traj = trajectory_cdr.decode(data, MAX_POINTS)
     except ValueError as err:
         return BadCommand('decode', f'malformed JointTrajectory: {err}')
-    points = validate(traj, now_ns, stamp_tolerance_ns, max_tension)
+    points = validate(traj, now_ns, stamp_tolerance_ns, max_tension, lag)
     if isinstance(points, BadCommand):
         return points
     bad = follower.offer(points, now_ns, keep_from_ns)
