@@ -36,7 +36,7 @@ GENERATOR_UP = ('up: /cspr/trajectory_generator at 500 Hz (cable_trajectory 20 H
 # Known from joint_states at the rest both nodes default to, not assumed after a timeout.
 KNOWN = 'robot state known: the robot rests where the generator says ([0.0, 0.0, 1.9] m)'
 SIMULATOR_UP = ('up: /cspr/winch_simulator at 500 Hz, wall clock, commands on '
-                '/cspr/cable_trajectory (trajectory_timeout 0.25 s, stamp_tolerance 1 s); '
+                '/cspr/cable_trajectory (trajectory_timeout 0.25 s, stamp_tolerance 0.25 s); '
                 'robot: anchors [[1.6, 0.0, 3.0], [-0.8, 1.4, 2.9], [-0.8, -1.4, 3.1]] m, '
                 'mass 2 kg, cable EA 50000 N, damping 10 N s/m, at rest at [0.0, 0.0, 1.9] m, '
                 'physics substep 200.0 us (verlet); topics: publishing /cspr/joint_states, '

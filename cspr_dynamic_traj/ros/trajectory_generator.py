@@ -40,7 +40,8 @@ from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
 from ..core.robot import default_rest_position
 from ..core.transitions import Options
-from ..follow_watch import FollowWatch, Measurement, OFF_PLAN_STATE, SILENT_STATE
+from ..follow_watch import FOLLOWING, FollowWatch, Measurement, OFF_PLAN_STATE, \
+    SILENT_STATE
 from ..generator import Generator, KINDS, plain_data, Request, request_from_values, Verdict
 from ..state_watch import Change, RobotStateWatch
 from ..stream import Lapse, SetpointBuffer, Stream, Trajectory
@@ -81,6 +82,7 @@ class TrajectoryGenerator(Node):
         self.stream = self._declare_stream()
         self.stream.follow = FollowWatch()
         self._measurement: Optional[Measurement] = None
+        self._follow_warned = False
         self.last_phase = None
         self.published = 0
         self.trajectories_published = 0
@@ -551,13 +553,17 @@ class TrajectoryGenerator(Node):
         return self._measurement
 
     def follow_changed(self) -> None:
-        """Log and report what the drive's joint_states show, when it changes."""
+        """Report what the drive's joint_states show when it changes; log what matters."""
         follow = self.stream.follow
-        text = f'drive {follow.state}: {follow.detail}'
+        # A normal run logs nothing here (the drive follows from its first joint state, and
+        # a drive silent while the plan rests is no fault): a WARN when it is off the plan
+        # or silent while the plan moves, an INFO when it follows again after one.
         if self._follow_alarm():
-            self.get_logger().warning(text)
-        else:
-            self.get_logger().info(text)
+            self.get_logger().warning(f'drive {follow.state}: {follow.detail}')
+            self._follow_warned = True
+        elif follow.state == FOLLOWING and self._follow_warned:
+            self.get_logger().info(f'drive following again: {follow.detail}')
+            self._follow_warned = False
         self.publish_status()
         self.publish_diagnostics()
 
