@@ -12,6 +12,13 @@ The simulator runs in lockstep, driven by the setpoint stamps, and the generator
 points instead of skipping them (``catch_up`` 1 s), so the physics is the same however loaded
 the machine is. DDS stays on localhost, on a domain id of the demo's own.
 
+``--hosts`` runs the same sequence split over the three test hosts (``hosts.py``; root only),
+the way a real split deployment runs: the simulator on its own clock following
+``cable_trajectory``, the fail-safe stream. Lockstep there would make the drive's physics
+wait on the network, which no drive does, and the per-period setpoints do not survive a
+link that drops; the look-ahead trajectory makes the result independent of the link's and
+the machine's delays as lockstep does on one machine.
+
 Sequence: rest, ramp-up to an ellipse that leaves the static workspace, periodic motion,
 frequency up, frequency down, back to the middle, a centre shift, ramp-down to rest. Then a
 table (duration used, bound, exact minimum, planned and simulated minimum tension, slack
@@ -97,8 +104,9 @@ def run(args: argparse.Namespace) -> int:
     ]
     faults = bool(getattr(args, 'faults', False))
     with _test_hosts(on_hosts) as hosts:
+        # Across hosts the drive runs on its own clock, following cable_trajectory (above).
         session = Session(config['robot_file'], out / 'bag', args.control_rate,
-                          list(ellipse.center), out, hosts, wall_clock=faults)
+                          list(ellipse.center), out, hosts, wall_clock=faults or on_hosts)
         try:
             if faults:
                 from .demo_faults import run_with_faults
@@ -127,9 +135,9 @@ def _test_hosts(wanted: bool) -> Iterator[Optional[object]]:
     from .hosts import as_process_on, made_hosts
     with made_hosts() as hosts, as_process_on(hosts, 'planner', int(os.environ['ROS_DOMAIN_ID'])):
         print(f'demo: on test hosts {hosts.prefix}-*: generator and this client in planner, '
-              'simulator in drive, recorder in logger (network namespaces joined by veth '
-              'links; discovery LOCALHOST + ROS_STATIC_PEERS, config/fastdds_hosts.xml)',
-              flush=True)
+              'simulator in drive (its own clock, following cable_trajectory), recorder in '
+              'logger (network namespaces joined by veth links; discovery LOCALHOST + '
+              'ROS_STATIC_PEERS, config/fastdds_hosts.xml)', flush=True)
         yield hosts
 
 
@@ -142,7 +150,7 @@ class Session:
         Start the recorder, the simulator and the generator, and join their domain.
 
         Lockstep by default (the simulator stepped by the setpoint stamps); ``wall_clock``:
-        the simulator on the wall clock following cable_trajectory (``--faults``).
+        the simulator on the wall clock following cable_trajectory (``--faults``, ``--hosts``).
         """
         from .fault_watch import FaultWatch
         from .processes import node_command, Processes

@@ -29,5 +29,8 @@ STREAM_QOS = stream_qos()
 # trajectory period.
 TRAJECTORY_QOS = stream_qos()
 LATCHED_QOS = latched_qos()
+# joint_states for the follow watch: polled once a trajectory period, only the newest matters.
+FOLLOW_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
 # Slack events are rare and each matters: keep more of them for a slow reader.
 EVENT_QOS = stream_qos(100)

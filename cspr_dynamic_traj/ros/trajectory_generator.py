@@ -2,10 +2,11 @@
 Node ``trajectory_generator``: ellipse and transition requests in, cable commands out.
 
 A thin adapter: ``generator.Generator`` plans (ROS-free), ``stream.Stream`` decides what to
-send when (the control grid, look-ahead trajectories with their stop tails, the lapse rule)
-and ``state_watch.RobotStateWatch`` decides when the robot's state allows streaming. This
-node declares the parameters, reads ``request.*`` at each Trigger call, subscribes to
-``joint_states`` and publishes. Contract: msg_docs/interfaces.md.
+send when (the control grid, look-ahead trajectories with their stop tails, the lapse rule),
+``state_watch.RobotStateWatch`` decides when the robot's state allows streaming and
+``follow_watch.FollowWatch`` whether the drive follows what was sent. This node declares the
+parameters, reads ``request.*`` at each Trigger call, subscribes to ``joint_states`` and
+publishes. Contract: msg_docs/interfaces.md.
 """
 
 import math
@@ -23,6 +24,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -32,13 +34,15 @@ import yaml
 
 from . import messages, stop_signals
 from .params import declare, declare_robot_parameters
-from .qos import LATCHED_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
+from .qos import FOLLOW_QOS, LATCHED_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
 from .spin import spin_events
 from ..core.durations import Options
 from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
 from ..core.plain import plain_data
 from ..core.robot import default_rest_position
+from ..follow_watch import FOLLOWING, FollowWatch, Measurement, OFF_PLAN_STATE, \
+    SILENT_STATE
 from ..generator import Generator, KINDS, Request, request_from_values, Verdict
 from ..request_params import bad_value, REQUEST_PARAMETERS
 from ..state_watch import Change, RobotStateWatch
@@ -68,6 +72,9 @@ class TrajectoryGenerator(Node):
         self.core = Generator(self.robot, options, rest, lead=max(float(lead), 2.0 / self.rate))
         self.origin_ns = self.get_clock().now().nanoseconds
         self.stream = self._declare_stream()
+        self.stream.follow = FollowWatch()
+        self._measurement: Optional[Measurement] = None
+        self._follow_warned = False
         self.last_phase = None
         self.published = 0
         self.trajectories_published = 0
@@ -106,12 +113,14 @@ class TrajectoryGenerator(Node):
             self._thread.start()
 
     def destroy_node(self) -> None:
-        """Stop the stream thread before the node goes."""
+        """Stop the stream thread before the node goes (its follow reader with it)."""
         self._streaming = False
         with self._cond:
             self._cond.notify_all()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        if getattr(self, '_follow_node', None) is not None:
+            self._follow_node.destroy_node()
         super().destroy_node()
 
     # ------------------------------------------------------------------ set-up
@@ -240,9 +249,23 @@ class TrajectoryGenerator(Node):
         self.tension_pub = self._optional_array('tension_command_topic')
         self._state_sub = self.create_subscription(JointState, 'joint_states',
                                                    self._on_joint_states, STREAM_QOS)
+        self._make_follow_reader()
         self.create_service(Trigger, '~/check', self._on_check)
         for kind in KINDS:
             self.create_service(Trigger, f'~/{kind}', self._trigger(kind))
+
+    def _make_follow_reader(self) -> None:
+        """Make the joint_states reader of the follow watch: polled, never called back."""
+        # The watch needs the newest joint state once a trajectory period. Each message
+        # through a callback (the drive's rate, 1 kHz) cost 13-15 % of a core; this reader
+        # costs about 3 % (A/B against the dropped subscription, 1 kHz, load 3): a node
+        # outside the executor keeps it out of the wait set, depth 1 keeps only the newest
+        # in DDS, best effort spares the acknowledgements. measurement() takes it.
+        self._follow_node = rclpy.create_node(
+            f'{self.get_name()}_follow', namespace=self.get_namespace(), context=self.context,
+            start_parameter_services=False, enable_rosout=False)
+        self._follow_sub = self._follow_node.create_subscription(
+            JointState, 'joint_states', _never_called, FOLLOW_QOS, raw=True)
 
     def _optional_array(self, parameter: str):
         topic = self.get_parameter(parameter).value
@@ -333,7 +356,8 @@ class TrajectoryGenerator(Node):
         text = f'robot state {change.state}: {change.detail}'
         if change.level == 'info':
             log.info(text)
-            # From here on joint_states would only take the GIL from the stream (1 kHz).
+            # From here on joint_states would only take the GIL from the stream (1 kHz); the
+            # follow watch polls its own reader.
             self._drop_timer = self.create_timer(0.0, self._drop_state_watch)
         elif change.level == 'warn':
             log.warning(text)
@@ -496,6 +520,44 @@ class TrajectoryGenerator(Node):
         self.get_logger().error(f'cable_trajectory not published: {reason}',
                                 throttle_duration_sec=1.0)
 
+    def measurement(self) -> Optional[Measurement]:
+        """Return the newest joint state on the plan's timeline (taken from the reader)."""
+        newest, handle = None, self._follow_sub.handle
+        with handle:
+            while (taken := handle.take_message(JointState, True)) is not None:
+                newest = taken[0]
+        if newest is not None:
+            msg = deserialize_message(newest, JointState)
+            measured = _measured(msg)
+            if measured is not None:
+                # The drive's stamp on the plan's timeline, as this generator's stamps map.
+                stamp = messages.to_nanoseconds(msg.header.stamp)
+                t = (stamp - self.origin_ns - self.offset_ns) / NS
+                self._measurement = Measurement(t, measured[0], self.plan_time())
+        return self._measurement
+
+    def follow_changed(self) -> None:
+        """Report what the drive's joint_states show when it changes; log what matters."""
+        follow = self.stream.follow
+        # A normal run logs nothing here (the drive follows from its first joint state, and
+        # a drive silent while the plan rests is no fault): a WARN when it is off the plan
+        # or silent while the plan moves, an INFO when it follows again after one.
+        if self._follow_alarm():
+            self.get_logger().warning(f'drive {follow.state}: {follow.detail}')
+            self._follow_warned = True
+        elif follow.state == FOLLOWING and self._follow_warned:
+            self.get_logger().info(f'drive following again: {follow.detail}')
+            self._follow_warned = False
+        self.publish_status()
+        self.publish_diagnostics()
+
+    def _follow_alarm(self) -> bool:
+        """Whether what the drive's joint_states show is a WARN: off plan, or silent moving."""
+        # A silent drive matters while the plan moves: it may be on its stop tail by now.
+        state = self.stream.follow.state
+        return state == OFF_PLAN_STATE or (state == SILENT_STATE and
+                                           self.core.phase(self._status_time()) != 'REST')
+
     # ------------------------------------------------------------------ services
 
     def _on_check(self, request: Trigger.Request, response: Trigger.Response):
@@ -606,12 +668,15 @@ class TrajectoryGenerator(Node):
         out = {'horizon': trajectories.horizon,
                'trajectory_rate': 1.0 / self.stream.trajectory_period,
                'stamp_offset': self.offset_ns / NS, 'lapsed': self.on_tail,
-               'lapses': len(self.lapses), 'last_lapse': None}
+               'lapses': len(self.lapses), 'last_lapse': None,
+               'follow_state': self.stream.follow.state,
+               'follow_detail': self.stream.follow.detail}
         if self.lapses:
             lapse = self.lapses[-1]
             out['last_lapse'] = {
                 'message': _lapse_text(lapse, trajectories.horizon),
-                'sent_at': lapse.sent_at, 'tail_from': lapse.horizon_end,
+                'detected_by': lapse.detected_by, 'sent_at': lapse.sent_at,
+                'tail_from': lapse.horizon_end,
                 'tail_from_stamp_ns': self.stamp_ns(lapse.horizon_end),
                 'detected_at': lapse.detected_at,
                 'detected_stamp_ns': self.stamp_ns(lapse.detected_at),
@@ -649,12 +714,15 @@ class TrajectoryGenerator(Node):
             self.subscribers_seen[topic] = max(self.subscribers_seen[topic], count)
             if count == 0 and self.subscribers_seen[topic]:
                 level, text = DiagnosticStatus.WARN, f'{topic} lost its subscriber'
+        follow = self.stream.follow
+        t = self._status_time()
+        if self._follow_alarm():
+            level, text = DiagnosticStatus.WARN, f'drive {follow.state}: {follow.detail}'
         if self.on_tail:
             level = DiagnosticStatus.WARN
             text = _lapse_text(self.lapses[-1], self.stream.trajectories.horizon)
         if self.watch.require and self.watch.state == 'unsafe':
             level, text = DiagnosticStatus.ERROR, f'robot state unsafe: {self.watch.detail}'
-        t = self._status_time()
         last = self.last_trajectory
         lapse = self.lapses[-1] if self.lapses else None
         status = messages.diagnostic(
@@ -664,6 +732,7 @@ class TrajectoryGenerator(Node):
              'trajectory_subscribers': counts['cable_trajectory'],
              'control_rate': self.rate, 'skipped_ahead': self.late,
              'robot_state': self.watch.state, 'robot_state_detail': self.watch.detail,
+             'follow_state': follow.state, 'follow_detail': follow.detail,
              'trajectories_published': self.trajectories_published,
              'trajectory_points': 0 if last is None else last.t.size,
              'tail_spacing_ms': 0.0 if last is None else 1e3 * last.spacing,
@@ -680,10 +749,29 @@ def _lapse_text(lapse: Lapse, horizon: float) -> str:
     """Say what a lapse did: when, for how long, and where the robot stops."""
     stop = (f'its ramp-down from t = {lapse.stop_at:.3f} s' if math.isfinite(lapse.stop_at)
             else 'the stop it was already on')
+    if lapse.detected_by == 'joint_states':
+        return _missed_text(lapse, stop)
     return (f'the stream lapsed: nothing went out from t = {lapse.sent_at:.3f} s to '
             f'{lapse.detected_at:.3f} s, longer than the horizon ({horizon:g} s); the robot '
             f'stops on the last tail ({stop}, at rest from t = {lapse.rest_at:.3f} s), which is '
             'now the plan: nothing moves until a new request')
+
+
+def _missed_text(lapse: Lapse, stop: str) -> str:
+    """Say what the drive's joint_states showed: the stream lapsed at the drive."""
+    found, sent = lapse.found, f'the trajectory sent at t = {lapse.sent_at:.3f} s'
+    if not found.at_rest:
+        where = f'on the stop tail of {sent} ({stop})'
+    elif found.sent.tail.moving:
+        where = (f'at rest at the end of the stop tail of {sent} (one of {found.matches} '
+                 'sent tails that end there)')
+    else:
+        where = f'at rest where {sent} holds it (nothing sent after it moved the robot)'
+    return (f'the stream lapsed at the drive: its joint_states put the robot {where}, '
+            f'{found.off_plan:.3g} m off the plan from t = {found.at:.3f} s (the messages after '
+            'it did not reach the drive, or it refused them: see its diagnostics); that is now '
+            f'the plan (at rest from t = {lapse.rest_at:.3f} s): nothing moves until a new '
+            'request')
 
 
 class StreamMessages:
@@ -734,6 +822,10 @@ def _measured(msg: JointState) -> Optional[tuple]:
     if not (np.all(np.isfinite(lengths)) and np.all(np.isfinite(rates))):
         return None
     return lengths, rates
+
+
+def _never_called(data: bytes) -> None:
+    """Stand in for the callback of a reader that is polled (measurement())."""
 
 
 def _realtime(priority: int, logger) -> None:

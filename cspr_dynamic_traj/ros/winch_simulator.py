@@ -76,6 +76,11 @@ CATCH_UP_S = 0.1
 DIAGNOSTICS_PERIOD_S = 0.5
 # Bad commands may come at the stream rate: report them at most this often.
 BAD_REPORT_INTERVAL_S = 0.1
+# Far above what synchronised clocks (chrony or PTP: below 1 ms) and the network add
+# (msg_docs/deployment.md, section 2.5, measured), far below a replayed bag's or an unset
+# clock's offset. A trajectory stamped more than the horizon behind but within it is safe: the
+# drive is then already on its stop tail and comes to rest.
+STAMP_TOLERANCE = 1.0  # s
 
 
 def event_dict(event: SlackEvent, origin_ns: int) -> dict:
@@ -207,9 +212,9 @@ class WinchSimulatorNode(Node):
             'behind the node clock, so a setpoint arriving up to this late still takes effect '
             'at its stamp', 's', 0.0, 1.0, read_only=True))
         self.stamp_tolerance = float(declare(
-            self, 'stamp_tolerance', 1.0, 'wall clock: a command stamped further than this from '
-            'the node clock is refused (another clock: a replay, a host whose clock is off)',
-            's', 1e-3, 1e6, read_only=True))
+            self, 'stamp_tolerance', STAMP_TOLERANCE, 'wall clock: a command stamped further '
+            'than this from the node clock is refused (another clock: a replay, a host whose '
+            'clock is off)', 's', 1e-3, 1e6, read_only=True))
         self.join_tolerance = float(declare(
             self, 'join_tolerance', 1e-4, 'a command that differs from the one in force (at '
             'first: the robot at rest) by more than this cable length where it takes over is '
