@@ -47,7 +47,7 @@ from ..generator import Generator, KINDS, Request, request_from_values, Verdict
 from ..request_params import bad_value, REQUEST_PARAMETERS
 from ..state_watch import Change, RobotStateWatch
 from ..stream import Lapse, SetpointBuffer, Stream, Trajectory
-from ..wire import NS
+from ..wire import NS, stamp_ns as time_ns
 
 HORIZON_MAX = 10.0  # s
 TRAJECTORY_RATE_RANGE = (1.0, 200.0)  # Hz
@@ -531,7 +531,7 @@ class TrajectoryGenerator(Node):
             measured = _measured(msg)
             if measured is not None:
                 # The drive's stamp on the plan's timeline, as this generator's stamps map.
-                stamp = messages.to_nanoseconds(msg.header.stamp)
+                stamp = time_ns(msg.header.stamp)
                 t = (stamp - self.origin_ns - self.offset_ns) / NS
                 self._measurement = Measurement(t, measured[0], self.plan_time())
         return self._measurement
