@@ -739,6 +739,26 @@ def test_bad_stream_parameters_refuse_to_start_with_exit_code_1(args, needle):
     assert len(fatal) == 1 and 'refusing to start: ' + needle in fatal[0], lines
 
 
+def test_a_stream_thread_that_fails_ends_the_node_with_exit_code_1(monkeypatch, capfd):
+    """The stream dies: one FATAL line with the error, the node ends, main returns 1."""
+    from conftest import new_domain_id
+    from cspr_dynamic_traj.ros import trajectory_generator
+
+    def fail(self) -> None:
+        raise ValueError('injected')
+
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(new_domain_id()))
+    monkeypatch.setattr(TrajectoryGenerator, '_stream_periods', fail)
+    started = time.monotonic()
+    code = trajectory_generator.main(['--ros-args', '-p', 'stream_mode:=thread'])
+    text = capfd.readouterr().err
+    assert code == 1 and time.monotonic() - started < 30.0
+    fatal = [line for line in text.splitlines() if 'FATAL' in line]
+    assert len(fatal) == 1 and 'the stream thread failed, shutting down: ValueError: injected' \
+        in fatal[0], text
+    assert 'shutting down (the stream failed)' in text, text
+
+
 @pytest.mark.slow
 def test_a_normal_start_next_to_a_drive_at_rest_logs_no_warning():
     """A drive at the default rest from its first moment: known at once, INFO lines only."""

@@ -14,6 +14,7 @@ import os
 import sys
 import threading
 import time
+import traceback
 from typing import List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -104,6 +105,7 @@ class TrajectoryGenerator(Node):
         """Start the stream thread or timer (manual mode: neither)."""
         self._streaming = False
         self._thread = None
+        self.stream_failure = ''  # why the stream thread died, once it has
         if self.stream_mode == 'timer':
             self.timer = self.create_timer(1.0 / self.rate, self.tick)
         elif self.stream_mode == 'thread':
@@ -426,6 +428,17 @@ class TrajectoryGenerator(Node):
             self.stream.step(self.plan_time(), self, early=0.5 / self.rate)
 
     def _stream_loop(self) -> None:
+        """Run the stream; a failure in it is FATAL and ends the node (main returns 1)."""
+        try:
+            self._stream_periods()
+        except Exception as err:  # whatever it is, the stream is gone
+            # A generator whose stream died must not look alive: it ends, and a drive
+            # following cable_trajectory runs the last tail it received to rest.
+            self.stream_failure = f'{type(err).__name__}: {err}'
+            self.get_logger().fatal(f'the stream thread failed, shutting down: '
+                                    f'{self.stream_failure}\n{traceback.format_exc()}')
+
+    def _stream_periods(self) -> None:
         """Send each grid point at its time and each trajectory at its; a late stream skips."""
         _realtime(self.get_parameter('stream_priority').value, self.get_logger())
         # The thread runs only without sim time (the parameter callback keeps it so): the
@@ -857,15 +870,17 @@ def main(args: Optional[List[str]] = None) -> int:
             rclpy.try_shutdown()
             return 1
         try:
-            spin_events(node, stop=signals.requested.is_set)
+            spin_events(node, stop=lambda: signals.requested.is_set() or bool(
+                node.stream_failure))
         except ExternalShutdownException:
             pass
         finally:
             if node.context.ok():
-                node.log_shutdown(signals.signal_name or 'shutdown requested')
+                node.log_shutdown(signals.signal_name or node.stream_failure and
+                                  'the stream failed' or 'shutdown requested')
             node.destroy_node()
             rclpy.try_shutdown()
-    return 0
+    return 1 if node.stream_failure else 0
 
 
 if __name__ == '__main__':
