@@ -146,3 +146,25 @@ def test_stop_signals_interrupt_mode_raises_keyboard_interrupt():
         with StopSignals(interrupt=True):
             os.kill(os.getpid(), signal.SIGTERM)
             pytest.fail('SIGTERM did not interrupt')  # the handler raises before this line
+
+
+def test_a_clean_up_that_hangs_ends_the_process_after_the_deadline(tmp_path):
+    """A stop deadline: still running 0.5 s after SIGINT, the process says so and exits 1."""
+    import subprocess
+    script = (
+        'import os, signal, sys, time\n'
+        'from cspr_dynamic_traj.ros.stop_signals import StopSignals\n'
+        'with StopSignals(exit_after_s=0.5) as signals:\n'
+        '    print("ready", flush=True)\n'
+        '    signals.requested.wait()\n'
+        '    time.sleep(60)  # a clean-up that never ends\n')
+    proc = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == 'ready'
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    code = proc.wait(timeout=30)
+    took = time.monotonic() - sent
+    err = proc.stderr.read()
+    assert code == 1 and 0.5 <= took < 20.0, (code, took, err)
+    assert 'the clean-up after SIGINT did not finish within 0.5 s: exiting with status 1' in err

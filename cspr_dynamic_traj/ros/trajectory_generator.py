@@ -861,7 +861,7 @@ def main(args: Optional[List[str]] = None) -> int:
     # thread then publishes into a dead context and the node cannot say that it stops.
     # Here a signal only ends the spin; the node logs, stops its stream and is destroyed
     # while the context is valid (ros/stop_signals.py).
-    with stop_signals.StopSignals() as signals:
+    with stop_signals.StopSignals(exit_after_s=stop_signals.STOP_DEADLINE_S) as signals:
         stop_signals.init(args)
         try:
             node = TrajectoryGenerator()

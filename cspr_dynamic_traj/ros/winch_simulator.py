@@ -747,7 +747,7 @@ def main(args: Optional[List[str]] = None) -> int:
     # whose next clock read or publish then fails with a FATAL line: here the signals only
     # ask the spin loop to stop between callbacks (ros/stop_signals.py), and the node is
     # destroyed before the context goes.
-    with stop_signals.StopSignals() as signals:
+    with stop_signals.StopSignals(exit_after_s=stop_signals.STOP_DEADLINE_S) as signals:
         stop_signals.init(args)
         try:
             node = WinchSimulatorNode()
