@@ -20,7 +20,21 @@ from .robot import CYCLIC, Robot
 
 
 class EllipseVectors(NamedTuple):
-    """An ellipse as p_C, p_dc, p_ds [m] (eq. 22): 3-tuples of floats or of (N,) arrays."""
+    """
+    An ellipse as p_C, p_dc, p_ds [m] (eqs. 1, 22): 3-tuples of floats or of (N,) arrays.
+
+    ``p(psi) = p_C + p_dc sin(psi) + p_ds cos(psi)``.
+
+    Attributes
+    ----------
+    center : tuple
+        p_C, the centre [m].
+    p_dc : tuple
+        p_{d,c} = (x_A cos(phi_x), y_A cos(phi_y), z_A cos(phi_z)) [m], eq. (22).
+    p_ds : tuple
+        p_{d,s} = (x_A sin(phi_x), y_A sin(phi_y), z_A sin(phi_z)) [m], eq. (22).
+
+    """
 
     center: tuple
     p_dc: tuple
@@ -32,8 +46,26 @@ class CableCoefficients(NamedTuple):
     The eq. (22) coefficients of one cable, with eq. (25)'s alpha, beta, gamma.
 
     mu_i = C_i cos(psi) + D_i sin(psi) + E_i (eq. 20) with C_i = C_{i,a} psi_ddot +
-    C_{i,v} psi_dot^2 + C_{i,c}, D_i alike and E_i = E_{i,a} psi_ddot + E_{i,c} (eq. 21);
-    ``lam`` is lambda_i (eq. 4) oriented z up [m^2].
+    C_{i,v} psi_dot^2 + C_{i,c}, D_i alike and E_i = E_{i,a} psi_ddot + E_{i,c} (eq. 21).
+    Each field is a float, or an (N,) array for a batch; mu_i is in m^3/s^2.
+
+    Attributes
+    ----------
+    lam : tuple
+        lambda_i (eq. 4) oriented z up [m^2].
+    c_a, d_a : float or array
+        C_{i,a}, D_{i,a} of eq. (22) [m^3], the psi_ddot coefficients.
+    c_v, d_v : float or array
+        C_{i,v} = D_{i,a}, D_{i,v} = -C_{i,a} of eq. (22) [m^3], the psi_dot^2 coefficients.
+    c_c, d_c : float or array
+        C_{i,c}, D_{i,c} of eq. (22) [m^3/s^2], the gravity terms.
+    e_a : float or array
+        E_{i,a} = v_kj . n_e of eq. (22) [m^3].
+    e_c : float or array
+        E_{i,c} = g lambda_zi of eq. (22) [m^3/s^2].
+    alpha, beta, gamma : float or array
+        alpha_i [m^6], beta_i [m^6/s^2], gamma_i [m^6/s^4] of eq. (25).
+
     """
 
     lam: tuple
@@ -51,7 +83,20 @@ class CableCoefficients(NamedTuple):
 
 
 class PlaneCoefficients(NamedTuple):
-    """Q_0, Q_s, Q_c of eq. (11) for the upward unit normal, in metres."""
+    """
+    Q_0, Q_s, Q_c of eq. (11) for the upward unit normal, in metres.
+
+    The height of p(psi) above the anchor plane is ``Q_0 + Q_s sin(psi) + Q_c cos(psi)``
+    (eq. 10); eq. (12) asks ``Q_s^2 + Q_c^2 < Q_0^2`` with Q_0 < 0.
+
+    Attributes
+    ----------
+    q0 : float or array
+        Q_0, the centre's height above the plane [m] (< 0 below).
+    qs, qc : float or array
+        Q_s, Q_c, the heights of p_dc and p_ds above the plane through a_1 [m].
+
+    """
 
     q0: Any
     qs: Any
@@ -60,15 +105,49 @@ class PlaneCoefficients(NamedTuple):
 
 def vectors_from_sinusoid(center: tuple, amplitude: tuple, phase: tuple, sin: Any,
                           cos: Any) -> EllipseVectors:
-    """Return p_dc = A cos(phi), p_ds = A sin(phi) componentwise (eq. 22), with sin and cos."""
+    """
+    Return the EllipseVectors of eq. (1)'s sinusoid: p_dc = A cos(phi), p_ds = A sin(phi).
+
+    Parameters
+    ----------
+    center : tuple
+        p_C = (x_C, y_C, z_C) [m]: floats, or (N,) arrays.
+    amplitude : tuple
+        (x_A, y_A, z_A) [m], like center.
+    phase : tuple
+        (phi_x, phi_y, phi_z) [rad], like center.
+    sin, cos : callable
+        ``math.sin``, ``math.cos`` for floats, ``np.sin``, ``np.cos`` for arrays.
+
+    Returns
+    -------
+    EllipseVectors
+        p_C, p_{d,c}, p_{d,s} of eq. (22) [m].
+
+    """
     p_dc = tuple(amplitude[n] * cos(phase[n]) for n in range(3))
     p_ds = tuple(amplitude[n] * sin(phase[n]) for n in range(3))
     return EllipseVectors(center, p_dc, p_ds)
 
 
 def plane(robot: Robot, ev: EllipseVectors) -> PlaneCoefficients:
-    """Return Q_0, Q_s, Q_c: height above the anchor plane Q_0 + Q_s sin + Q_c cos (eq. 10)."""
-    n = robot.n_up
+    """
+    Return Q_0, Q_s, Q_c of eqs. (10)-(11): the height above the anchor plane.
+
+    Parameters
+    ----------
+    robot : Robot
+        The anchors (their plane, eq. 8).
+    ev : EllipseVectors
+        The ellipse [m].
+
+    Returns
+    -------
+    PlaneCoefficients
+        Q_0, Q_s, Q_c [m] for the plane's upward unit normal.
+
+    """
+    n = robot.n_up  # the anchor plane's upward normal (a, b, c of eq. 9, up to scale)
     inv = 1.0 / robot.normal_norm
     a1 = robot.a[0]
     q0 = (dot(n, (ev.center[0] - a1[0], ev.center[1] - a1[1], ev.center[2] - a1[2]))) * inv
@@ -88,42 +167,64 @@ def cable(robot: Robot, ev: EllipseVectors, i: int) -> CableCoefficients:
     i : int
         The cable, 0..2.
 
+    Returns
+    -------
+    CableCoefficients
+        C_{i,a} ... E_{i,c} of eq. (22), lambda_i of eq. (4) and alpha_i, beta_i, gamma_i
+        of eq. (25), in the frame-free signs of the module docstring.
+
     """
     _, j, k = CYCLIC[i]
     s, g = robot.sigma, robot.gravity
     c = ev.center
     aj, ak = robot.a[j], robot.a[k]
-    vj = (aj[0] - c[0], aj[1] - c[1], aj[2] - c[2])
-    vk = (ak[0] - c[0], ak[1] - c[1], ak[2] - c[2])
-    nu = cross(vj, vk)
-    lam = (s * nu[0], s * nu[1], s * nu[2])
-    e1, e2 = ev.p_dc, ev.p_ds
-    b = robot.b[i]
-    lam_e1 = dot(lam, e1)
-    lam_e2 = dot(lam, e2)
-    c_a, d_a = lam_e1, -lam_e2
-    c_v, d_v = -lam_e2, -lam_e1
-    # gravity (0, 0, -g): g . (b x e) reduces to -g (b x e)_z
-    c_c = s * g * (b[0] * e2[1] - b[1] * e2[0])
-    d_c = s * g * (b[0] * e1[1] - b[1] * e1[0])
-    e_a = s * dot(b, cross(e2, e1))
-    e_c = g * lam[2]
-    alpha = c_v * c_v + d_v * d_v
-    beta = c_c * c_v + d_c * d_v
-    gamma = c_c * c_c + d_c * d_c - e_c * e_c
+    v_cj = (aj[0] - c[0], aj[1] - c[1], aj[2] - c[2])  # v_Cj = a_j - p_C, eq. (2)
+    v_ck = (ak[0] - c[0], ak[1] - c[1], ak[2] - c[2])  # v_Ck, eq. (2)
+    nu = cross(v_cj, v_ck)
+    lam = (s * nu[0], s * nu[1], s * nu[2])  # lambda_i, eq. (4), oriented z up
+    p_dc, p_ds = ev.p_dc, ev.p_ds  # p_{d,c}, p_{d,s}, eq. (22)
+    v_jk = robot.b[i]  # v_jk = a_k - a_j, eq. (3)
+    lam_dc = dot(lam, p_dc)
+    lam_ds = dot(lam, p_ds)
+    c_a, d_a = lam_dc, -lam_ds  # C_{i,a}, D_{i,a}, eq. (22)
+    c_v, d_v = -lam_ds, -lam_dc  # C_{i,v} = D_{i,a}, D_{i,v} = -C_{i,a}, eq. (22)
+    # C_{i,c}, D_{i,c} of eq. (22) with gravity (0, 0, -g): g . (v_jk x p_d) reduces to
+    # -g (v_jk x p_d)_z
+    c_c = s * g * (v_jk[0] * p_ds[1] - v_jk[1] * p_ds[0])
+    d_c = s * g * (v_jk[0] * p_dc[1] - v_jk[1] * p_dc[0])
+    e_a = s * dot(v_jk, cross(p_ds, p_dc))  # E_{i,a}, n_e = p_{d,s} x p_{d,c}, eq. (22)
+    e_c = g * lam[2]  # E_{i,c} = g lambda_zi, eq. (22)
+    alpha = c_v * c_v + d_v * d_v  # alpha_i, eq. (25)
+    beta = c_c * c_v + d_c * d_v  # beta_i, eq. (25)
+    gamma = c_c * c_c + d_c * d_c - e_c * e_c  # gamma_i, eq. (25)
     return CableCoefficients(lam, c_a, d_a, c_v, d_v, c_c, d_c, e_a, e_c, alpha, beta, gamma)
 
 
 def cables(robot: Robot, ev: EllipseVectors) -> tuple:
-    """Return the coefficients of the three cables."""
+    """
+    Return the eq. (22) and eq. (25) coefficients of the three cables.
+
+    Parameters
+    ----------
+    robot : Robot
+        The anchors and gravity.
+    ev : EllipseVectors
+        The ellipse.
+
+    Returns
+    -------
+    tuple of CableCoefficients
+        Three, in anchor order.
+
+    """
     return tuple(cable(robot, ev, i) for i in range(3))
 
 
 def dot(u: tuple, v: tuple) -> Any:
-    """Dot product of two 3-tuples."""
+    """Return the dot product of two 3-tuples (floats or (N,) arrays)."""
     return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
 
 
 def cross(u: tuple, v: tuple) -> tuple:
-    """Cross product of two 3-tuples."""
+    """Return the cross product of two 3-tuples (floats or (N,) arrays)."""
     return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
