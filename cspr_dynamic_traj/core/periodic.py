@@ -153,23 +153,28 @@ class PeriodicCheck:
 
     def mu_min(self, omega: float) -> Tuple[float, int, float]:
         """
-        Return the closed-form minimum of mu_i over a period at omega [rad/s] (eq. 23).
+        Return the closed-form minimum of mu_i over a period at omega (eq. 23).
+
+        Parameters
+        ----------
+        omega : float
+            The constant frequency [rad/s] (psi = omega t).
 
         Returns
         -------
         (float, int, float)
-            The least mu_i over the cables [m^3/s^2] (tau_i = m rho_i mu_i / |D(p)|), its
-            cable (1..3) and the phase psi [rad] where it is reached.
+            The least mu_{i,2} over the cables [m^3/s^2] (tau_i = m rho_i mu_i / |D(p)|),
+            its cable (1..3) and the phase psi [rad] in [0, 2 pi) where it is reached.
 
         """
-        w = omega * omega
+        w = omega * omega  # w = omega^2 (Sec. 4)
         best = (math.inf, 0, 0.0)
         for i, c in enumerate(self.coefficients):
-            big_c = c.c_v * w + c.c_c
-            big_d = c.d_v * w + c.d_c
-            value = c.e_c - math.hypot(big_c, big_d)
-            if value < best[0]:
-                best = (value, i + 1, math.atan2(-big_d, -big_c) % (2.0 * math.pi))
+            c_i = c.c_v * w + c.c_c  # C_i at psi_dot = omega, psi_ddot = 0, eq. (21)
+            d_i = c.d_v * w + c.d_c  # D_i, eq. (21)
+            mu_i2 = c.e_c - math.hypot(c_i, d_i)  # mu_{i,2} = E_i - sqrt(C_i^2 + D_i^2), eq. (23)
+            if mu_i2 < best[0]:
+                best = (mu_i2, i + 1, math.atan2(-d_i, -c_i) % (2.0 * math.pi))
         return best
 
     def to_dict(self) -> dict:
@@ -202,7 +207,7 @@ def check_periodic(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None
     ellipse : Ellipse
         The ellipse (eq. 1).
     omega : float, optional
-        A frequency [rad/s] to check at.
+        A frequency [rad/s] to check at (eq. 27's omega_min <= omega <= omega_max).
 
     Returns
     -------
@@ -214,12 +219,12 @@ def check_periodic(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None
     """
     ev = co.vectors_from_sinusoid(ellipse.center, ellipse.amplitude, ellipse.phase,
                                   math.sin, math.cos)
-    pl = co.plane(robot, ev)
-    across = math.hypot(pl.qs, pl.qc)
-    clearance = -pl.q0 - across
+    pl = co.plane(robot, ev)  # Q_0, Q_s, Q_c, eq. (11)
+    across = math.hypot(pl.qs, pl.qc)  # sqrt(Q_s^2 + Q_c^2)
+    clearance = -pl.q0 - across  # > 0 iff eq. (12) holds with Q_0 < 0
     below = pl.q0 < 0.0 and clearance > PLANE_TOL * (across - pl.q0)
     coefs = co.cables(robot, ev)
-    lam_z = (coefs[0].lam[2], coefs[1].lam[2], coefs[2].lam[2])
+    lam_z = (coefs[0].lam[2], coefs[1].lam[2], coefs[2].lam[2])  # lambda_zi, eq. (4)
     in_sew = pl.q0 < 0.0 and min(lam_z) > 0.0
     omega_n, stiffness = _natural(robot, pl.q0, lam_z)
     reasons: List[Reason] = []
@@ -251,6 +256,12 @@ def natural_frequency(robot: Robot, center: Any) -> Tuple[float, Tuple[float, ..
     center : array_like, shape (3,)
         A point below the anchor plane [m].
 
+    Returns
+    -------
+    (float, (float, float, float))
+        omega_n [rad/s] (eq. 19) and k_1, k_2, k_3 [N/m] (eq. 18), each k_i > 0 iff the
+        centre is in the static workspace.
+
     Raises
     ------
     ValueError
@@ -267,15 +278,16 @@ def natural_frequency(robot: Robot, center: Any) -> Tuple[float, Tuple[float, ..
 
 
 def _natural(robot: Robot, q0: float, lam_z: tuple) -> Tuple[Optional[float], Optional[tuple]]:
-    """eq. (18)-(19) in frame-free form: k_i = m g lambda_zi / |D(C)|, omega_n^2 = K / m."""
+    """Return omega_n and k_i of eqs. (18)-(19), frame-free: k_i = m g lambda_zi / |D(C)|."""
     if q0 >= 0.0:
         return None, None
-    det_c = robot.normal_norm * -q0
-    k = tuple(robot.mass * robot.gravity * lz / det_c for lz in lam_z)
+    det_c = robot.normal_norm * -q0  # |D(C)| = -N Q_0, N twice the anchor triangle's area
+    k = tuple(robot.mass * robot.gravity * lz / det_c for lz in lam_z)  # k_i, eq. (18)
     return math.sqrt(sum(k) / robot.mass), k
 
 
 def _plane_reason(clearance: float, reach: float, omega_n: Optional[float]) -> Reason:
+    """Return the Reason eq. (12) fails: clearance [m] below the plane, reach [m] its scale."""
     if clearance >= 0.0:
         text = (f'the ellipse touches the anchor plane (clearance {clearance:.3g} m, within '
                 f'{PLANE_TOL:g} of its reach {reach:.6g} m below the plane; eq. 12 requires '
@@ -290,6 +302,7 @@ def _plane_reason(clearance: float, reach: float, omega_n: Optional[float]) -> R
 
 
 def _workspace_reasons(robot: Robot, lam_z: tuple, q0: float) -> List[Reason]:
+    """Return why the centre is outside the SEW: Q_0 >= 0, or each lambda_zi <= 0 (Sec. 3)."""
     if q0 >= 0.0:
         return [Reason('static_workspace', f'the centre is {q0:.6g} m above the anchor plane, '
                        'outside the static workspace', None, -q0)]
@@ -311,27 +324,29 @@ def _cable_range(i: int, c: co.CableCoefficients, ev: co.EllipseVectors) -> Cabl
     """Roots of alpha w^2 + 2 beta w + gamma (eq. 26), numerically stable, and cases A-C."""
     lam2 = co.dot(c.lam, c.lam)
     size2 = co.dot(ev.p_dc, ev.p_dc) + co.dot(ev.p_ds, ev.p_ds)
-    if c.alpha <= ALPHA_DEGENERATE * lam2 * size2:
+    if c.alpha <= ALPHA_DEGENERATE * lam2 * size2:  # alpha_i = 0, eq. (28): gamma_i < 0 decides
         if c.gamma < 0.0:
             return CableRange(i + 1, -math.inf, math.inf, 0.0, math.inf, True)
         return CableRange(i + 1, math.nan, math.nan, None, None, True)
-    delta = c.beta * c.beta - c.alpha * c.gamma
-    if delta < 0.0:
+    delta_i = c.beta * c.beta - c.alpha * c.gamma  # Delta_i = beta_i^2 - alpha_i gamma_i
+    if delta_i < 0.0:  # case (c): no solution
         return CableRange(i + 1, math.nan, math.nan, None, None)
-    root = math.sqrt(delta)
+    root = math.sqrt(delta_i)
+    # w_{i,min}, w_{i,max} of eq. (26), the one with cancellation taken from the product
+    # of the roots, gamma_i / alpha_i
     if c.beta >= 0.0:
         q = -(c.beta + root)
         w_min, w_max = q / c.alpha, (c.gamma / q if q != 0.0 else 0.0)
     else:
         q = root - c.beta
         w_min, w_max = c.gamma / q, q / c.alpha
-    if w_max <= 0.0:
+    if w_max <= 0.0:  # case (A)
         return CableRange(i + 1, w_min, w_max, None, None)
     return CableRange(i + 1, w_min, w_max, math.sqrt(max(w_min, 0.0)), math.sqrt(w_max))
 
 
 def _overall(ranges: Tuple[CableRange, ...]) -> Tuple[Optional[float], Optional[float], list]:
-    """eq. (27): intersect the per-cable ranges; explain an empty result."""
+    """Return omega_min, omega_max of eq. (27) (the cables' intersection), or why empty."""
     empty = [r for r in ranges if r.empty]
     if empty:
         return None, None, [Reason('range_empty', f'no frequency keeps cable {r.cable} taut '
@@ -348,6 +363,7 @@ def _overall(ranges: Tuple[CableRange, ...]) -> Tuple[Optional[float], Optional[
 
 
 def _check_omega(check: PeriodicCheck, omega: float) -> None:
+    """Append to check.reasons why omega [rad/s] is not in [omega_min, omega_max] (eq. 27)."""
     if not (omega > 0.0 and math.isfinite(omega)):
         check.reasons.append(Reason('omega', f'omega {omega!r} rad/s is not a finite '
                                     'number > 0', None, omega))
@@ -404,6 +420,12 @@ def check_batch(robot: Robot, center: Any, amplitude: Any, phase: Any,
     Returns
     -------
     BatchCheck
+        Arrays of shape (N,); omega_n, omega_min, omega_max [rad/s] (eqs. 19, 27).
+
+    Raises
+    ------
+    ValueError
+        When center, amplitude or phase is not of shape (N, 3).
 
     """
     center, amplitude, phase = (np.asarray(x, dtype=float) for x in (center, amplitude, phase))
@@ -423,6 +445,7 @@ def check_batch(robot: Robot, center: Any, amplitude: Any, phase: Any,
 
 def _batch_chunk(robot: Robot, center: np.ndarray, amplitude: np.ndarray, phase: np.ndarray,
                  omega: Optional[np.ndarray], out: BatchCheck, part: slice) -> None:
+    """Fill out[part] with check_batch's results for one chunk of ellipses."""
     ev = co.vectors_from_sinusoid(tuple(center.T), tuple(amplitude.T), tuple(phase.T),
                                   np.sin, np.cos)
     pl = co.plane(robot, ev)
@@ -431,7 +454,7 @@ def _batch_chunk(robot: Robot, center: np.ndarray, amplitude: np.ndarray, phase:
     coefs = co.cables(robot, ev)
     in_sew = (pl.q0 < 0.0) & np.all([c.lam[2] > 0.0 for c in coefs], axis=0)
     with np.errstate(divide='ignore', invalid='ignore'):
-        det_c = robot.normal_norm * -pl.q0
+        det_c = robot.normal_norm * -pl.q0  # |D(C)|, as in _natural
         omega_n = np.sqrt(robot.gravity * sum(c.lam[2] for c in coefs) / det_c)
         omega_n = np.where(pl.q0 < 0.0, omega_n, np.nan)
         size2 = co.dot(ev.p_dc, ev.p_dc) + co.dot(ev.p_ds, ev.p_ds)
@@ -454,14 +477,14 @@ def _batch_chunk(robot: Robot, center: np.ndarray, amplitude: np.ndarray, phase:
 
 def _batch_cable(c: co.CableCoefficients, size2: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Vectorised eq. (26) with the stable roots; empty ranges give (inf, -inf)."""
-    degenerate = c.alpha <= ALPHA_DEGENERATE * co.dot(c.lam, c.lam) * size2
-    delta = c.beta * c.beta - c.alpha * c.gamma
-    root = np.sqrt(np.maximum(delta, 0.0))
+    degenerate = c.alpha <= ALPHA_DEGENERATE * co.dot(c.lam, c.lam) * size2  # eq. (28)
+    delta_i = c.beta * c.beta - c.alpha * c.gamma  # Delta_i
+    root = np.sqrt(np.maximum(delta_i, 0.0))
     q = np.where(c.beta >= 0.0, -(c.beta + root), root - c.beta)
     first, second = q / c.alpha, c.gamma / q
     w_min = np.where(c.beta >= 0.0, first, second)
     w_max = np.where(c.beta >= 0.0, second, first)
-    empty = (delta < 0.0) | ~(w_max > 0.0)
+    empty = (delta_i < 0.0) | ~(w_max > 0.0)
     w_min = np.where(empty, np.inf, w_min)
     w_max = np.where(empty, -np.inf, w_max)
     w_min = np.where(degenerate, np.where(c.gamma < 0.0, -np.inf, np.inf), w_min)
