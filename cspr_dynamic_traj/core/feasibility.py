@@ -85,10 +85,10 @@ def affine_tensions(robot: Robot, ellipse: Ellipse, psi: np.ndarray) -> Tuple[np
         slope [N s^2/rad^2] and offset [N].
 
     """
-    d = ellipse.displacement(psi)
-    w = robot.anchors[None, :, :] - (np.array(ellipse.center) + d)[:, None, :]
+    d = ellipse.displacement(psi)  # p_d(psi), (n, 3)
+    w = robot.anchors[None, :, :] - (np.array(ellipse.center) + d)[:, None, :]  # w_i, (n, 3, 3)
     nu = _cyclic_cross(w)
-    det = np.einsum('nj,nj->n', w[:, 0], nu[:, 0])
+    det = np.einsum('nj,nj->n', w[:, 0], nu[:, 0])  # det W = w_1 . (w_2 x w_3)
     scale = robot.mass * np.sqrt(np.einsum('nij,nij->ni', w, w)) / det[:, None]
     slope = -scale * np.einsum('nij,nj->ni', nu, d)
     offset = scale * (robot.gravity * nu[:, :, 2])
@@ -96,12 +96,25 @@ def affine_tensions(robot: Robot, ellipse: Ellipse, psi: np.ndarray) -> Tuple[np
 
 
 def major_semi_axis(ellipse: Ellipse) -> float:
-    """Return the largest |p_d(psi)| [m]: the root of the Gram matrix's larger eigenvalue."""
+    """Return the ellipse's semi-major axis A [m] (App. A): the largest |p_d(psi)|."""
     return semi_major(ellipse.p_dc, ellipse.p_ds)
 
 
 def semi_major(p_dc: np.ndarray, p_ds: np.ndarray) -> float:
-    """Return the largest |p_dc sin(psi) + p_ds cos(psi)| [m] over psi (vectors of shape (3,))."""
+    """
+    Return the largest |p_dc sin(psi) + p_ds cos(psi)| over psi: the semi-major axis.
+
+    Parameters
+    ----------
+    p_dc, p_ds : array of shape (3,)
+        p_{d,c} and p_{d,s} of eq. (22) [m].
+
+    Returns
+    -------
+    float
+        The semi-major axis A [m], the root of the Gram matrix's larger eigenvalue.
+
+    """
     aa, bb = float(np.dot(p_dc, p_dc)), float(np.dot(p_ds, p_ds))
     ab = float(np.dot(p_dc, p_ds))
     return math.sqrt(0.5 * (aa + bb) + math.hypot(0.5 * (aa - bb), ab))
@@ -117,14 +130,14 @@ def refine_max(func: Callable[[np.ndarray], np.ndarray], lo: float = 0.0,
     func : callable
         x of shape (n,) -> values of shape (n, columns).
     lo, hi : float
-        The interval.
+        The interval (for phases, [0, 2 pi] rad).
     grid : int
         The grid's points before the zoom.
 
     Returns
     -------
     (float, float, int)
-        The maximum, where (x) and in which column.
+        The maximum, where (x) and in which column (0-based).
 
     """
     values, where = refine_columns(func, lo, hi, grid)
@@ -139,6 +152,21 @@ def refine_columns(func: Callable[[np.ndarray], np.ndarray], lo: float = 0.0,
 
     The best two separated grid maxima of every column are zoomed on together: each round
     evaluates func once on all their local grids.
+
+    Parameters
+    ----------
+    func : callable
+        x of shape (n,) -> values of shape (n, columns).
+    lo, hi : float
+        The interval.
+    grid : int
+        The grid's points before the zoom.
+
+    Returns
+    -------
+    (array, array), each of shape (columns,)
+        Each column's maximum and the x where it is reached.
+
     """
     x = np.linspace(lo, hi, grid)
     values = func(x)
@@ -212,12 +240,27 @@ def min_tension(robot: Robot, ellipse: Ellipse, omega: float) -> Tuple[float, in
 def hold_margin(robot: Robot, center: np.ndarray, p_dc: np.ndarray, p_ds: np.ndarray,
                 omega: float) -> float:
     """
-    Lowest tension minus tension_min [N] over a period of periodic motion at omega [rad/s].
+    Return the lowest tension minus tension_min [N] over a period at omega.
 
     The ellipse is ``center + p_dc sin(psi) + p_ds cos(psi)`` [m]. By Cramer's rule
     ``tau_i = m rho_i mu_i / |D(p)|``, with ``mu_i = C_i cos(psi) + D_i sin(psi) + E_i``
     (eqs. 20-22) and ``|D(p)| = N depth(p)`` (eq. 10), at HOLD_GRID phases, each extreme
     sharpened by a parabola. Memoised: a stream asks for the same hold at every phase.
+
+    Parameters
+    ----------
+    robot : Robot
+        The anchors, mass, gravity and tension_min.
+    center, p_dc, p_ds : array of shape (3,)
+        p_C, p_{d,c}, p_{d,s} [m] (eq. 22).
+    omega : float
+        The constant frequency [rad/s].
+
+    Returns
+    -------
+    float
+        min over the period and the cables of tau_i - tension_min [N] (< 0: too slack).
+
     """
     key = (robot.a, robot.mass, robot.gravity, robot.limits.tension_min,
            tuple(float(x) for x in center), tuple(float(x) for x in p_dc),
@@ -240,16 +283,16 @@ def _hold_margin(robot: Robot, ev: tuple, omega: float) -> float:
     from . import coefficients as co
 
     vectors = co.EllipseVectors(*ev)
-    w = omega * omega
+    w = omega * omega  # w = omega^2 (Sec. 4)
     coefs = co.cables(robot, vectors)
-    big_c = np.array([[c.c_v * w + c.c_c] for c in coefs])
-    big_d = np.array([[c.d_v * w + c.d_c] for c in coefs])
-    big_e = np.array([[c.e_c] for c in coefs])
+    big_c = np.array([[c.c_v * w + c.c_c] for c in coefs])  # C_i, eq. (21) with psi_ddot = 0
+    big_d = np.array([[c.d_v * w + c.d_c] for c in coefs])  # D_i, eq. (21)
+    big_e = np.array([[c.e_c] for c in coefs])  # E_i = E_{i,c}, eq. (21)
     pl = co.plane(robot, vectors)
     psi = np.linspace(0.0, TWO_PI, HOLD_GRID + 1)
     sin, cos = np.sin(psi), np.cos(psi)
-    mu = big_c * cos + big_d * sin + big_e
-    depth = -(pl.q0 + pl.qs * sin + pl.qc * cos)
+    mu = big_c * cos + big_d * sin + big_e  # mu_i, eq. (20), (3, HOLD_GRID + 1)
+    depth = -(pl.q0 + pl.qs * sin + pl.qc * cos)  # depth below the plane [m], eq. (10)
     p = np.array(ev[0]) + np.outer(sin, ev[1]) + np.outer(cos, ev[2])
     rho = np.linalg.norm(p[None, :, :] - robot.anchors[:, None, :], axis=2)
     tau = (robot.mass / robot.normal_norm) * rho * mu / depth
@@ -277,13 +320,30 @@ def _parabolic_peak(values: np.ndarray) -> float:
 
 
 def max_tension(robot: Robot, ellipse: Ellipse, omega: float) -> Tuple[float, int, float]:
-    """Return the highest tension over a period at omega [rad/s], as ``min_tension``."""
+    """
+    Return the highest tension over a period of periodic motion at omega.
+
+    Parameters
+    ----------
+    robot, ellipse
+        As for every function here (the module docstring).
+    omega : float
+        The frequency [rad/s].
+
+    Returns
+    -------
+    (float, int, float)
+        The tension [N], its cable (1..3) and the phase psi [rad] in [0, 2 pi), as
+        ``min_tension``.
+
+    """
     w = omega * omega
     value, psi, col = refine_max(lambda x: _affine_at(robot, ellipse, x, w))
     return value, col + 1, psi % TWO_PI
 
 
 def _affine_at(robot: Robot, ellipse: Ellipse, psi: np.ndarray, w: float) -> np.ndarray:
+    """Return the tensions [N], (n, 3), at phases psi and w = omega^2."""
     slope, offset = affine_tensions(robot, ellipse, psi)
     return slope * w + offset
 
@@ -305,6 +365,7 @@ def limited_range(robot: Robot, ellipse: Ellipse, check: Any = None) -> LimitedR
     Returns
     -------
     LimitedRange
+        omega_min, omega_max [rad/s] and the limit binding each end.
 
     """
     lim = robot.limits
@@ -352,6 +413,7 @@ def numerical_range(robot: Robot, ellipse: Ellipse) -> LimitedRange:
     Returns
     -------
     LimitedRange
+        omega_min, omega_max [rad/s] and the limit binding each end.
 
     """
     lim = robot.limits
@@ -404,7 +466,7 @@ def _bounds_on_w(slope: np.ndarray, offset: np.ndarray, level: float,
 
 
 def _speed_bound(robot: Robot, ellipse: Ellipse, speed_max: float) -> Tuple[float, int]:
-    """Bound omega <= speed_max / max |d rho_i / d psi|."""
+    """Return the bound omega <= speed_max / max |d rho_i / d psi| [rad/s] and its cable."""
     def slopes(psi: np.ndarray) -> np.ndarray:
         p = ellipse.position(psi)
         diff = p[:, None, :] - robot.anchors
@@ -419,7 +481,14 @@ def full_check(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None) ->
     """
     Run the paper's check plus the robot's limits and, at omega, the tension extremes.
 
-    The parameters are ``periodic.check_periodic``'s; the robot's limits count here.
+    Parameters
+    ----------
+    robot : Robot
+        The anchors, mass, gravity and limits (the limits count here).
+    ellipse : Ellipse
+        The ellipse (eq. 1).
+    omega : float, optional
+        A frequency [rad/s] to check at.
 
     Returns
     -------
@@ -451,6 +520,7 @@ def full_check(robot: Robot, ellipse: Ellipse, omega: Optional[float] = None) ->
 
 
 def _limit_reasons(limited: LimitedRange, omega: Optional[float], reason_type: type) -> list:
+    """Return the Reasons (reason_type) the limits refuse: an empty range, or omega outside."""
     if limited.empty:
         return [reason_type('limits', 'no frequency meets the robot limits (bounded by '
                             f'{limited.binding_min} from below and {limited.binding_max} '
