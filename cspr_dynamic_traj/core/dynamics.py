@@ -15,7 +15,22 @@ from .robot import Robot
 
 
 def cable_lengths(robot: Robot, p: Any) -> np.ndarray:
-    """Return the cable lengths rho_i = |p - a_i| [m], (..., 3), at points p [m], (..., 3)."""
+    """
+    Return the cable lengths rho_i = |p - a_i| (Sec. 2).
+
+    Parameters
+    ----------
+    robot : Robot
+        The anchors a_i.
+    p : array_like, shape (..., 3)
+        End-effector positions [m].
+
+    Returns
+    -------
+    array of shape (..., 3)
+        rho_1..3 [m].
+
+    """
     p = np.asarray(p, dtype=float)
     return np.linalg.norm(p[..., None, :] - robot.anchors, axis=-1)
 
@@ -30,6 +45,11 @@ def cable_rates(robot: Robot, p: Any, v: Any) -> np.ndarray:
         The anchors a_i.
     p, v : array_like, shape (..., 3)
         Position [m] and velocity [m/s] of the end effector.
+
+    Returns
+    -------
+    array of shape (..., 3)
+        rho_dot_1..3 [m/s].
 
     """
     p = np.asarray(p, dtype=float)
@@ -52,6 +72,11 @@ def cable_accelerations(robot: Robot, p: Any, v: Any, acc: Any) -> np.ndarray:
     p, v, acc : array_like, shape (..., 3)
         Position [m], velocity [m/s] and acceleration [m/s^2] of the end effector.
 
+    Returns
+    -------
+    array of shape (..., 3)
+        rho_ddot_1..3 [m/s^2].
+
     """
     return cable_kinematics(robot, p, v, acc)[2]
 
@@ -60,7 +85,12 @@ def cable_kinematics(robot: Robot, p: Any, v: Any, acc: Any) -> tuple:
     """
     Return the cable lengths [m], rates [m/s] and second derivatives [m/s^2] at once.
 
-    The parameters are ``cable_accelerations``'s.
+    Parameters
+    ----------
+    robot : Robot
+        The anchors a_i.
+    p, v, acc : array_like, shape (..., 3)
+        Position [m], velocity [m/s] and acceleration [m/s^2] of the end effector.
 
     Returns
     -------
@@ -112,8 +142,27 @@ def trilaterate(anchors: np.ndarray, lengths: Sequence[float], down: np.ndarray)
     Return the point at the given distances from the three anchors, on the ``down`` side.
 
     Of the two mirror solutions about the anchor plane, the one with a positive component
-    along ``down`` (the direction gravity pulls) is returned.  ValueError if the three
-    spheres do not meet.
+    along ``down`` (the direction gravity pulls) is returned.
+
+    Parameters
+    ----------
+    anchors : array_like, shape (3, 3)
+        The anchors a_i row by row [m].
+    lengths : sequence of 3 floats
+        The cable lengths rho_1..3 [m].
+    down : array of shape (3,)
+        The side of the anchor plane to return (gravity's direction, any length).
+
+    Returns
+    -------
+    array of shape (3,)
+        The end-effector position p [m].
+
+    Raises
+    ------
+    ValueError
+        When the three spheres do not meet.
+
     """
     a1, a2, a3 = (np.asarray(row, dtype=float) for row in anchors)
     r1, r2, r3 = lengths
@@ -164,7 +213,20 @@ class Trilaterator:
         self._rows = [a1.tolist(), ex.tolist(), ey.tolist(), ez.tolist()]
 
     def __call__(self, r1: float, r2: float, r3: float) -> Optional[List[float]]:
-        """Return the point at these distances on the down side, or None if none exists."""
+        """
+        Return the point at these distances on the down side, or None if none exists.
+
+        Parameters
+        ----------
+        r1, r2, r3 : float
+            The cable lengths rho_1..3 [m].
+
+        Returns
+        -------
+        list of 3 floats or None
+            The end-effector position p [m]; None when the three spheres do not meet.
+
+        """
         d, i, j = self.d, self.i, self.j
         x = (r1 * r1 - r2 * r2 + d * d) / (2.0 * d)
         y = (r1 * r1 - r3 * r3 + i * i + j * j) / (2.0 * j) - i * x / j
@@ -178,8 +240,24 @@ class Trilaterator:
 
 def position_from_lengths(robot: Robot, lengths: Sequence[float]) -> np.ndarray:
     """
-    Return the end-effector position [m], shape (3,), below the anchor plane, from lengths [m].
+    Return the end-effector position below the anchor plane from the cable lengths.
 
-    ValueError if the three spheres do not meet.
+    Parameters
+    ----------
+    robot : Robot
+        The anchors and gravity (the side of the plane to return).
+    lengths : sequence of 3 floats
+        The cable lengths rho_1..3 [m].
+
+    Returns
+    -------
+    array of shape (3,)
+        The end-effector position p [m].
+
+    Raises
+    ------
+    ValueError
+        When the three spheres do not meet.
+
     """
     return trilaterate(robot.anchors, lengths, robot.gravity_vector)
