@@ -41,6 +41,23 @@ class Limits:
     The defaults are the paper's ideal robot (taut cables, no tension or speed limit) with
     one exception: the end-effector acceleration |p_ddot| is bounded by DEFAULT_ACCEL_MAX, so
     no plan asks the drive for a near-impulsive motion.
+
+    Attributes
+    ----------
+    tension_min : float
+        The least tension every cable keeps [N], >= 0 (0: taut, the paper's tau_i > 0).
+    tension_max : float
+        The largest tension [N], > tension_min; inf (or 0, None on input) for no limit.
+    cable_speed_max : float
+        The largest |d rho_i / dt| [m/s]; inf for no limit.
+    accel_max : float
+        The largest |p_ddot| [m/s^2]; inf for no limit.
+
+    Raises
+    ------
+    InvalidInput
+        Naming the field out of range.
+
     """
 
     tension_min: float = 0.0
@@ -161,19 +178,56 @@ class Robot:
         return np.array([0.0, 0.0, -self.gravity])
 
     def with_limits(self, limits: Limits) -> 'Robot':
-        """Return the same robot with other limits."""
+        """
+        Return the same robot with other limits.
+
+        Parameters
+        ----------
+        limits : Limits
+            The new limits.
+
+        Returns
+        -------
+        Robot
+            Same anchors [m], mass [kg] and gravity [m/s^2].
+
+        """
         return Robot(self.anchors, self.mass, self.gravity, limits)
 
     def height_above_plane(self, p: Any) -> np.ndarray:
-        """Return the signed height [m] of points p, (..., 3), above the anchor plane (eq. 8)."""
+        """
+        Return the signed height of points above the anchor plane Pi (eq. 8).
+
+        Parameters
+        ----------
+        p : array_like, shape (..., 3)
+            Points [m].
+
+        Returns
+        -------
+        array of shape (...)
+            Heights [m] along the plane's upward unit normal (< 0 below).
+
+        """
         p = np.asarray(p, dtype=float)
         return (p - self.anchors[0]) @ np.array(self.n_up) / self.normal_norm
 
     def static_lambda_z(self, p: Any) -> np.ndarray:
         """
-        Return lambda_zi of eq. (4), oriented z up, at points p [m]: shape (..., 3) [m^2].
+        Return lambda_zi of eq. (4), oriented z up, with p in place of the centre C.
 
         All three > 0 with p below the plane is the static equilibrium workspace (Sec. 3).
+
+        Parameters
+        ----------
+        p : array_like, shape (..., 3)
+            Points [m].
+
+        Returns
+        -------
+        array of shape (..., 3)
+            lambda_z1..3 [m^2].
+
         """
         p = np.asarray(p, dtype=float)
         a = self.anchors
@@ -181,12 +235,38 @@ class Robot:
         return self.sigma * lam[..., 2]
 
     def in_static_workspace(self, p: Any) -> np.ndarray:
-        """Return whether points p [m], (..., 3), are in the static equilibrium workspace."""
+        """
+        Return whether points are in the static equilibrium workspace (Sec. 3).
+
+        Parameters
+        ----------
+        p : array_like, shape (..., 3)
+            Points [m].
+
+        Returns
+        -------
+        array of bool, shape (...)
+            Below the anchor plane with every lambda_zi > 0.
+
+        """
         below = self.height_above_plane(p) < 0.0
         return below & np.all(self.static_lambda_z(p) > 0.0, axis=-1)
 
     def static_tensions(self, p: Any) -> np.ndarray:
-        """Return the tensions [N], shape (3,), holding the mass at rest at p [m] (Sec. 3)."""
+        """
+        Return the tensions holding the mass at rest at p (eq. 7 with p_ddot = 0).
+
+        Parameters
+        ----------
+        p : array_like, shape (3,)
+            The rest point [m].
+
+        Returns
+        -------
+        array of shape (3,)
+            tau_1..3 [N]; negative where a cable would have to push.
+
+        """
         p = np.asarray(p, dtype=float)
         u = self.anchors - p
         u = u / np.linalg.norm(u, axis=1, keepdims=True)
@@ -211,6 +291,7 @@ class Robot:
 
 
 def _sub(u: Vec, v: Vec) -> Vec:
+    """Return u - v for 3-tuples."""
     return (u[0] - v[0], u[1] - v[1], u[2] - v[2])
 
 
@@ -226,6 +307,11 @@ def default_rest_position(anchors: Any) -> np.ndarray:
     ----------
     anchors : array_like, shape (3, 3)
         The anchors a_i row by row [m] (z up).
+
+    Returns
+    -------
+    array of shape (3,)
+        The rest point [m].
 
     """
     anchors = np.asarray(anchors, dtype=float)
