@@ -59,7 +59,27 @@ class Ellipse:
 
     @classmethod
     def from_vectors(cls, center: Any, p_dc: Any, p_ds: Any) -> 'Ellipse':
-        """Build from p_C and ``p_d = p_dc sin(psi) + p_ds cos(psi)`` (eq. 22), each (3,) [m]."""
+        """
+        Build from p_C and ``p_d = p_dc sin(psi) + p_ds cos(psi)`` (eq. 22).
+
+        Parameters
+        ----------
+        center : array_like, shape (3,)
+            p_C [m].
+        p_dc, p_ds : array_like, shape (3,)
+            p_{d,c} = A cos(phi), p_{d,s} = A sin(phi) componentwise [m].
+
+        Returns
+        -------
+        Ellipse
+            Amplitudes hypot(p_dc, p_ds) [m], phases atan2(p_ds, p_dc) [rad].
+
+        Raises
+        ------
+        InvalidInput
+            When a vector is malformed or both are zero.
+
+        """
         p_dc = vector('p_dc', p_dc)
         p_ds = vector('p_ds', p_ds)
         amplitude = np.hypot(p_dc, p_ds)
@@ -85,6 +105,18 @@ class Ellipse:
         rotation : array_like, shape (3, 3), optional
             Instead of normal and major_axis: the columns major, minor, normal.
 
+        Returns
+        -------
+        Ellipse
+            The same ellipse in the sinusoid form of eq. (1) (amplitudes and phases of
+            eq. 55).
+
+        Raises
+        ------
+        InvalidInput
+            Naming the field: semi-axes out of order, a zero or missing normal, a major axis
+            along the normal, a rotation that is not one.
+
         """
         return GeometricEllipse.build(center, semi_axes, normal, major_axis, rotation) \
             .to_sinusoid()
@@ -105,32 +137,107 @@ class Ellipse:
         return np.cross(self.p_ds, self.p_dc)
 
     def displacement(self, psi: Any) -> np.ndarray:
-        """Return p_d(psi) of eq. (1) [m], shape (..., 3), at phases psi [rad]."""
+        """
+        Return the displacement p_d(psi) of eq. (1) from the centre.
+
+        Parameters
+        ----------
+        psi : float or array_like, shape (...)
+            Phases psi [rad].
+
+        Returns
+        -------
+        array of shape (..., 3)
+            p_d [m].
+
+        """
         psi = np.asarray(psi, dtype=float)[..., None]
         return self.p_dc * np.sin(psi) + self.p_ds * np.cos(psi)
 
     def derivative(self, psi: Any) -> np.ndarray:
-        """Return d p_d / d psi [m/rad], shape (..., 3), at phases psi [rad]."""
+        """
+        Return the derivative d p_d / d psi (the velocity divided by psi_dot).
+
+        Parameters
+        ----------
+        psi : float or array_like, shape (...)
+            Phases psi [rad].
+
+        Returns
+        -------
+        array of shape (..., 3)
+            d p_d / d psi [m/rad].
+
+        """
         psi = np.asarray(psi, dtype=float)[..., None]
         return self.p_dc * np.cos(psi) - self.p_ds * np.sin(psi)
 
     def position(self, psi: Any) -> np.ndarray:
-        """Return p(psi) = p_C + p_d(psi) [m], shape (..., 3), at phases psi [rad]."""
+        """
+        Return the position p(psi) = p_C + p_d(psi) of eq. (1).
+
+        Parameters
+        ----------
+        psi : float or array_like, shape (...)
+            Phases psi [rad].
+
+        Returns
+        -------
+        array of shape (..., 3)
+            p [m].
+
+        """
         return np.array(self.center) + self.displacement(psi)
 
     def scaled(self, factor: float) -> 'Ellipse':
-        """Return the same ellipse with its amplitudes multiplied by factor > 0 (Sec. 6.1)."""
+        """
+        Return the same ellipse with its amplitudes multiplied by a factor F (Sec. 6.1).
+
+        Parameters
+        ----------
+        factor : float
+            F > 0.
+
+        Returns
+        -------
+        Ellipse
+            Same centre and phases, amplitudes F x_A, F y_A, F z_A [m].
+
+        Raises
+        ------
+        InvalidInput
+            When factor is not a finite number > 0.
+
+        """
         factor = finite_float('factor', factor, 'a finite number > 0')
         if factor <= 0.0:
             raise InvalidInput('factor', f'got {factor}', 'a finite number > 0')
         return Ellipse(self.center, tuple(factor * a for a in self.amplitude), self.phase)
 
     def shifted(self, center: Any) -> 'Ellipse':
-        """Return the same ellipse moved to another centre (Sec. 6.2)."""
+        """
+        Return the same ellipse moved to another centre (Sec. 6.2).
+
+        Parameters
+        ----------
+        center : array_like, shape (3,)
+            The new centre p_{C,f} [m].
+
+        Returns
+        -------
+        Ellipse
+            Same amplitudes and phases.
+
+        Raises
+        ------
+        InvalidInput
+            When center is not three finite numbers.
+
+        """
         return Ellipse(tuple(vector('center', center).tolist()), self.amplitude, self.phase)
 
     def to_geometric(self) -> 'GeometricEllipse':
-        """Principal axes, semi-axes and the parameter offset psi_0 (App. A backwards)."""
+        """Return the principal axes, semi-axes [m] and offset psi0 (App. A backwards)."""
         return GeometricEllipse.from_sinusoid(self)
 
     def to_dict(self) -> dict:
@@ -146,6 +253,18 @@ class GeometricEllipse:
 
     ``psi0`` relates the parameters: the sinusoid form at psi equals the geometric form at
     ``psi - psi0``.
+
+    Attributes
+    ----------
+    center : array of shape (3,)
+        p_C [m].
+    semi_major, semi_minor : float
+        A >= B >= 0 [m] (eq. 53).
+    rotation : array of shape (3, 3)
+        R of App. A: columns major axis, minor axis, normal (unit vectors).
+    psi0 : float
+        The parameter offset [rad].
+
     """
 
     center: np.ndarray
@@ -157,7 +276,22 @@ class GeometricEllipse:
     @classmethod
     def build(cls, center: Any, semi_axes: Any, normal: Any = None, major_axis: Any = None,
               rotation: Any = None) -> 'GeometricEllipse':
-        """Validate the user's geometric form: a rotation, or a normal plus a major axis."""
+        """
+        Validate the user's geometric form: a rotation, or a normal plus a major axis.
+
+        The parameters are ``Ellipse.from_geometric``'s.
+
+        Returns
+        -------
+        GeometricEllipse
+            With psi0 = 0.
+
+        Raises
+        ------
+        InvalidInput
+            Naming the field, as ``Ellipse.from_geometric``.
+
+        """
         center = vector('center', center)
         axes = vector('semi_axes', semi_axes, 2)
         big, small = float(axes[0]), float(axes[1])
@@ -175,7 +309,20 @@ class GeometricEllipse:
 
     @classmethod
     def from_sinusoid(cls, ellipse: Ellipse) -> 'GeometricEllipse':
-        """Principal axes of p_d = p_dc sin(psi) + p_ds cos(psi)."""
+        """
+        Return the principal axes of p_d = p_dc sin(psi) + p_ds cos(psi) (App. A backwards).
+
+        Parameters
+        ----------
+        ellipse : Ellipse
+            The sinusoid form.
+
+        Returns
+        -------
+        GeometricEllipse
+            Semi-axes [m], rotation and psi0 [rad], where |p_d| is largest.
+
+        """
         u, v = ellipse.p_dc, ellipse.p_ds
         psi0 = 0.5 * math.atan2(2.0 * float(u @ v), float(v @ v - u @ u))
         major = ellipse.displacement(psi0)
@@ -201,7 +348,7 @@ class GeometricEllipse:
         return self.rotation[:, 0]
 
     def to_sinusoid(self) -> Ellipse:
-        """Amplitudes and phases of eq. (55): p_dc = B R[:,1], p_ds = A R[:,0]."""
+        """Return the sinusoid form: amplitudes and phases of eq. (55) (Ellipse)."""
         rot = _rotate_parameter(self.rotation, self.semi_major, self.semi_minor, self.psi0)
         return Ellipse.from_vectors(self.center, rot[1], rot[0])
 
@@ -223,6 +370,7 @@ def _rotate_parameter(rotation: np.ndarray, big: float, small: float, psi0: floa
 
 
 def _check_rotation(rotation: Any) -> np.ndarray:
+    """Return rotation as a (3, 3) array, refusing one that is not orthonormal with det +1."""
     rot = array_of('rotation', rotation, (3, 3), 'a 3x3 rotation matrix (orthonormal, det +1)')
     if (np.max(np.abs(rot.T @ rot - np.eye(3))) > _ROTATION_TOL
             or abs(np.linalg.det(rot) - 1.0) > _ROTATION_TOL):
@@ -232,6 +380,7 @@ def _check_rotation(rotation: Any) -> np.ndarray:
 
 
 def _rotation_from_axes(normal: Any, major_axis: Any, circle: bool) -> np.ndarray:
+    """Return R = [major, minor, normal] (App. A) from a normal and a major axis."""
     n = _direction(vector('normal', normal))
     if n is None:
         raise InvalidInput('normal', 'zero vector', 'a non-zero normal [nx, ny, nz]')
@@ -286,6 +435,11 @@ def ellipse_from_mapping(data: Any, field: str = 'ellipse') -> Ellipse:
     InvalidInput
         Naming the field (``ellipse.semi_axes``) and what is accepted.
 
+    Returns
+    -------
+    Ellipse
+        In the sinusoid form of eq. (1).
+
     """
     if not isinstance(data, dict):
         raise InvalidInput(field, f'got {type(data).__name__}', 'a mapping with center and '
@@ -314,6 +468,7 @@ def _within_reach(data: dict, keys: tuple) -> None:
 
 
 def _require(field: str, data: dict, needed: set, allowed: set) -> None:
+    """Refuse a mapping missing a needed key or holding one not allowed."""
     missing = sorted(needed - set(data))
     if missing:
         raise InvalidInput(f'{field}.{missing[0]}', 'missing', 'see msg_docs/requests.md')
@@ -323,6 +478,7 @@ def _require(field: str, data: dict, needed: set, allowed: set) -> None:
 
 
 def _field_errors(field: str, build: Any) -> Ellipse:
+    """Return build(), prefixing field to the field an InvalidInput names."""
     try:
         return build()
     except InvalidInput as err:
