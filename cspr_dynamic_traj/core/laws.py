@@ -47,7 +47,24 @@ class UnknownLawError(ValueError):
 
 
 class MotionLaw(Protocol):
-    """Normalised law on [0, 1] with unit rise, constant outside [0, 1]."""
+    """
+    Normalised law on [0, 1] with unit rise, constant outside [0, 1].
+
+    Every method takes xi = t / T (dimensionless, float or array) and returns a float for a
+    scalar, an array of xi's shape otherwise; derivatives are with respect to xi.
+
+    Attributes
+    ----------
+    name : str
+        The registry name.
+    v_e, w_e, uv_e : float
+        V_e = max |V|, W_e = max |W| and (UV)_e = max |U V| on [0, 1] (before eq. 38).
+    w_min, w_max : float
+        W_min < 0 and W_max > 0, the extrema of W on [0, 1] (eq. 47).
+    integral_total : float
+        The integral of U over [0, 1].
+
+    """
 
     name: str
     v_e: float
@@ -57,20 +74,26 @@ class MotionLaw(Protocol):
     w_max: float
     integral_total: float
 
-    def u(self, xi: npt.ArrayLike) -> FloatOrArray: ...
+    def u(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return U(xi): 0 before the interval, 1 after it."""
 
-    def v(self, xi: npt.ArrayLike) -> FloatOrArray: ...
+    def v(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return V = dU/dxi (0 outside [0, 1])."""
 
-    def w(self, xi: npt.ArrayLike) -> FloatOrArray: ...
+    def w(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return W = d2U/dxi2 (0 outside [0, 1])."""
 
-    def j(self, xi: npt.ArrayLike) -> FloatOrArray: ...
+    def j(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return d3U/dxi3 (0 outside [0, 1])."""
 
-    def integral(self, xi: npt.ArrayLike) -> FloatOrArray: ...
+    def integral(self, xi: npt.ArrayLike) -> FloatOrArray:
+        """Return the integral of U from 0 to xi, continued with slope 1 after xi = 1."""
 
 
 # --------------------------------------------------------------------------- input validation
 
 def _finite_scalar(value: object, what: str) -> float:
+    """Return value as a finite float, or raise ValueError naming what."""
     try:
         number = float(value)
     except (TypeError, ValueError):
@@ -81,6 +104,7 @@ def _finite_scalar(value: object, what: str) -> float:
 
 
 def _finite_array(values: npt.ArrayLike, what: str) -> np.ndarray:
+    """Return values as a float array, or raise ValueError naming what if any is not finite."""
     try:
         array = np.asarray(values, dtype=float)
     except (TypeError, ValueError):
@@ -92,7 +116,7 @@ def _finite_array(values: npt.ArrayLike, what: str) -> np.ndarray:
 
 
 def _output(values: np.ndarray) -> FloatOrArray:
-    # Scalars in, floats out: callers doing scalar maths should not receive 0-d arrays.
+    """Return a float for a 0-d array (callers doing scalar maths), else the array."""
     values = np.asarray(values, dtype=float)
     return float(values) if values.ndim == 0 else values
 
@@ -100,6 +124,7 @@ def _output(values: np.ndarray) -> FloatOrArray:
 # ----------------------------------------------------------------- exact polynomial arithmetic
 
 def _trim(poly: Sequence[Fraction]) -> Poly:
+    """Return the polynomial (ascending powers) without its trailing zero coefficients."""
     coefficients = list(poly)
     while len(coefficients) > 1 and coefficients[-1] == 0:
         coefficients.pop()
@@ -107,14 +132,17 @@ def _trim(poly: Sequence[Fraction]) -> Poly:
 
 
 def _derivative(poly: Poly) -> Poly:
+    """Return the derivative of a polynomial in ascending powers."""
     return _trim([k * poly[k] for k in range(1, len(poly))])
 
 
 def _antiderivative(poly: Poly) -> Poly:
+    """Return the antiderivative vanishing at 0 of a polynomial in ascending powers."""
     return _trim([Fraction(0)] + [c / (k + 1) for k, c in enumerate(poly)])
 
 
 def _product(p: Poly, q: Poly) -> Poly:
+    """Return the product of two polynomials in ascending powers."""
     result = [Fraction(0)] * (len(p) + len(q) - 1)
     for i, a in enumerate(p):
         for k, b in enumerate(q):
@@ -123,6 +151,7 @@ def _product(p: Poly, q: Poly) -> Poly:
 
 
 def _value(poly: Poly, x: Fraction) -> Fraction:
+    """Return poly(x) exactly (Horner)."""
     result = Fraction(0)
     for coefficient in reversed(poly):
         result = result * x + coefficient
@@ -130,7 +159,7 @@ def _value(poly: Poly, x: Fraction) -> Fraction:
 
 
 def _divide_by_x_minus_one(poly: Poly) -> Poly:
-    # Synthetic division, highest degree first; the caller guarantees poly(1) == 0.
+    """Return poly / (x - 1) by synthetic division; the caller guarantees poly(1) == 0."""
     quotient = []
     carry = Fraction(0)
     for coefficient in reversed(poly[1:]):
@@ -151,6 +180,7 @@ def _deflate_unit_interval_ends(poly: Poly) -> Poly:
 
 
 def _interior_roots(poly: Poly) -> list[float]:
+    """Return the real roots of poly strictly inside (0, 1)."""
     reduced = _deflate_unit_interval_ends(poly)
     if len(reduced) < 2:
         return []
@@ -167,6 +197,7 @@ def _range_on_unit_interval(poly: Poly) -> tuple[float, float]:
 
 
 def _abs_max_on_unit_interval(poly: Poly) -> float:
+    """Return max |poly| on [0, 1]."""
     low, high = _range_on_unit_interval(poly)
     return max(abs(low), abs(high))
 
@@ -184,7 +215,22 @@ def _powers(x: np.ndarray, count: int) -> np.ndarray:
 # ---------------------------------------------------------------------------- polynomial laws
 
 class PolynomialLaw:
-    """Polynomial law U(xi) rising from 0 to 1 with V and W zero at both ends."""
+    """
+    Polynomial law U(xi) rising from 0 to 1 with V and W zero at both ends (eq. 33).
+
+    Parameters
+    ----------
+    name : str
+        The registry name.
+    coefficients : sequence of int or Fraction
+        U's coefficients in ascending powers of xi.
+
+    Raises
+    ------
+    ValueError
+        When U misses eq. (33)'s boundary conditions or is not monotone on [0, 1].
+
+    """
 
     def __init__(self, name: str, coefficients: Sequence[int | Fraction]) -> None:
         """Build the law from its coefficients in ascending powers of xi (exact rationals)."""
@@ -206,10 +252,24 @@ class PolynomialLaw:
             self._table[:len(poly), row] = [float(c) for c in poly]
 
     def table(self, xi: np.ndarray) -> np.ndarray:
-        """Return U, V, W and the integral of U at xi in [0, 1]: shape (n, 4), unchecked (fast)."""
+        """
+        Return U, V, W and the integral of U at once, unchecked (fast).
+
+        Parameters
+        ----------
+        xi : array
+            n abscissae in [0, 1] (not checked, not continued outside).
+
+        Returns
+        -------
+        array of shape (n, 4)
+            Columns U, V, W and the integral of U.
+
+        """
         return (self._table.T @ _powers(np.ravel(xi), self._table.shape[0])).T
 
     def _check_shape(self, u_poly: Poly, v_poly: Poly, w_poly: Poly) -> None:
+        """Refuse a U missing eq. (33)'s boundary conditions or not monotone increasing."""
         zero, one = Fraction(0), Fraction(1)
         ends_ok = _value(u_poly, zero) == 0 and _value(u_poly, one) == 1 and all(
             _value(p, x) == 0 for p in (v_poly, w_poly) for x in (zero, one))
@@ -220,9 +280,11 @@ class PolynomialLaw:
             raise ValueError(f'law {self.name!r}: U must be monotone increasing on [0, 1]')
 
     def __repr__(self) -> str:
+        """Return PolynomialLaw('name')."""
         return f'PolynomialLaw({self.name!r})'
 
     def _evaluate(self, index: int, xi: npt.ArrayLike, flat_outside: bool) -> FloatOrArray:
+        """Return polynomial index (U, V, W, d3U, integral) at xi, clipped to [0, 1]."""
         x = _finite_array(xi, 'xi')
         values = npoly.polyval(np.clip(x, 0.0, 1.0), self._floats[index])
         if flat_outside:
@@ -262,6 +324,16 @@ def get_law(name: str) -> PolynomialLaw:
     """
     Return the amplitude/centre law U(xi) registered under name (``LAWS``: quintic, septic).
 
+    Parameters
+    ----------
+    name : str
+        'quintic' or 'septic'.
+
+    Returns
+    -------
+    PolynomialLaw
+        U(xi) meeting eq. (33).
+
     Raises
     ------
     UnknownLawError
@@ -277,7 +349,20 @@ def get_law(name: str) -> PolynomialLaw:
 # ------------------------------------------------------------------- linear law, parabolic blends
 
 class LinearParabolicBlendLaw:
-    """Linear law with parabolic blends: u' is a trapezoid, ramping over `blend` at each end."""
+    """
+    Linear law with parabolic blends (Sec. 5): u' is a trapezoid, ramping over `blend`.
+
+    Parameters
+    ----------
+    blend : float
+        The fraction of the interval spent ramping u' at each end, in (0, 0.5].
+
+    Raises
+    ------
+    ValueError
+        When blend is outside (0, 0.5].
+
+    """
 
     name = LSPB_NAME
 
@@ -297,6 +382,7 @@ class LinearParabolicBlendLaw:
         self._piece_table = self._pieces_in_powers()
 
     def _uv_peak(self) -> float:
+        """Return (UV)_e = max u v on [0, 1] in closed form."""
         # u*v only decreases where v does: on the last blend, with r = 1 - s, it is
         # (v_e r / b)(1 - v_e r^2 / (2 b)), stationary at r^2 = 2 b / (3 v_e).
         b, v_e = self.blend, self.v_e
@@ -306,14 +392,17 @@ class LinearParabolicBlendLaw:
         return v_e * (1.0 - 0.5 * v_e * b)
 
     def __repr__(self) -> str:
+        """Return LinearParabolicBlendLaw(blend=b)."""
         return f'LinearParabolicBlendLaw(blend={self.blend!r})'
 
     def _pieces(self, xi: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return xi checked, s = xi clipped to [0, 1] and r = 1 - s."""
         x = _finite_array(xi, 'xi')
         s = np.clip(x, 0.0, 1.0)
         return x, s, 1.0 - s
 
     def _select(self, s: np.ndarray, head, mid, tail) -> np.ndarray:
+        """Return head on the first blend, mid on the line, tail on the last blend."""
         return np.select([s < self.blend, s <= 1.0 - self.blend], [head, mid], tail)
 
     def u(self, xi: npt.ArrayLike) -> FloatOrArray:
@@ -343,7 +432,20 @@ class LinearParabolicBlendLaw:
         return _output(np.zeros_like(x))
 
     def table(self, xi: np.ndarray) -> np.ndarray:
-        """Return u, v, w and the integral at xi in [0, 1]: shape (n, 4), in one pass (fast)."""
+        """
+        Return u, v, w and the integral at once, in one pass (fast).
+
+        Parameters
+        ----------
+        xi : array
+            n abscissae (clipped to [0, 1]).
+
+        Returns
+        -------
+        array of shape (n, 4)
+            Columns u, v, w and the integral of u.
+
+        """
         s = np.minimum(np.maximum(np.ravel(xi), 0.0), 1.0)
         tail = s > 1.0 - self.blend
         # The last blend is a cubic in r = 1 - s: u(1) = 1 and v(1) = 0 stay exact there.
@@ -389,6 +491,11 @@ def get_frequency_law(name: str, blend: float = DEFAULT_BLEND) -> MotionLaw:
         ``FREQUENCY_LAW_NAMES``.
     blend : float
         The fraction of the interval spent ramping psi_ddot at each end, for 'lspb' only.
+
+    Returns
+    -------
+    MotionLaw
+        U(xi) with psi_dot = omega_I + (omega_F - omega_I) U and V its psi_ddot shape.
 
     Raises
     ------
