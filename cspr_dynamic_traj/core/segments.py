@@ -127,12 +127,39 @@ class Segment:
         return dataclasses.replace(self, report={**self.report, **entries})
 
     def at(self, t: Any) -> Kinematics:
-        """Return the kinematics at plan times t [s] (scalar or array), clamped to the segment."""
+        """
+        Return the kinematics at plan times, clamped to the segment.
+
+        Parameters
+        ----------
+        t : float or array_like, shape S
+            Plan times [s].
+
+        Returns
+        -------
+        Kinematics
+            p [m], v [m/s], a [m/s^2] of shape S + (3,), psi [rad] and psi_dot [rad/s] of
+            shape S.
+
+        """
         tau = np.asarray(t, dtype=float) - self.t_start
         return self.local(tau)
 
     def local(self, tau: Any) -> Kinematics:
-        """Return the kinematics at local times tau [s] in [0, duration] (a scalar or array)."""
+        """
+        Return the kinematics at local times tau in [0, duration] (clamped there).
+
+        Parameters
+        ----------
+        tau : float or array_like, shape S
+            Times since t_start [s].
+
+        Returns
+        -------
+        Kinematics
+            As ``at``.
+
+        """
         tau = np.asarray(tau, dtype=float)
         shape = tau.shape
         tau = np.ravel(tau)
@@ -148,7 +175,7 @@ class Segment:
                           psi.reshape(shape), psi_dot.reshape(shape))
 
     def end_phase(self) -> float:
-        """Return psi at the end of the segment."""
+        """Return psi [rad] at the end of the segment."""
         return float(self.local(np.array([self.duration])).psi[0])
 
     def to_dict(self) -> dict:
@@ -227,9 +254,24 @@ def _check_law(field_name: str, name: Any, names: tuple, lookup: Any) -> None:
 
 def kinematics(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) -> Kinematics:
     """
-    Kinematics at local times tau (1-D), xi = tau / T clipped, for durations big_t.
+    Return the kinematics at local times tau, with xi = tau / T clipped to [0, 1].
 
-    big_t is the segment's duration or one per sample (a batch of durations at once).
+    Parameters
+    ----------
+    segment : Segment
+        The segment (its own duration is ignored: big_t replaces it).
+    tau : array of shape (n,)
+        Local times [s].
+    xi : array of shape (n,)
+        tau / big_t clipped to [0, 1].
+    big_t : float or array of shape (n,)
+        The duration T [s], or one per sample (a batch of durations at once).
+
+    Returns
+    -------
+    Kinematics
+        p, v, a of shape (n, 3) [m, m/s, m/s^2], psi and psi_dot of shape (n,).
+
     """
     p, v, a, psi, psi_dot = motion(segment, tau, xi, big_t, True)
     return Kinematics(p.T, v.T, a.T, psi, psi_dot)
@@ -238,14 +280,29 @@ def kinematics(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any) ->
 def motion(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any,
            velocity: bool) -> tuple:
     """
-    Return p, v (None unless velocity), a as (3, n) arrays, psi and psi_dot at tau.
+    Return p, v, a, psi and psi_dot at tau, position and derivatives as (3, n) arrays.
 
-    ``p = C + s p_d(psi)`` and its derivatives are linear in (C0, delta C, p_dc, p_ds): one
-    product of a per-sample coefficient table with those four vectors gives p, v and a.
+    ``p = C + s p_d(psi)`` (eqs. 32, 44 with psi(t) of Sec. 5) and its derivatives are
+    linear in (C0, delta C, p_dc, p_ds): one product of a per-sample coefficient table with
+    those four vectors gives p, v and a.
+
+    Parameters
+    ----------
+    segment, tau, xi, big_t
+        As ``kinematics``.
+    velocity : bool
+        Compute v (else it is None).
+
+    Returns
+    -------
+    tuple
+        p [m], v [m/s] or None, a [m/s^2], each of shape (3, n); psi [rad] and psi_dot
+        [rad/s], each of shape (n,).
+
     """
     delta_c = segment.center1 - segment.center0
     delta_s = segment.scale1 - segment.scale0
-    psi, w1, w2 = _phase(segment, tau, xi, big_t)
+    psi, w1, w2 = _phase(segment, tau, xi, big_t)  # psi, psi_dot, psi_ddot
     sin, cos = np.sin(psi), np.cos(psi)
     # rows p, a (and v): coefficients of C0, delta C, p_dc and p_ds per sample
     coef = np.zeros((3 if velocity else 2, 4, tau.shape[0]))
@@ -258,7 +315,7 @@ def motion(segment: Segment, tau: np.ndarray, xi: np.ndarray, big_t: Any,
         np.multiply(table[:, 2], inv * inv, out=u2)
         u1 = coef[2, 1] if velocity else np.empty(tau.shape)
         np.multiply(table[:, 1], inv, out=u1)
-        s, s1, s2 = segment.scale0 + delta_s * u, delta_s * u1, delta_s * u2
+        s, s1, s2 = segment.scale0 + delta_s * u, delta_s * u1, delta_s * u2  # s, s', s''
     else:
         s, s1, s2 = segment.scale0, 0.0, 0.0
     sw = s * w1
