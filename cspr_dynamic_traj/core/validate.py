@@ -1,4 +1,9 @@
-"""Small validators shared by the core's constructors."""
+"""
+Small validators shared by the core's constructors.
+
+Each takes the request field's name, the value and what is accepted, returns the value as a
+float or a float array, and raises ``InvalidInput`` naming the field otherwise.
+"""
 
 import math
 from typing import Any, Optional
@@ -33,7 +38,7 @@ def finite_float(field: str, value: Any, accepted: str = 'a finite number') -> f
 
 
 def positive_float(field: str, value: Any, accepted: str = 'a finite number > 0') -> float:
-    """Return value as a finite float > 0."""
+    """Return value as a finite float > 0, or raise InvalidInput naming the field."""
     number = finite_float(field, value, accepted)
     if number <= 0.0:
         raise InvalidInput(field, f'got {number!r}', accepted)
