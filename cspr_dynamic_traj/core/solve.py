@@ -62,7 +62,23 @@ class Margins(NamedTuple):
     accel_max: float
 
     def feasible(self, robot: Robot, margin: float = 0.0) -> bool:
-        """Whether every limit of the robot holds, tensions at least margin [N] above the floor."""
+        """
+        Return whether every limit of the robot holds, tensions margin above the floor.
+
+        Parameters
+        ----------
+        robot : Robot
+            Its limits are checked.
+        margin : float
+            Extra tension [N] above tension_min.
+
+        Returns
+        -------
+        bool
+            tension_min + margin <= tensions <= tension_max, speeds and acceleration within
+            their limits.
+
+        """
         lim = robot.limits
         return (self.tension_min >= lim.tension_min + margin
                 and self.tension_max <= lim.tension_max
@@ -71,9 +87,22 @@ class Margins(NamedTuple):
 
 def sample_count(segment: Segment, duration: Optional[float] = None) -> int:
     """
-    Return the dense sample count of a segment (at another duration [s] if given).
+    Return the dense sample count of a segment (at another duration if given).
 
     ``SAMPLES_PER_REV`` per revolution of psi plus ``MIN_SAMPLES``, at most ``MAX_SAMPLES``.
+
+    Parameters
+    ----------
+    segment : Segment
+        Its omega0, omega1 [rad/s] set the revolutions.
+    duration : float, optional
+        The duration [s] (the segment's own by default).
+
+    Returns
+    -------
+    int
+        The sample count.
+
     """
     big_t = segment.duration if duration is None else duration
     revolutions = 0.5 * (abs(segment.omega0) + abs(segment.omega1)) * big_t / (2 * math.pi)
@@ -184,7 +213,24 @@ def margins_at(robot: Robot, segment: Segment, durations: Any,
 
 
 def sample_counts(segment: Segment, durations: np.ndarray, density: float = 1.0) -> np.ndarray:
-    """Return ``sample_count`` at each duration [s] (array of shape (n,)), times density."""
+    """
+    Return ``sample_count`` at each of several durations, times density.
+
+    Parameters
+    ----------
+    segment : Segment
+        Its omega0, omega1 [rad/s] set the revolutions.
+    durations : array of shape (n,)
+        The durations [s].
+    density : float
+        A factor on every count (at least 3 samples each).
+
+    Returns
+    -------
+    array of int, shape (n,)
+        The sample counts.
+
+    """
     revolutions = 0.5 * (abs(segment.omega0) + abs(segment.omega1)) * durations / (2 * math.pi)
     n = np.minimum(MAX_SAMPLES, np.maximum(MIN_SAMPLES, SAMPLES_PER_REV * revolutions
                                            + MIN_SAMPLES))
@@ -209,7 +255,23 @@ class Sweep:
         self.solver = Cramer(robot)
 
     def __call__(self, durations: Any, margin: float = 0.0) -> np.ndarray:
-        """Return the slack at each duration (a 1-D array), tensions margin [N] above the floor."""
+        """
+        Return the slack at each duration, tensions margin above the floor.
+
+        Parameters
+        ----------
+        durations : array_like, shape (n,)
+            The durations [s].
+        margin : float
+            Extra tension [N] above tension_min.
+
+        Returns
+        -------
+        array of shape (n,)
+            min(lowest tension - tension_min - margin, other limits' slack): >= 0 iff every
+            limit holds at the samples.
+
+        """
         low, other = self.parts(durations)
         return np.minimum(low - margin, other)
 
@@ -220,6 +282,17 @@ class Sweep:
         The lowest tension minus tension_min [N], and the signed distance to the nearest other
         limit (tension_max, cable_speed_max, accel_max; inf without one): each >= 0 iff its
         limits hold at the samples.
+
+        Parameters
+        ----------
+        durations : array_like, shape (n,)
+            The durations [s].
+
+        Returns
+        -------
+        (array, array), each of shape (n,)
+            The tension slack [N] and the other limits' slack (mixed units).
+
         """
         durations = np.asarray(durations, dtype=float)
         counts = sample_counts(self.segment, durations, self.density)
@@ -292,6 +365,11 @@ class Cramer:
             Positions [m] from the anchors' centroid (``origin``).
         acc : array of shape (3, n)
             Accelerations [m/s^2].
+
+        Returns
+        -------
+        (array, array), each of shape (3, n)
+            tau_1..3 [N] (negative where a cable would push) and rho_1..3 [m].
 
         """
         robot = self.robot
