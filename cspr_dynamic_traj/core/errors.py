@@ -9,7 +9,19 @@ from typing import Optional
 
 
 class InvalidInput(ValueError):
-    """A request field is malformed: the message names the field and what is accepted."""
+    """
+    A request field is malformed: the message names the field and what is accepted.
+
+    Parameters
+    ----------
+    field : str
+        The field, dotted for nested ones (``ellipse.semi_axes``).
+    problem : str
+        What is wrong with the value given.
+    accepted : str
+        What the field accepts (with its unit), or empty.
+
+    """
 
     def __init__(self, field: str, problem: str, accepted: str = '') -> None:
         self.field = field
@@ -22,7 +34,17 @@ class InvalidInput(ValueError):
 
 
 class Infeasible(Exception):
-    """A well-formed request that no duration (or not the given one) makes safe."""
+    """
+    A well-formed request that no duration (or not the given one) makes safe.
+
+    Parameters
+    ----------
+    message : str
+        One line with the numbers.
+    report : dict, optional
+        The planner's findings (bound, exact, margins, ...) as plain data.
+
+    """
 
     def __init__(self, message: str, report: Optional[dict] = None) -> None:
         super().__init__(message)
