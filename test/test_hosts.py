@@ -321,7 +321,7 @@ def test_the_drive_refuses_trajectories_off_its_clock(hosts, tmp_path, offset):
     if abs(offset) > 0.25:
         side = 'ahead of' if offset > 0 else 'behind'
         found = re.search(rf'stamp ([0-9.]+) s {side} the drive clock \(more than '
-                          r'stamp_tolerance 1 s\)', values['last bad command'])
+                          r'stamp_tolerance 1 s[,)]', values['last bad command'])
         assert found and abs(float(found.group(1)) - abs(offset)) < 0.2, values
         assert values['commands accepted'] == '0' and refused.get('stamp', 0) > 20
         assert set(refused) == {'stamp'} and sim['level'] == 1
