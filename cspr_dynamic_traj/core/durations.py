@@ -64,7 +64,17 @@ class Options:
     control_period: float = 1.0 / DEFAULT_CONTROL_RATE
 
     def __post_init__(self) -> None:
-        """Validate every field; InvalidInput names the request key."""
+        """
+        Validate every field and store the validated numbers.
+
+        Raises
+        ------
+        InvalidInput
+            Naming the request key (``duration_mode``, ``tension_margin``,
+            ``duration_tolerance``, ``control_rate``, ``motion_law`` or ``frequency_law``)
+            whose value is out of range or unknown.
+
+        """
         if self.mode not in MODES:
             raise InvalidInput('duration_mode', f'got {self.mode!r}', 'exact, bound')
         margin = finite_float('tension_margin', self.tension_margin,
@@ -92,7 +102,16 @@ class Options:
         object.__setattr__(self, 'control_period', period)
 
     def to_dict(self) -> dict:
-        """Return the options as the request keys of msg_docs/requests.md."""
+        """
+        Return the options as the request keys of msg_docs/requests.md.
+
+        Returns
+        -------
+        dict
+            ``duration_mode``, ``tension_margin`` [N], ``duration_tolerance``,
+            ``motion_law``, ``frequency_law`` and ``control_rate`` [Hz].
+
+        """
         return {'duration_mode': self.mode, 'tension_margin': self.tension_margin,
                 'duration_tolerance': self.duration_tolerance, 'motion_law': self.law,
                 'frequency_law': self.frequency_law, 'control_rate': 1.0 / self.control_period}
@@ -134,6 +153,9 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
     """
     Pick and verify the duration; attach bound, exact, window and margins to the report.
 
+    The certificate ``bound`` is the paper's sufficient duration (eq. 31 for a frequency
+    change, eq. 43 for a ramp, eq. 52 for a centre shift), extended to tension_min.
+
     Parameters
     ----------
     robot, build
@@ -152,6 +174,13 @@ def choose_duration(robot: Robot, build: Callable[[float], Segment], bound: floa
         The paper's own bound (tau > 0); the same as bound when tension_min is 0.
     held : (float, float)
         The margin [N] of the motion at the start and at the end (``held_margin``).
+
+    Returns
+    -------
+    Segment
+        ``build(T)`` at the chosen duration T [s], its report carrying ``bound``,
+        ``bound_paper``, ``exact``, ``exact_below`` [s], ``mode``, ``margin_required`` [N],
+        the window and the margins of the dense solve (msg_docs/requests.md).
 
     Raises
     ------
@@ -245,6 +274,7 @@ def _set_exact(report: dict, exact, floor: float) -> None:
 
 
 def _window_report(robot: Robot, window, m: Margins) -> dict:
+    """Return the report's window keys: the window's, or those of a given duration."""
     if window is None:
         return {'window': None, 'margin_held': m.tension_min - robot.limits.tension_min,
                 'verified': 'dense direct solve at the given duration'}
@@ -252,6 +282,7 @@ def _window_report(robot: Robot, window, m: Margins) -> dict:
 
 
 def _margin_report(m: Margins) -> dict:
+    """Return the report's margin keys: the extreme tensions [N], speed [m/s], accel [m/s^2]."""
     return {'min_tension': m.tension_min, 'min_tension_cable': m.tension_min_cable,
             'min_tension_time': m.tension_min_t, 'max_tension': m.tension_max,
             'max_cable_speed': m.speed_max, 'max_accel': m.accel_max}
@@ -259,6 +290,7 @@ def _margin_report(m: Margins) -> dict:
 
 def _violation(robot: Robot, m: Margins, window, chosen: float, label: str,
                report: dict) -> str:
+    """Return why the chosen duration is unsafe: the first limit broken, with the numbers."""
     lim = robot.limits
     exact = report.get('exact')
     hint = f'; the exact minimum is {exact:.4g} s' if exact else ''
