@@ -59,7 +59,18 @@ ZERO_TOLERANCE_RATIO = 1.02
 
 
 class Exact(NamedTuple):
-    """The exact minimum duration [s] (inf if none) and whether it lies below the floor."""
+    """
+    The exact minimum duration of a transition, by dense direct solve.
+
+    Attributes
+    ----------
+    duration : float
+        The smallest duration keeping every limit [s] (inf if none up to MAX_DURATION).
+    below_floor : bool
+        Whether every duration down to the floor (one control period) is feasible, so the
+        minimum lies below it and ``duration`` is the floor.
+
+    """
 
     duration: float
     below_floor: bool
@@ -93,7 +104,17 @@ class Window(NamedTuple):
     last_failure: float
 
     def to_report(self) -> dict:
-        """Report keys: the window [s], the margin held [N] and how it was verified."""
+        """
+        Return the check as report keys (msg_docs/requests.md).
+
+        Returns
+        -------
+        dict
+            ``window``: [start, end] [s]; ``margin_held``: the lowest tension minus
+            tension_min over the window [N]; ``verified``: how many durations were solved,
+            with how many samples each.
+
+        """
         return {'window': [self.start, self.end], 'margin_held': self.low,
                 'verified': f'dense direct solve at {self.count} durations in the window, '
                             f'>= {self.samples} samples each'}
@@ -271,6 +292,8 @@ def window_check(robot: Robot, build: Callable[[float], Segment], duration: floa
     Returns
     -------
     Window
+        The window [T, T (1 + tolerance)] [s], the durations and samples solved, the lowest
+        tension minus tension_min [N], whether every limit held and the last failure [s].
 
     """
     end = duration * (1.0 + tolerance)
