@@ -74,7 +74,20 @@ class State:
     moving: bool
 
     def ellipse_vectors(self, center: Optional[np.ndarray] = None) -> co.EllipseVectors:
-        """Return the current ellipse as coefficient vectors (optionally at another centre)."""
+        """
+        Return the current ellipse as the coefficient vectors of eq. (22).
+
+        Parameters
+        ----------
+        center : array of shape (3,), optional
+            Another centre [m] for the same shape; the state's centre when None.
+
+        Returns
+        -------
+        EllipseVectors
+            The centre, p_dc and p_ds [m], each a tuple of 3 floats.
+
+        """
         c = self.center if center is None else center
         return co.EllipseVectors(tuple(c), tuple(self.p_dc), tuple(self.p_ds))
 
@@ -112,7 +125,7 @@ def held_margin(robot: Robot, state: State) -> float:
 
 def periodic_range(robot: Robot, ev: co.EllipseVectors) -> tuple:
     """
-    Return the admissible omega range of an ellipse under the robot's limits, memoised.
+    Return the admissible omega range of an ellipse under the robot's limits (Sec. 4).
 
     Parameters
     ----------
@@ -192,6 +205,7 @@ def require_omega(robot: Robot, ev: co.EllipseVectors, omega: float, what: str) 
 
 
 def _segment(kind: str, state: State, duration: float, options: Options, **kw) -> Segment:
+    """Return a segment of ``kind`` starting at state, unchanged but for the fields in kw."""
     base = {'kind': kind, 't_start': state.t, 'duration': duration, 'p_dc': state.p_dc,
             'p_ds': state.p_ds, 'center0': state.center, 'center1': state.center,
             'scale0': 1.0, 'scale1': 1.0, 'omega0': state.omega, 'omega1': state.omega,
@@ -228,6 +242,11 @@ def plan_start(robot: Robot, state: State, p_dc: np.ndarray, p_ds: np.ndarray, o
     Segment
         The ramp-up (kind ``start``), the paper's bound that of eqs. (34)-(43).
 
+    Raises
+    ------
+    Infeasible
+        When omega is outside the target's range, or no duration keeps every limit.
+
     """
     target = State(state.t, state.center, p_dc, p_ds, omega, state.psi, True)
     ev = target.ellipse_vectors()
@@ -260,8 +279,12 @@ def start_segments(robot: Robot, state: State, ellipse: Ellipse, omega: float, o
     Returns
     -------
     list of Segment
-        [the reposition (a ``move_center`` at scale 0), if any, then the ramp-up]. Infeasible
-        also where the centre is outside the static workspace.
+        [the reposition (a ``move_center`` at scale 0), if any, then the ramp-up].
+
+    Raises
+    ------
+    Infeasible
+        As ``plan_start``; also where the centre is outside the static workspace.
 
     """
     out: List[Segment] = []
@@ -274,7 +297,20 @@ def start_segments(robot: Robot, state: State, ellipse: Ellipse, omega: float, o
 
 
 def same_point(a: np.ndarray, b: np.ndarray) -> bool:
-    """Return whether two rest points [m], arrays of shape (3,), are one (within SAME_POINT)."""
+    """
+    Return whether two rest points are one: closer than SAME_POINT.
+
+    Parameters
+    ----------
+    a, b : array_like of shape (3,)
+        The points [m].
+
+    Returns
+    -------
+    bool
+        ``|a - b| <= SAME_POINT`` (1e-9 m).
+
+    """
     return bool(np.linalg.norm(np.asarray(a, dtype=float) - b) <= SAME_POINT)
 
 
@@ -294,7 +330,12 @@ def reposition(robot: Robot, state: State, center: np.ndarray, options: Options)
     Segment
         A ``move_center`` at scale 0 along ``options.law``, its duration chosen by
         ``choose_duration`` (no paper bound exists for it: ``bound`` is null) and verified by a
-        dense solve. Infeasible also where the point is outside the static workspace.
+        dense solve.
+
+    Raises
+    ------
+    Infeasible
+        Where the point is outside the static workspace, or no duration keeps every limit.
 
     """
     if not bool(robot.in_static_workspace(center)):
@@ -302,6 +343,7 @@ def reposition(robot: Robot, state: State, center: np.ndarray, options: Options)
                          'static workspace: the robot cannot rest there')
 
     def build(duration: float) -> Segment:
+        """Return the move at the given duration [s]."""
         return _segment('move_center', state, duration, options, center1=center, scale0=0.0,
                         scale1=0.0, omega0=0.0, omega1=0.0)
 
@@ -326,8 +368,13 @@ def plan_stop(robot: Robot, state: State, options: Options,
     Returns
     -------
     Segment
-        The direct ramp-down (kind ``stop``); ``stop_segments`` adds the remedy near a range
-        end.
+        The direct ramp-down (kind ``stop``), the paper's bound that of eqs. (34)-(43);
+        ``stop_segments`` adds the remedy near a range end.
+
+    Raises
+    ------
+    Infeasible
+        When no duration (or not the given one) keeps every limit.
 
     """
     ev = state.ellipse_vectors()
@@ -347,14 +394,24 @@ def stop_segments(robot: Robot, state: State, options: Options,
     an end of the range (the hold keeps less than tension_margin), or when the direct
     ramp-down has no safe duration, a frequency change to mid-range comes first (the
     paper's remedy, its ``reason`` in its report); the other way is tried when the first
-    fails. The parameters are ``plan_stop``'s; a given duration is always the direct
-    ramp-down's.
+    fails.
+
+    Parameters
+    ----------
+    robot, state, options
+        As for every planner (the module docstring); ``state`` moving.
+    duration : float, optional
+        A given duration [s], always the direct ramp-down's (no remedy is tried).
 
     Returns
     -------
     list of Segment
-        [the ramp-down], or [the change to mid-range, the ramp-down there]. Infeasible says
-        why the direct plan fails, then why the remedy does.
+        [the ramp-down], or [the change to mid-range, the ramp-down there].
+
+    Raises
+    ------
+    Infeasible
+        Why the direct plan fails, then why the remedy does.
 
     """
     if duration is not None:
@@ -415,6 +472,7 @@ def _remedy_change(robot: Robot, state: State, mid: float, options: Options, kin
 
 
 def _stop_remedy(robot: Robot, state: State, options: Options, why: str) -> List[Segment]:
+    """Return the Sec. 6.1 remedy of a stop: the change to mid-range, the ramp-down there."""
     mid = _mid_range(robot, state, state.ellipse_vectors(), 'stop remedy')
     change = _remedy_change(robot, state, mid, options, 'stop', why)
     return [change, plan_stop(robot, end_state(change), options)]
@@ -437,7 +495,13 @@ def plan_rescale(robot: Robot, state: State, factor: float, options: Options,
     Returns
     -------
     Segment
-        The direct rescale (kind ``rescale``).
+        The direct rescale (kind ``rescale``), the paper's bound that of eqs. (34)-(43)
+        with U from 1 to F.
+
+    Raises
+    ------
+    Infeasible
+        When omega is outside the scaled ellipse's range, or no duration keeps every limit.
 
     """
     target = state.ellipse_vectors()
@@ -459,13 +523,27 @@ def rescale_segments(robot: Robot, state: State, factor: float, options: Options
     The remedy is a frequency change to the middle of the overlap of the two ellipses'
     ranges, the rescale there, and a frequency change back to the current omega (each with
     its ``reason``). It comes first near a range end (the hold keeps less than
-    tension_margin); elsewhere only when the direct rescale has no safe duration. The
-    parameters are ``plan_rescale``'s; a given duration is the direct rescale's.
+    tension_margin); elsewhere only when the direct rescale has no safe duration.
+
+    Parameters
+    ----------
+    robot, state, options
+        As for every planner (the module docstring); ``state`` moving.
+    factor : float
+        F > 0: the amplitudes are multiplied by it.
+    duration : float, optional
+        A given duration [s], always the direct rescale's (no remedy is tried).
 
     Returns
     -------
     list of Segment
         [the rescale], or [the change to mid-range, the rescale, the change back].
+
+    Raises
+    ------
+    Infeasible
+        When omega is outside the scaled ellipse's range, or why the direct plan fails,
+        then why the remedy does.
 
     """
     if duration is not None:
@@ -480,6 +558,7 @@ def rescale_segments(robot: Robot, state: State, factor: float, options: Options
 
 def _rescale_remedy(robot: Robot, state: State, factor: float, options: Options,
                     why: str) -> List[Segment]:
+    """Return the Sec. 6.1 remedy of a rescale: to mid-range, the rescale, back to omega."""
     mid = _mid_range(robot, state, _scaled(state, factor), 'rescale remedy')
     change = _remedy_change(robot, state, mid, options, 'rescale', why)
     rescale = plan_rescale(robot, end_state(change), factor, options)
@@ -489,6 +568,7 @@ def _rescale_remedy(robot: Robot, state: State, factor: float, options: Options,
 
 
 def _scaled(state: State, factor: float) -> co.EllipseVectors:
+    """Return the state's ellipse with p_dc and p_ds multiplied by factor, same centre."""
     return co.EllipseVectors(tuple(state.center), tuple(factor * x for x in state.p_dc),
                              tuple(factor * x for x in state.p_ds))
 
@@ -508,8 +588,15 @@ def plan_frequency(robot: Robot, state: State, omega_f: float, options: Options,
     Returns
     -------
     Segment
-        The frequency change; its report adds ``psi_ddot_max`` (eq. 31, certifying
-        tension_min) and the ellipse's admissible ``range`` [rad/s].
+        The frequency change (kind ``change_frequency``), the paper's bound
+        ``|omega_f - omega| V_e / psi_ddot_max`` of eq. (31); its report adds
+        ``psi_ddot_max`` [rad/s^2] (eq. 31, certifying tension_min) and the ellipse's
+        admissible ``range`` [rad/s].
+
+    Raises
+    ------
+    Infeasible
+        When omega_f is outside the ellipse's range, or no duration keeps every limit.
 
     """
     ev = state.ellipse_vectors()
@@ -541,6 +628,11 @@ def plan_shift(robot: Robot, state: State, center_f: np.ndarray, options: Option
     -------
     Segment
         The centre shift (kind ``move_center``), the paper's bound that of eqs. (44)-(52).
+
+    Raises
+    ------
+    Infeasible
+        When omega is outside the shifted ellipse's range, or no duration keeps every limit.
 
     """
     ev = state.ellipse_vectors()
