@@ -70,6 +70,7 @@ class Plan:
 
     def __init__(self, robot: Robot, rest_at: Any, options: Options = Options(),
                  t0: float = 0.0) -> None:
+        """Start the timeline with an open-ended rest at rest_at from t0 (class docstring)."""
         self.robot = robot
         self.options = options
         point = np.asarray(rest_at, dtype=float)
@@ -100,6 +101,12 @@ class Plan:
         """
         Return the exact state where the next segment will start.
 
+        Returns
+        -------
+        State
+            The end of the last finite segment (``transitions.end_state``), or the point of
+            an open-ended rest.
+
         Raises
         ------
         RuntimeError
@@ -115,7 +122,16 @@ class Plan:
         return tr.end_state(last)
 
     def copy(self) -> 'Plan':
-        """Return a copy whose timeline changes apart from this one's (segments are shared)."""
+        """
+        Return a copy whose timeline changes apart from this one's.
+
+        Returns
+        -------
+        Plan
+            The same robot and options, its own segment list (the segments themselves are
+            shared: they are immutable).
+
+        """
         other = copy.copy(self)
         other.segments = list(self.segments)
         other._starts = list(self._starts)
@@ -123,10 +139,16 @@ class Plan:
 
     def cut_after(self, index: int, duration: Optional[float] = None) -> None:
         """
-        Drop every segment after segment ``index``; give that one ``duration`` [s] if given.
+        Drop every segment after segment ``index``; give that one ``duration`` if given.
 
-        ``math.inf`` makes it open-ended again (a rest or hold that lasts until the next
-        request).
+        Parameters
+        ----------
+        index : int
+            The segment to keep last (0-based).
+        duration : float, optional
+            Its new duration [s]; ``math.inf`` makes it open-ended again (a rest or hold that
+            lasts until the next request). None keeps its duration.
+
         """
         del self.segments[index + 1:]
         del self._starts[index + 1:]
@@ -134,7 +156,20 @@ class Plan:
             self.segments[index] = self.segments[index].with_duration(duration)
 
     def close_at(self, t: float) -> None:
-        """End an open-ended last segment at plan time t [s] (not before its start)."""
+        """
+        End an open-ended last segment at plan time t; a finite last segment is kept.
+
+        Parameters
+        ----------
+        t : float
+            The plan time [s] the last segment ends at.
+
+        Raises
+        ------
+        ValueError
+            When t is before the last segment's start.
+
+        """
         last = self.segments[-1]
         if not math.isinf(last.duration):
             return
@@ -163,6 +198,7 @@ class Plan:
             self._push(_static(kind, state, self.options))
 
     def _push(self, segment: Segment) -> None:
+        """Append a segment, closing an open-ended last segment where it starts."""
         last = self.segments[-1]
         if math.isinf(last.duration):
             self.segments[-1] = last.with_duration(segment.t_start - last.t_start)
@@ -170,12 +206,31 @@ class Plan:
         self._starts.append(segment.t_start)
 
     def index_at(self, t: float) -> int:
-        """Return the index of the segment running at plan time t [s] (0 before the start)."""
+        """
+        Return the index of the segment running at plan time t.
+
+        Parameters
+        ----------
+        t : float
+            The plan time [s].
+
+        Returns
+        -------
+        int
+            The last segment starting at or before t (a boundary belongs to the later
+            segment); 0 before the plan's start.
+
+        """
         return max(bisect.bisect_right(self._starts, t) - 1, 0)
 
     def sample(self, t: Any) -> Sample:
         """
-        Evaluate the plan at plan times t [s] (a scalar or a 1-D array of n times).
+        Evaluate the plan at plan times t, the tensions by direct solve (eqs. 6-7).
+
+        Parameters
+        ----------
+        t : float or array_like of shape (n,)
+            The plan times [s].
 
         Returns
         -------
@@ -202,11 +257,21 @@ class Plan:
                       rho_ddot)
 
     def reports(self) -> List[dict]:
-        """Return each segment as ``Segment.to_dict``: its shape, laws and report."""
+        """
+        Return each segment's report.
+
+        Returns
+        -------
+        list of dict
+            ``Segment.to_dict`` of each segment in time order: its kind, times [s], shape
+            [m], frequencies [rad/s], laws and report.
+
+        """
         return [s.to_dict() for s in self.segments]
 
 
 def _static(kind: str, state: tr.State, options: Options) -> Segment:
+    """Return an open-ended rest or periodic hold of kind from state."""
     scale = 1.0 if state.moving else 0.0
     return Segment(kind=kind, t_start=state.t, duration=math.inf, p_dc=state.p_dc,
                    p_ds=state.p_ds, center0=state.center, center1=state.center, scale0=scale,
@@ -215,7 +280,28 @@ def _static(kind: str, state: tr.State, options: Options) -> Segment:
 
 
 def hold(plan: Plan, duration: float) -> Segment:
-    """Return a periodic hold, or a rest, of the given duration [s] from the plan's end state."""
+    """
+    Return a periodic hold or a rest of the given duration from the plan's end (Sec. 4).
+
+    Parameters
+    ----------
+    plan : Plan
+        The plan; it ends moving (a hold at its ellipse and omega) or at rest.
+    duration : float
+        The hold's duration [s].
+
+    Returns
+    -------
+    Segment
+        Kind ``hold`` (moving) or ``rest``, starting at the plan's end state, not yet
+        appended.
+
+    Raises
+    ------
+    RuntimeError
+        When the plan ends in an open-ended hold (``Plan.end_state``).
+
+    """
     state = plan.end_state()
     return _static('hold' if state.moving else 'rest', state, plan.options) \
         .with_duration(duration)
@@ -388,7 +474,21 @@ def check_order(parsed: list, home: Any) -> None:
     Validate the sequence as a sequence: a start only at rest at home, the rest only moving.
 
     The robot starts at rest at the ellipse centre (home); a stop leaves it at rest at the
-    centre it then has. Raises InvalidInput naming the step.
+    centre it then has.
+
+    Parameters
+    ----------
+    parsed : list of (str, dict)
+        The steps as ``parse_step`` returns them.
+    home : array_like of shape (3,)
+        The ellipse centre, where the robot starts at rest [m].
+
+    Raises
+    ------
+    InvalidInput
+        Naming the step (``sequence[N].kind``): a start while moving or at rest away from
+        home, or another step at rest.
+
     """
     home = np.asarray(home, dtype=float)
     center, moving, since = home, False, 0
@@ -416,7 +516,30 @@ def check_order(parsed: list, home: Any) -> None:
 
 
 def parse_step(number: int, step: Any) -> tuple:
-    """Validate one sequence entry ``{kind: {params}}``: return its kind and parameters."""
+    """
+    Validate one sequence entry ``{kind: {params}}`` (msg_docs/requests.md).
+
+    Parameters
+    ----------
+    number : int
+        The entry's position in the sequence (1-based), for the field names.
+    step : any
+        The entry: a mapping with one key, the kind (``STEP_KEYS``), whose value is a mapping
+        of parameters or None.
+
+    Returns
+    -------
+    (str, dict)
+        The kind, and its validated parameters: omega [rad/s], duration [s], periods,
+        factor (floats > 0) and center [m] (array of shape (3,)).
+
+    Raises
+    ------
+    InvalidInput
+        Naming the field (``sequence[N].kind.key``): not a one-step mapping, an unknown
+        kind or key, a value out of range, a required key missing.
+
+    """
     where = f'sequence[{number}]'
     if not isinstance(step, dict) or len(step) != 1:
         raise InvalidInput(where, f'got {step!r}', 'a mapping with one step, e.g. {start: {}}')
@@ -434,6 +557,7 @@ def parse_step(number: int, step: Any) -> tuple:
 
 
 def _step_values(where: str, kind: str, params: dict) -> dict:
+    """Return a step's parameters validated, or raise InvalidInput naming the field."""
     from .validate import finite_float, MAX_LENGTH, omega_value, vector
     out = {}
     for key, value in params.items():
