@@ -82,6 +82,7 @@ def connect(robot: Robot, state: State, center_f: np.ndarray, omega_f: float,
 
 def _three_steps(robot: Robot, state: State, center_f: np.ndarray, omega_f: float,
                  options: Options, omega_sf: float) -> List[Segment]:
+    """Return Sec. 6.2's three steps: to omega_sf, shift, to omega_f (equal omegas skip one)."""
     out: List[Segment] = []
     if abs(state.omega - omega_sf) > SAME_OMEGA:
         out.append(plan_frequency(robot, state, omega_sf, options))
@@ -152,6 +153,7 @@ def _reach(robot: Robot, state: State, origin: np.ndarray, center_f: np.ndarray,
            limit: float, current: tuple) -> float:
     """Return the farthest fraction of the line in (here, limit] a step may end at."""
     def overlaps(fraction: float) -> bool:
+        """Return whether the range at fraction overlaps the current one by HOP_OVERLAP."""
         center = origin + fraction * (center_f - origin)
         lo, hi, _ = periodic_range(robot, state.ellipse_vectors(center))
         if lo is None:

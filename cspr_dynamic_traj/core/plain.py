@@ -33,6 +33,12 @@ def plain_data(value: Any, nonfinite: str = 'keep') -> Any:
         of check and plan reports): NaN becomes None, inf ``"inf"`` (-inf ``"-inf"``) and an
         int beyond 2^53 a float. ``null`` (JSON of the status view): NaN and inf become None.
 
+    Returns
+    -------
+    any
+        The same structure in plain Python types: dicts, lists, str, int, float, bool and
+        None (a numpy array of shape (n, 3) becomes a list of n lists of 3 numbers).
+
     """
     if isinstance(value, dict):
         return {(str(k) if nonfinite == 'keep' else k): plain_data(v, nonfinite)
