@@ -247,7 +247,7 @@ def test_the_default_stamp_tolerance_is_one_second(make, lab, offset_s, taken):
     if not taken:
         side = 'ahead of' if offset_s > 0 else 'behind'
         assert h.sim.bad.kinds == {'stamp': 1}
-        assert f'{side} the drive clock (more than stamp_tolerance 1 s)' in h.sim.bad.last
+        assert f'{side} the drive clock (more than stamp_tolerance 1 s' in h.sim.bad.last
 
 
 def test_stale_off_clock_and_bad_trajectories_are_refused_and_reported(make, lab):
