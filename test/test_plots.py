@@ -13,10 +13,12 @@ from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.writer import BagWriter
 from cspr_dynamic_traj.core import coefficients as co
+from cspr_dynamic_traj.core.bounds import omega_regions
 from cspr_dynamic_traj.core.feasibility import full_check
 from cspr_dynamic_traj.core.plan import plan_sequence
 from cspr_dynamic_traj.core.transitions import Options
 from cspr_dynamic_traj.generator import Generator, request_from_values
+from cspr_dynamic_traj.plots import runs as plot_runs
 from cspr_dynamic_traj.requests import load_request
 import numpy as np
 import pytest
@@ -199,9 +201,9 @@ def test_run_is_read_on_the_plan_timeline(run_bag):
 def test_origin_snaps_onto_the_setpoint_grid(error_ns):
     """A late (or slightly early) origin estimate is moved onto the 10 ms grid exactly."""
     stamps = ORIGIN_NS + np.arange(30, 400, dtype=np.int64) * 10_000_000
-    assert plots._grid_offset(stamps, ORIGIN_NS + error_ns) == -error_ns
+    assert plot_runs._grid_offset(stamps, ORIGIN_NS + error_ns) == -error_ns
     jittered = stamps + np.random.default_rng(1).integers(0, 3_000_000, stamps.size)
-    assert plots._grid_offset(jittered, ORIGIN_NS + error_ns) == 0
+    assert plot_runs._grid_offset(jittered, ORIGIN_NS + error_ns) == 0
 
 
 def test_omega_regions_match_the_periodic_ranges():
@@ -210,7 +212,7 @@ def test_omega_regions_match_the_periodic_ranges():
     robot, ellipse = request['robot'], request['ellipse']
     ev = co.EllipseVectors(ellipse.center, tuple(ellipse.p_dc), tuple(ellipse.p_ds))
     report = full_check(robot, ellipse)
-    for region, cable in zip(plots.omega_regions(robot, ev), report['cables']):
+    for region, cable in zip(omega_regions(robot, ev), report['cables']):
         assert region.bounded
         x, w = region.outline()
         assert w.min() == pytest.approx(cable['omega_min'] ** 2, rel=1e-9)
