@@ -109,7 +109,7 @@ class FaultWatch:
         from std_msgs.msg import Float64MultiArray, String
         from trajectory_msgs.msg import JointTrajectory
 
-        from .ros.messages import TRAJECTORY_QOS
+        from .ros.qos import TRAJECTORY_QOS
         from .ros.trajectory_generator import LATCHED_QOS
         from .ros.winch_simulator import EVENT_QOS
         node, ns = self.node, self.ns
@@ -132,7 +132,7 @@ class FaultWatch:
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
 
-        from .ros.messages import TRAJECTORY_QOS
+        from .ros.qos import TRAJECTORY_QOS
         kind = {'cable_setpoints': JointState, 'cable_trajectory': JointTrajectory}[topic]
         self.counts[topic] = 0
 

@@ -1,7 +1,7 @@
 """The fail-safe stream's cost figures: what bench_trajectory measures is what it says."""
 
 from conftest import new_domain_id
-from cspr_dynamic_traj import bench_trajectory
+from cspr_dynamic_traj.bench import trajectory as bench_trajectory
 import pytest
 
 

@@ -15,8 +15,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-# bench_trajectory.py imports qos.TRAJECTORY_QOS from here
-from .qos import TRAJECTORY_QOS  # noqa: F401
 from ..wire import CABLE_NAMES, stamp_parts
 
 

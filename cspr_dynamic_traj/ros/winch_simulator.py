@@ -38,8 +38,6 @@ import yaml
 
 from . import stop_signals
 from .messages import all_raw, FALLBACK_WARNING, packer
-# bench_stream.py imports messages.stamp from here under this name
-from .messages import stamp as to_stamp  # noqa: F401
 from .params import declare, declare_robot_parameters
 from .qos import EVENT_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
 from .spin import spin_events

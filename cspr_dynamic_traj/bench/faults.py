@@ -1,5 +1,5 @@
 """
-The ``faults`` bench section (issue 10 section 5): the stream while the generator stalls.
+The ``faults`` bench section: the stream while the generator stalls.
 
 The generator streams the lab ellipse (omega 2.0 rad/s, outside the static workspace on its
 -x side) at a 1 kHz control grid to a wall-clock winch simulator. Once the generator holds
@@ -17,7 +17,7 @@ trajectory in force while the robot moved), slack events, the largest tracking e
 the smallest tension (the simulator's own extremes since it started: the ramp-up is in
 them), watchdog trips, bad commands, stream lapses, the simulator's largest lag behind the
 clock (its own stalls, apart from the generator's), the generator's CPU per second it ran
-(paused time left out) as % of a core. Then, in this process (``bench_trajectory.costs``):
+(paused time left out) as % of a core. Then, in this process (``bench.trajectory.costs``):
 what one stop tail costs to plan (``stop_segments``) and to look up
 (``Generator.stop_tail``), and one message to build, serialise and publish. Targets on this
 2-core machine, on the trajectory path: starved periods 0, slack events 0, tracking error
@@ -31,8 +31,12 @@ import tempfile
 import time
 from typing import Dict, List, Optional
 
+from .common import domain_id, ELLIPSE, number, RATE, require_ros, restore_terminate
+from .common import terminate_as_interrupt
+from .harness import Context
+from .procfs import process_cpu_s
+
 NS = 1_000_000_000
-RATE = 1000.0
 OMEGA = 2.0
 WINDOW_S, QUICK_WINDOW_S = 60.0, 12.0
 PAUSE_S, EVERY_S = 0.3, 3.0
@@ -44,14 +48,13 @@ SIMULATOR = '/cspr/winch_simulator: simulated cable drive'
 
 
 def lab_ellipse() -> dict:
-    """Return the lab ellipse of issue 10's faults (config/lab_check.yaml at 2.0 rad/s)."""
-    from .bench_stream import ELLIPSE
+    """Return the lab ellipse at the faults' frequency (config/lab_check.yaml, 2.0 rad/s)."""
     return {**ELLIPSE, 'omega': OMEGA}
 
 
 def _commands(params: str, path: str) -> Dict[str, List[str]]:
     """Return the generator's and the simulator's commands at RATE, both at the centre."""
-    from .processes import node_command
+    from ..processes import node_command
     rest = ', '.join(f'{x:.1f}' for x in lab_ellipse()['center'])
     rate = ('-p', f'control_rate:={RATE}')
     return {'generator': node_command('trajectory_generator', params, *rate,
@@ -67,14 +70,6 @@ def _values(watch, name: str) -> Dict[str, str]:
     return dict(seen[-1].values) if seen else {}
 
 
-def _number(values: Dict[str, str], key: str) -> float:
-    """Return a diagnostics value as a float (nan if absent or not a number)."""
-    try:
-        return float(values[key])
-    except (KeyError, ValueError):
-        return math.nan
-
-
 def _fresh(watch, since_ns: int) -> bool:
     """Return whether the simulator and the generator both reported since ``since_ns``."""
     streams = [watch.by_name.get(SIMULATOR), watch.gen]
@@ -83,9 +78,9 @@ def _fresh(watch, since_ns: int) -> bool:
 
 def fault_run(params: str, path: str, window_s: float, domain_id: int, log_dir: str) -> dict:
     """Run the window on one path, the generator paused PAUSE_S every EVERY_S; its figures."""
-    from .fault_watch import FaultWatch
-    from .processes import environment, Processes
-    from .requests import robot_from_file
+    from ..fault_watch import FaultWatch
+    from ..processes import environment, Processes
+    from ..requests import robot_from_file
     env = environment(domain_id)
     other = [p for p in PATHS if p != path]
     with Processes(os.path.join(log_dir, path)) as procs:
@@ -123,7 +118,6 @@ def fault_run(params: str, path: str, window_s: float, domain_id: int, log_dir: 
 
 def _paused_window(watch, procs, window_s: float) -> dict:
     """SIGSTOP the generator PAUSE_S every EVERY_S for window_s; CPU and pause times."""
-    from .bench_stream import process_cpu_s
     gen, sim = procs['generator'], procs['simulator']
     load0 = os.getloadavg()[0]
     cpu0, sim0, start = process_cpu_s(gen.pid), process_cpu_s(sim.pid), time.monotonic()
@@ -150,40 +144,27 @@ def _paused_window(watch, procs, window_s: float) -> dict:
 def _path_figures(before: Dict[str, str], after: Dict[str, str]) -> dict:
     """Return the simulator's figures: counters over the window, maxima since its start."""
     def delta(key: str) -> float:
-        return _number(after, key) - _number(before, key)
+        return number(after, key) - number(before, key)
     return {'starved_periods': delta('starved periods'), 'slack_events': delta('slack events'),
             'watchdog_trips': delta('watchdog trips'), 'clock_jumps': delta('clock jumps'),
             'bad_commands': delta('bad commands'),
             'bad_command_kinds': after.get('bad commands by kind', ''),
-            'max_tracking_error_m': _number(after, 'max tracking error [m]'),
-            'min_tension_n': _number(after, 'min tension [N]'),
-            'max_physics_lag_s': _number(after, 'max physics lag [s]'),
-            'latency_p99_ms': _number(after, 'latency_p99_ms')}
+            'max_tracking_error_m': number(after, 'max tracking error [m]'),
+            'min_tension_n': number(after, 'min tension [N]'),
+            'max_physics_lag_s': number(after, 'max physics lag [s]'),
+            'latency_p99_ms': number(after, 'latency_p99_ms')}
 
 
-def run(ctx) -> dict:
+def run(ctx: Context) -> dict:
     """Run the ``faults`` section: both paths under a generator paused every 3 s."""
-    from .bench import SectionSkipped
-    if not sys.platform.startswith('linux'):
-        raise SectionSkipped('needs Linux (/proc for the CPU time of processes)')
-    from .bag.ament_env import ensure_ament_prefix_path
-    ensure_ament_prefix_path()
-    try:
-        import rclpy  # noqa: F401
-    except ImportError as err:
-        raise SectionSkipped(f'rclpy cannot be imported ({err})') from None
-    from . import bench_stream as bs
-    from .bench_hosts import domain_id
-    from .bench_trajectory import costs
-    from .requests import config_dir
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    params = os.path.join(config_dir(), 'lab_robot.yaml')
+    params = require_ros()
+    from .trajectory import costs
     window = QUICK_WINDOW_S if ctx.quick else WINDOW_S
     ctx.say(f'faults: the generator SIGSTOPped {PAUSE_S:g} s every {EVERY_S:g} s for '
             f'{window:g} s of wall clock, lab ellipse at {OMEGA:g} rad/s, {RATE:g} Hz grid, '
             'a wall-clock simulator on each path in turn, each run on a DDS domain of its '
             'own (localhost)')
-    saved = bs.terminate_as_interrupt()
+    saved = terminate_as_interrupt()
     try:
         with tempfile.TemporaryDirectory(prefix='cspr_bench_faults_') as log_dir:
             runs = {path: fault_run(params, path, window, domain_id(), log_dir)
@@ -193,7 +174,7 @@ def run(ctx) -> dict:
                    'costs': costs(params, repeats=20 if ctx.quick else 100,
                                   domain_id=domain_id())}
     finally:
-        bs.restore_terminate(saved)
+        restore_terminate(saved)
     _say(ctx, figures)
     return figures
 
@@ -243,8 +224,7 @@ def _say(ctx, f: dict) -> None:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    """Run only this section (``python -m cspr_dynamic_traj.bench_faults [--quick]``)."""
-    from .bench import Context
+    """Run only this section (``python -m cspr_dynamic_traj.bench.faults [--quick]``)."""
     quick = '--quick' in (sys.argv[1:] if argv is None else argv)
     ctx = Context(quick, text=True)
     ctx.section = 'faults'

@@ -25,15 +25,17 @@ the tail is the machine's scheduling, so the load average is printed with each r
 import json
 import math
 import os
-import random
 import subprocess
 import sys
 import tempfile
 import time
 from typing import Dict, List, Optional
 
+from .common import domain_id, ELLIPSE, RATE
+from .harness import SectionSkipped
+from ..processes import cli_command, die_with_parent, environment
+
 NS = 1_000_000_000
-RATE = 1000.0
 COMMAND_TOPICS = {
     '/cspr/cable_trajectory': 'trajectory_msgs/msg/JointTrajectory',
     '/cspr/cable_setpoints': 'sensor_msgs/msg/JointState',
@@ -89,12 +91,6 @@ with open(out, 'w') as stream:
 """
 
 
-def domain_id() -> int:
-    """Return a domain id within CSPR_TEST_DOMAINS when set (the tests' rule), else 1-101."""
-    low, high = (int(x) for x in os.environ.get('CSPR_TEST_DOMAINS', '1-101').split('-'))
-    return random.SystemRandom().randint(low, high)
-
-
 def percentiles(latencies_ns: List[int]) -> dict:
     """Return count, p50, p99 and max [ms] of a list of latencies."""
     if not latencies_ns:
@@ -115,19 +111,17 @@ class _Placed:
         self.procs: List[subprocess.Popen] = []
 
     def env(self, host: Optional[str]) -> Dict[str, str]:
-        from .bench_stream import child_environment
         if host is None:
-            return child_environment(self.domain)
-        return self.hosts.env(host, self.domain, child_environment(self.domain))
+            return environment(self.domain)
+        return self.hosts.env(host, self.domain, environment(self.domain))
 
     def start(self, host: Optional[str], name: str, args: List[str], **kwargs
               ) -> subprocess.Popen:
-        from .bench_stream import _parent_death_signal
         log = open(os.path.join(self.log_dir, f'{name}.log'), 'w', encoding='utf-8')
         kwargs.setdefault('stdout', log)
         if host is None:
             proc = subprocess.Popen(args, env=self.env(None), stderr=log,
-                                    preexec_fn=_parent_death_signal(), **kwargs)
+                                    preexec_fn=die_with_parent, **kwargs)
         else:
             proc = self.hosts.popen(host, args, self.env(host), stderr=log, **kwargs)
         self.procs.append(proc)
@@ -135,7 +129,7 @@ class _Placed:
 
     def call(self, host: Optional[str], service: str, **values) -> tuple:
         """Run ``cspr-traj call`` on ``host``: (exit code, output)."""
-        args = [sys.executable, '-m', 'cspr_dynamic_traj.cli', 'call', service]
+        args = cli_command('call', service)
         for key, value in values.items():
             numbers = value if isinstance(value, (list, tuple)) else [value]
             args += [f'--{key}', *(repr(float(x)) for x in numbers)]
@@ -159,7 +153,6 @@ class _Placed:
 def latency_run(label: str, gen_host: Optional[str], sim_host: Optional[str], hosts,
                 params: str, window_s: float) -> dict:
     """Stream the lab ellipse, probe beside the simulator; return the window's figures."""
-    from .bench_stream import ELLIPSE
     domain = domain_id()
     rest = ', '.join(f'{x:.1f}' for x in ELLIPSE['center'])
     ros = ['--ros-args', '--params-file', params, '-p', f'control_rate:={RATE}']
@@ -216,9 +209,8 @@ def _start(placed: _Placed, host: Optional[str], ellipse: dict) -> int:
 
 def run(ctx) -> dict:
     """Run the ``hosts`` section: the command topics' latency on one host and across hosts."""
-    from .bench import SectionSkipped
-    from . import hosts as nethosts
-    from .requests import config_dir
+    from .. import hosts as nethosts
+    from ..requests import config_dir
     if not sys.platform.startswith('linux'):
         raise SectionSkipped('needs Linux network namespaces')
     ok, why = nethosts.namespaces_supported()

@@ -2,7 +2,7 @@
 Cost of the fail-safe stream: one stop tail, one cable_trajectory, the generator's CPU.
 
 Two measurements, for ``cspr-traj bench`` to call (or ``python -m
-cspr_dynamic_traj.bench_trajectory [--window S] [--json]``):
+cspr_dynamic_traj.bench.trajectory [--window S] [--json]``):
 
 * ``costs(robot_file)``, in this process: accepting the lab ellipse (its start and the 37
   verified stops), planning one stop (``core.transitions.stop_segments``, what acceptance
@@ -29,15 +29,15 @@ from typing import Callable, Dict, Optional
 
 import numpy as np
 
-from .bench_stream import child_environment, ELLIPSE, new_domain_id, NodeProcess
-from .bench_stream import process_cpu_s
-from .core.transitions import end_state, Options, stop_segments
-from .generator import Generator, request_from_values
-from .interpolation import between
-from .requests import robot_from_file
-from .stream import TrajectoryStream
+from .common import ELLIPSE, new_domain_id, RATE
+from .procfs import process_cpu_s
+from ..core.transitions import end_state, Options, stop_segments
+from ..generator import Generator, request_from_values
+from ..interpolation import between
+from ..processes import environment, node_command, Process
+from ..requests import robot_from_file
+from ..stream import TrajectoryStream
 
-RATE = 1000.0
 HORIZON = 0.5
 CPU_TARGET_PERCENT = 30.0
 
@@ -99,7 +99,7 @@ def costs(robot_file: str, repeats: int = 100,
 
 def _encode(m) -> bytes:
     """Return a trajectory's CDR bytes as the node makes them."""
-    from .ros import messages
+    from ..ros import messages
     t_ns = np.round(m.t * 1e9).astype(np.int64)
     return messages.cable_trajectory(1_700_000_000_000_000_000 + int(t_ns[0]), 'world',
                                      t_ns - t_ns[0], m.rho, m.rho_dot, m.rho_ddot, m.tau)
@@ -110,7 +110,7 @@ def _publish_ms(encoded: list, repeats: int, domain_id: int) -> float:
     import rclpy
     from trajectory_msgs.msg import JointTrajectory
 
-    from .ros.messages import TRAJECTORY_QOS
+    from ..ros.qos import TRAJECTORY_QOS
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     node = rclpy.create_node('bench_trajectory', context=context)
@@ -148,16 +148,15 @@ def generator_cpu(robot_file: str, window_s: float = 20.0,
     from trajectory_msgs.msg import JointTrajectory
     import yaml
 
-    from .client import GeneratorClient
-    from .ros.messages import TRAJECTORY_QOS
-    from .ros.trajectory_generator import LATCHED_QOS
+    from ..client import GeneratorClient
+    from ..ros.qos import LATCHED_QOS, TRAJECTORY_QOS
     domain = domain_id or new_domain_id()
     rest = ', '.join(f'{x:.1f}' for x in ELLIPSE['center'])
     with tempfile.TemporaryDirectory(prefix='cspr_bench_trajectory_') as log_dir:
-        proc = NodeProcess('generator', 'cspr_dynamic_traj.ros.trajectory_generator', [
-            '--params-file', robot_file, '-p', f'control_rate:={RATE}',
-            '-p', f'rest_position:=[{rest}]', '-p', 'require_state:=false'],
-            child_environment(domain), log_dir)
+        proc = Process('generator', node_command(
+            'trajectory_generator', robot_file, '-p', f'control_rate:={RATE}',
+            '-p', f'rest_position:=[{rest}]', '-p', 'require_state:=false'),
+            environment(domain), log_dir)
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=domain)
         node = rclpy.create_node('bench_trajectory_listener', context=context)
@@ -208,7 +207,7 @@ def _spin(executor, seconds: float) -> None:
 
 def main(argv=None) -> int:
     """Print both measurements; exit 1 if the generator's CPU misses its target."""
-    from .requests import config_dir
+    from ..requests import config_dir
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--window', type=float, default=20.0, help='CPU window [s]')
     parser.add_argument('--json', action='store_true')
