@@ -1,14 +1,10 @@
 """The ``cspr-traj`` command line: check, plan, bench, demo, call, status, record, replay, plot."""
 
 import argparse
-import os
 import sys
 from typing import List, Optional
 
-from .core.errors import InvalidInput
-
-EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT = 0, 1, 2
-EXIT_OUTPUT_CLOSED = 141  # as a shell reports a process ended by SIGPIPE
+from .command_line import EXIT_INFEASIBLE, EXIT_OK, new_parser, run_command
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -35,8 +31,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser with every subcommand."""
-    parser = argparse.ArgumentParser(prog='cspr-traj', description=__doc__)
-    sub = parser.add_subparsers(dest='command', required=True)
+    parser, sub = new_parser(__doc__)
     check = sub.add_parser('check', help='check an ellipse request offline')
     check.add_argument('request', help='request YAML (robot, ellipse, optional omega)')
     check.add_argument('--json', action='store_true', help='print one JSON object')
@@ -67,23 +62,7 @@ def _register_optional(sub: argparse._SubParsersAction) -> None:
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point of ``cspr-traj``."""
-    from .bag.ament_env import ensure_ament_prefix_path
-    ensure_ament_prefix_path()
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        status = args.func(args)
-        sys.stdout.flush()
-        return status
-    except InvalidInput as err:
-        print(f'cspr-traj {args.command}: error: {err}', file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except BrokenPipeError:
-        # The reader went away (`| head`): stop quietly, and let no later flush complain.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return EXIT_OUTPUT_CLOSED
-    except KeyboardInterrupt:
-        return 130
+    return run_command(build_parser, argv)
 
 
 if __name__ == '__main__':

@@ -280,6 +280,10 @@ def _call_generator(args: argparse.Namespace, values: dict, prog: str) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run as ``python -m cspr_dynamic_traj.client``."""
-    from .cli import main as cli_main
-    return cli_main(['call'] + list(sys.argv[1:] if argv is None else argv))
+    """Run as ``python -m cspr_dynamic_traj.client``: ``cspr-traj call ARGV``."""
+    from .command_line import subcommand_main
+    return subcommand_main(register_cli, 'call', argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -450,6 +450,10 @@ def _localhost_only() -> None:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    """Run as ``python -m cspr_dynamic_traj.demo``."""
-    from .cli import main as cli_main
-    return cli_main(['demo'] + list(sys.argv[1:] if argv is None else argv))
+    """Run as ``python -m cspr_dynamic_traj.demo``: ``cspr-traj demo ARGV``."""
+    from .command_line import subcommand_main
+    return subcommand_main(register_cli, 'demo', argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -152,6 +152,10 @@ def write_csv(plan: Plan, stream: TextIO, rate: float) -> None:
 
 
 def main(argv: List[str] = None) -> int:
-    """Run as ``python -m cspr_dynamic_traj.plan_cli``."""
-    from .cli import main as cli_main
-    return cli_main(['plan'] + list(sys.argv[1:] if argv is None else argv))
+    """Run as ``python -m cspr_dynamic_traj.plan_cli``: ``cspr-traj plan ARGV``."""
+    from .command_line import subcommand_main
+    return subcommand_main(register_cli, 'plan', argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
