@@ -110,7 +110,7 @@ def finite_json(value: Any) -> Any:
 Section = Callable[[Context], dict]
 
 
-def run_sections(sections: Sequence[Tuple[str, Section]], args: argparse.Namespace) -> int:
+def run_sections(order: Sequence[Tuple[str, Section]], args: argparse.Namespace) -> int:
     """Run the sections in order; print the text report or one JSON object; 1 on a FAIL."""
     quick = bool(getattr(args, 'quick', False))
     as_json = bool(getattr(args, 'json', False))
@@ -121,7 +121,7 @@ def run_sections(sections: Sequence[Tuple[str, Section]], args: argparse.Namespa
             f'load {env["loadavg_start"]}; medians of this run')
     began, cpu0, ticks = time.perf_counter(), time.process_time(), machine_ticks()
     sections: Dict[str, Any] = {}
-    for name, func in sections:
+    for name, func in order:
         ctx.section = name
         ctx.say()
         try:
