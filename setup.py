@@ -62,7 +62,7 @@ setup(
             'cspr-traj = cspr_dynamic_traj.cli:main',
             'trajectory_generator = cspr_dynamic_traj.ros.trajectory_generator:main',
             'winch_simulator = cspr_dynamic_traj.ros.winch_simulator:main',
-            'run_recorder = cspr_dynamic_traj.bag.recorder:main',
+            'run_recorder = cspr_dynamic_traj.bag.run_recorder:main',
         ],
     },
 )

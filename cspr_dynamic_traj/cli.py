@@ -49,7 +49,7 @@ def _register_optional(sub: argparse._SubParsersAction) -> None:
     """Subcommands from other modules; each adds itself with register_cli(subparsers)."""
     import importlib
 
-    for name in ('.plan_cli', '.bag.recorder', '.bag.replay', '.client', '.status_view',
+    for name in ('.plan_cli', '.bag.record_cli', '.bag.replay', '.client', '.status_view',
                  '.demo', '.plots'):
         try:
             module = importlib.import_module(name, __package__)

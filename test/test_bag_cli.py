@@ -16,7 +16,7 @@ import sys
 
 from conftest import new_domain_id
 from cspr_dynamic_traj.bag import qos as bag_qos
-from cspr_dynamic_traj.bag import recorder as bag_recorder
+from cspr_dynamic_traj.bag import record_cli
 from cspr_dynamic_traj.bag import replay as bag_replay
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.memcheck import joint_state_cdr
@@ -124,7 +124,7 @@ def test_register_cli_wires_both_subcommands(good_bag, tmp_path, capsys):
     parser = argparse.ArgumentParser(prog='cspr-traj')
     subparsers = parser.add_subparsers(dest='command', required=True)
     bag_replay.register_cli(subparsers)
-    bag_recorder.register_cli(subparsers)
+    record_cli.register_cli(subparsers)
     args = parser.parse_args(['replay', str(good_bag), '--rate', '4', '--topics', TOPIC,
                               '--loop', '--clock'])
     assert args.func is bag_replay.run_replay and args.rate == 4.0 and args.loop and args.clock
@@ -132,7 +132,7 @@ def test_register_cli_wires_both_subcommands(good_bag, tmp_path, capsys):
     assert args.func(args) == 2
     assert _one_line_error(capsys, 'no such file').startswith('cspr-traj replay: error: ')
     args = parser.parse_args(['record', str(tmp_path / 'out'), '--topics', '/a:bad'])
-    assert args.func is bag_recorder.run_record and args.func(args) == 2
+    assert args.func is record_cli.run_record and args.func(args) == 2
     _one_line_error(capsys, 'bad topic spec')
     args = parser.parse_args(['record', str(tmp_path / 'out')])
     assert args.func(args) == 2
@@ -141,7 +141,7 @@ def test_register_cli_wires_both_subcommands(good_bag, tmp_path, capsys):
 
 def test_record_into_non_empty_directory(good_bag):
     proc = subprocess.run(
-        [sys.executable, '-c', 'import sys; from cspr_dynamic_traj.bag.recorder import '
+        [sys.executable, '-c', 'import sys; from cspr_dynamic_traj.bag.record_cli import '
          'record_main; sys.exit(record_main(sys.argv[1:]))', str(good_bag),
          '--topics', f'{TOPIC}:sensor_msgs/msg/JointState'],
         env=_env(), capture_output=True, text=True, timeout=60)

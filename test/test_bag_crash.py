@@ -142,7 +142,7 @@ def test_run_recorder_main_stops_cleanly_on_sigint(tmp_path, reception_stamps):
             String, CONFIG, QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         latched.publish(String(data='published before the recorder started'))
         proc = subprocess.Popen(
-            [sys.executable, '-m', 'cspr_dynamic_traj.bag.recorder', '--ros-args',
+            [sys.executable, '-m', 'cspr_dynamic_traj.bag.run_recorder', '--ros-args',
              '-p', f'output:={out}', '-p', topics,
              '-p', f'reception_stamps:={str(reception_stamps).lower()}'], env=_env(domain_id),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -69,7 +69,7 @@ def test_run_recorder_records_topics_with_offered_qos(ros, tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
-    from cspr_dynamic_traj.bag.recorder import RunRecorder
+    from cspr_dynamic_traj.bag.run_recorder import RunRecorder
     pubs = ros.node('publishers')
     joints = pubs.create_publisher(JointState, JOINTS, 1000)
     points = pubs.create_publisher(
@@ -104,7 +104,7 @@ def test_run_recorder_records_topics_with_offered_qos(ros, tmp_path):
 
 def test_run_recorder_all_discovers_topics(ros, tmp_path):
     from std_msgs.msg import String
-    from cspr_dynamic_traj.bag.recorder import RunRecorder
+    from cspr_dynamic_traj.bag.run_recorder import RunRecorder
     status = ros.node('status').create_publisher(String, '/cspr/status', 10)
     recorder = ros.add(RunRecorder(tmp_path / 'all', record_all=True, context=ros.context))
     ros.spin_until(lambda: '/cspr/status' in recorder.recorded_topics())
@@ -122,7 +122,7 @@ def test_run_recorder_all_discovers_topics(ros, tmp_path):
 
 
 def test_run_recorder_needs_topics(ros, tmp_path):
-    from cspr_dynamic_traj.bag.recorder import RunRecorder
+    from cspr_dynamic_traj.bag.run_recorder import RunRecorder
     with pytest.raises(BagError, match='nothing to record'):
         RunRecorder(tmp_path / 'none', context=ros.context)
     with pytest.raises(BagError, match='bad topic spec'):

@@ -60,7 +60,7 @@ def test_record_finishes_the_bag_and_logs_no_error(tmp_path, sig):
 def test_run_recorder_node_exits_cleanly(tmp_path, sig):
     domain = new_domain_id()
     proc = live_nodes.Proc('run_recorder', [
-        sys.executable, '-m', 'cspr_dynamic_traj.bag.recorder', '--ros-args', '-p',
+        sys.executable, '-m', 'cspr_dynamic_traj.bag.run_recorder', '--ros-args', '-p',
         f'output:={tmp_path / "bag"}', '-p', f"topics:=['{TOPIC}:sensor_msgs/msg/JointState']"],
         domain, tmp_path)
     proc.wait_for(lambda: 'recording to' in proc.err, 60, 'recording start')

@@ -5,19 +5,9 @@ The writer, reader and schema/QoS helpers import without rclpy; only the
 ROS adapters (``RunRecorder``, ``Replayer``) and ``deserialize`` need it.
 """
 
-from typing import Any
-
 from cspr_dynamic_traj.bag.errors import BagError
 from cspr_dynamic_traj.bag.reader import open_bag
+from cspr_dynamic_traj.bag.recorder import Recorder
 from cspr_dynamic_traj.bag.writer import BagWriter
 
 __all__ = ['BagError', 'BagWriter', 'Recorder', 'open_bag']
-
-
-def __getattr__(name: str) -> Any:
-    # Lazy: imported here, ``python -m cspr_dynamic_traj.bag.recorder`` would find its own
-    # module loaded before it runs, and runpy warns about that on every start.
-    if name == 'Recorder':
-        from cspr_dynamic_traj.bag.recorder import Recorder
-        return Recorder
-    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')

@@ -1,6 +1,10 @@
 """
 The rclpy node ``run_recorder``: records topics raw into a rosbag2 bag.
 
+It runs alone (``main``: ``python -m cspr_dynamic_traj.bag.run_recorder --ros-args ...``,
+the ``run_recorder`` executable; ``run_node`` for ``cspr-traj record``) or next to other
+nodes in any executor.
+
 It subscribes with ``raw=True`` so messages are never deserialized, asks each topic's
 publishers for their offered QoS (``get_publishers_info_by_topic``), stores those
 offers in the bag and subscribes with rosbag2's adapted request, so a topic whose
@@ -10,6 +14,7 @@ publishers are all transient-local is recorded latched.
 import functools
 import os
 from pathlib import Path
+import sys
 from typing import Any, Optional, Sequence
 
 from cspr_dynamic_traj.bag import qos as bag_qos
@@ -280,3 +285,45 @@ def _same_type(offered: str, wanted: str) -> bool:
         parts = name.split('/')
         return '/'.join((parts[0], 'msg', parts[1])) if len(parts) == 2 else name
     return full(offered) == full(wanted)
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    """Run ``run_recorder`` (parameters: output, topics, all) until SIGINT/SIGTERM."""
+    return run_node(args, {})
+
+
+def run_node(ros_args: Optional[list[str]], kwargs: dict, prog: str = NODE_NAME) -> int:
+    """Spin a ``RunRecorder(**kwargs)`` until SIGINT/SIGTERM; 2 on a BagError, else 0."""
+    ensure_ament_prefix_path()
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from cspr_dynamic_traj.ros import stop_signals
+    # The signal only asks the spin loop to stop: the bag is finished, and its last line
+    # logged, while the context is still valid; rclpy shuts down after that.
+    with stop_signals.StopSignals() as stop:
+        stop_signals.init(ros_args)
+        node = None
+        try:
+            # A run's dozen 1 kHz topics: the EventsExecutor takes them at 0.6x the CPU of
+            # the SingleThreadedExecutor, whose MessageInfo only reception_stamps:=true
+            # asks for.
+            kwargs.setdefault('reception_stamps', False)
+            node = RunRecorder(**kwargs)
+            if node.reception_stamps:
+                executor = SingleThreadedExecutor(context=node.context)
+            else:
+                from cspr_dynamic_traj.ros.spin import events_executor
+                executor = events_executor(node)
+            stop_signals.spin_until_stopped(node, executor, stop.requested)
+        except BagError as err:
+            print(f'{prog}: error: {err}', file=sys.stderr)
+            return 2
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main(sys.argv))
