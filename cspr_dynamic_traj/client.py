@@ -236,13 +236,15 @@ def run(args: argparse.Namespace) -> int:
 
 def _bad_arguments(args: argparse.Namespace, values: dict) -> Optional[str]:
     """Say what is wrong with the command line (the namespace is normalised), or None."""
+    from .command_line import seconds_problem
     from .ros.names import normalize_namespace
     try:
         args.namespace = normalize_namespace(args.namespace, '--ns')
     except ValueError as err:
         return str(err)
-    if not args.timeout >= 0 or math.isinf(args.timeout):
-        return f'--timeout: got {args.timeout}; accepted: a finite number of seconds >= 0'
+    problem = seconds_problem('--timeout', args.timeout)
+    if problem:
+        return problem
     for key, value in values.items():
         numbers = value if isinstance(value, list) else [value]
         if not all(math.isfinite(x) for x in numbers):

@@ -10,6 +10,7 @@ command line that lists it.
 """
 
 import argparse
+import math
 import os
 import sys
 from typing import Callable, Optional, Sequence
@@ -27,6 +28,13 @@ def new_parser(description: Optional[str] = None) -> tuple:
     """Return a ``cspr-traj`` parser and its subparsers (each subcommand adds itself)."""
     parser = argparse.ArgumentParser(prog=PROG, description=description)
     return parser, parser.add_subparsers(dest='command', required=True)
+
+
+def seconds_problem(option: str, value: float) -> Optional[str]:
+    """Say what is wrong with a seconds option (it must be finite and >= 0), or None."""
+    if not value >= 0 or math.isinf(value):
+        return f'{option}: got {value}; accepted: a finite number of seconds >= 0'
+    return None
 
 
 def run_command(build_parser: Callable[[], argparse.ArgumentParser],

@@ -244,6 +244,7 @@ def register_cli(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Print the view once or on every change; exit 0, 2 bad input, 3 no generator."""
     from .bag.ament_env import ensure_ament_prefix_path
+    from .command_line import seconds_problem
     from .ros import stop_signals
     from .ros.names import normalize_namespace
     prog = getattr(args, 'prog', 'cspr-traj status')
@@ -252,9 +253,9 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as err:
         print(f'{prog}: error: {err}', file=sys.stderr)
         return 2
-    if not args.timeout >= 0 or math.isinf(args.timeout):
-        print(f'{prog}: error: --timeout: got {args.timeout}; accepted: a finite number of '
-              'seconds >= 0', file=sys.stderr)
+    problem = seconds_problem('--timeout', args.timeout)
+    if problem:
+        print(f'{prog}: error: {problem}', file=sys.stderr)
         return 2
     ensure_ament_prefix_path()
     # The signal only ends the follow loop: the view is never cut half printed.

@@ -298,6 +298,7 @@ def run_node(ros_args: Optional[list[str]], kwargs: dict, prog: str = NODE_NAME)
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from cspr_dynamic_traj.ros import stop_signals
+    from cspr_dynamic_traj.ros.spin import events_executor, spin_until_shutdown
     # The signal only asks the spin loop to stop: the bag is finished, and its last line
     # logged, while the context is still valid; rclpy shuts down after that.
     with stop_signals.StopSignals() as stop:
@@ -312,9 +313,8 @@ def run_node(ros_args: Optional[list[str]], kwargs: dict, prog: str = NODE_NAME)
             if node.reception_stamps:
                 executor = SingleThreadedExecutor(context=node.context)
             else:
-                from cspr_dynamic_traj.ros.spin import events_executor
                 executor = events_executor(node)
-            stop_signals.spin_until_stopped(node, executor, stop.requested)
+            spin_until_shutdown(node, executor, stop.requested.is_set)
         except BagError as err:
             print(f'{prog}: error: {err}', file=sys.stderr)
             return 2

@@ -62,29 +62,3 @@ class StopSignals:
             raise KeyboardInterrupt
         if first and self._on_stop is not None:
             self._on_stop()
-
-
-def spin_until_stopped(node: Any, executor: Any, stop: threading.Event,
-                       period_s: float = 0.1) -> None:
-    """
-    Spin ``node`` on ``executor`` until ``stop`` is set or the context shuts down.
-
-    As ``ros.spin.spin_until_shutdown``: one callback that raises is logged and dropped
-    (rclpy's parameter service raises on a malformed request), it does not end the node.
-    """
-    from rclpy.executors import ExternalShutdownException
-    executor.add_node(node)
-    try:
-        while not stop.is_set() and node.context.ok():
-            try:
-                executor.spin_once(timeout_sec=period_s)
-            except ExternalShutdownException:
-                break
-            except Exception as err:  # one bad request must not end the node
-                if not node.context.ok():
-                    break
-                node.get_logger().error(f'a callback failed and was dropped: '
-                                        f'{type(err).__name__}: {err}')
-    finally:
-        executor.remove_node(node)
-        executor.shutdown(timeout_sec=1.0)

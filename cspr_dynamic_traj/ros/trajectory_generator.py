@@ -21,7 +21,6 @@ from geometry_msgs.msg import AccelStamped, PointStamped, TwistStamped
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
@@ -32,10 +31,10 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 import yaml
 
-from . import messages, stop_signals
+from . import messages
+from .node_main import run_node
 from .params import declare, declare_robot_parameters
 from .qos import FOLLOW_QOS, LATCHED_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
-from .spin import spin_events
 from ..core.durations import Options
 from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
@@ -844,28 +843,9 @@ def main(args: Optional[List[str]] = None) -> int:
     # start or change plans for 0.1-0.3 s in Python, its stops included; the default 5 ms
     # interval would make the stream wait up to 5 ms at a time). Uncontended, it costs nothing.
     sys.setswitchinterval(2e-4)
-    # rclpy's own handlers shut the context down inside the signal handler: the stream
-    # thread then publishes into a dead context and the node cannot say that it stops.
-    # Here a signal only ends the spin; the node logs, stops its stream and is destroyed
-    # while the context is valid (ros/stop_signals.py).
-    with stop_signals.StopSignals() as signals:
-        stop_signals.init(args)
-        try:
-            node = TrajectoryGenerator()
-        except InvalidInput as err:
-            rclpy.logging.get_logger('trajectory_generator').fatal(f'refusing to start: {err}')
-            rclpy.try_shutdown()
-            return 1
-        try:
-            spin_events(node, stop=signals.requested.is_set)
-        except ExternalShutdownException:
-            pass
-        finally:
-            if node.context.ok():
-                node.log_shutdown(signals.signal_name or 'shutdown requested')
-            node.destroy_node()
-            rclpy.try_shutdown()
-    return 0
+    # A signal ends the spin; the node logs, stops its stream and is destroyed while the
+    # context is valid (ros/node_main.py).
+    return run_node(TrajectoryGenerator, 'trajectory_generator', args)
 
 
 if __name__ == '__main__':

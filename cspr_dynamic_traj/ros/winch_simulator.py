@@ -27,8 +27,6 @@ from typing import List, Optional, Tuple
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -36,11 +34,10 @@ from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, String
 from trajectory_msgs.msg import JointTrajectory
 import yaml
 
-from . import stop_signals
 from .messages import all_raw, FALLBACK_WARNING, packer
+from .node_main import run_node
 from .params import declare, declare_robot_parameters
 from .qos import EVENT_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
-from .spin import spin_events
 from .trajectory_cdr import header_stamp_ns
 from ..core.errors import InvalidInput
 from ..core.robot import default_rest_position, Robot
@@ -741,28 +738,9 @@ def _text(value: object) -> str:
 
 def main(args: Optional[List[str]] = None) -> int:
     """Run the node until Ctrl-C, SIGTERM or shutdown; return 1 if its parameters are refused."""
-    # rclpy's own handlers shut the context down at once, under whatever callback runs,
-    # whose next clock read or publish then fails with a FATAL line: here the signals only
-    # ask the spin loop to stop between callbacks (ros/stop_signals.py), and the node is
-    # destroyed before the context goes.
-    with stop_signals.StopSignals() as signals:
-        stop_signals.init(args)
-        try:
-            node = WinchSimulatorNode()
-        except InvalidInput as err:
-            rclpy.logging.get_logger('winch_simulator').fatal(f'refusing to start: {err}')
-            rclpy.try_shutdown()
-            return 1
-        try:
-            spin_events(node, stop=signals.requested.is_set)
-        except ExternalShutdownException:
-            pass
-        finally:
-            if node.context.ok():
-                node.log_shutdown(signals.signal_name or 'shutdown requested')
-            node.destroy_node()
-            rclpy.try_shutdown()
-    return 0
+    # A signal ends the spin between callbacks; the node is destroyed before the context
+    # goes (ros/node_main.py).
+    return run_node(WinchSimulatorNode, 'winch_simulator', args)
 
 
 if __name__ == '__main__':
