@@ -9,6 +9,7 @@ import argparse
 import sys
 from typing import Any, Optional
 
+from cspr_dynamic_traj.bag import subcommand
 from cspr_dynamic_traj.bag.errors import BagError
 from cspr_dynamic_traj.bag.recorder import parse_topic_spec
 
@@ -41,16 +42,12 @@ def run_record(args: argparse.Namespace) -> int:
 
 def register_cli(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``record`` subcommand to an argparse subparsers object."""
-    parser = subparsers.add_parser(
-        'record', help='record ROS 2 topics to a rosbag2 (MCAP) bag',
-        description='Record topics to a rosbag2 MCAP bag until Ctrl-C / SIGTERM.')
-    add_record_arguments(parser)
-    parser.set_defaults(func=run_record, bag_prog=parser.prog)
-    return parser
+    return subcommand.register(
+        subparsers, 'record', 'record ROS 2 topics to a rosbag2 (MCAP) bag',
+        'Record topics to a rosbag2 MCAP bag until Ctrl-C / SIGTERM.', add_record_arguments,
+        run_record)
 
 
 def record_main(argv: Optional[list[str]] = None) -> int:
     """Run ``record OUT_DIR --topics ...`` from a command line; return the exit status."""
-    parser = argparse.ArgumentParser(prog='record')
-    add_record_arguments(parser)
-    return run_record(parser.parse_args(argv))
+    return subcommand.standalone('record', add_record_arguments, run_record, argv)

@@ -32,6 +32,7 @@ import time
 from typing import Any, Callable, Iterable, Optional
 
 from cspr_dynamic_traj.bag import qos as bag_qos
+from cspr_dynamic_traj.bag import subcommand
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.errors import BagError
 from cspr_dynamic_traj.bag.reader import Bag
@@ -425,19 +426,15 @@ def _replay_with_ros(bag: Bag, args: argparse.Namespace, prog: str) -> int:
 
 def register_cli(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``replay`` subcommand to an argparse subparsers object."""
-    parser = subparsers.add_parser(
-        'replay', help='replay a recorded bag through ROS 2',
-        description='Publish a rosbag2 MCAP bag with its original timing and QoS.')
-    add_replay_arguments(parser)
-    parser.set_defaults(func=run_replay, bag_prog=parser.prog)
-    return parser
+    return subcommand.register(
+        subparsers, 'replay', 'replay a recorded bag through ROS 2',
+        'Publish a rosbag2 MCAP bag with its original timing and QoS.', add_replay_arguments,
+        run_replay)
 
 
 def replay_main(argv: list[str]) -> int:
     """Run ``replay BAG [--rate R] [--topics T ...] [--loop] [--clock]``; return status."""
-    parser = argparse.ArgumentParser(prog='replay')
-    add_replay_arguments(parser)
-    return run_replay(parser.parse_args(argv))
+    return subcommand.standalone('replay', add_replay_arguments, run_replay, argv)
 
 
 if __name__ == '__main__':
