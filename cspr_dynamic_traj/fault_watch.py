@@ -28,7 +28,7 @@ import numpy as np
 
 NS = 1_000_000_000
 SPEED_WINDOW_NS = 50_000_000  # speed: displacement over this window [ns]
-REST_SPEED = 1.0e-3  # m/s, the rest criterion of issue 10's faults
+REST_SPEED = 1.0e-3  # m/s: a robot slower than this is at rest
 
 
 class TrajectorySeen(NamedTuple):

@@ -1,5 +1,5 @@
 """
-Three test hosts on one machine (issue 13): Linux network namespaces planner, drive, logger.
+Three test hosts on one machine: Linux network namespaces planner, drive, logger.
 
 Each pair of hosts has a veth link of its own (a point-to-point pair, one end in each
 namespace, created there directly: no end ever exists in the root namespace), so a test can

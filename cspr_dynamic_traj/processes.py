@@ -1,7 +1,7 @@
 """
 Node and CLI processes started as a user starts them, watched with deadlines, then stopped.
 
-One launcher for the demo, the bench and the tests (issue 12). A ``Process`` is one child:
+One launcher for the demo, the bench and the tests. A ``Process`` is one child:
 
 * its command is what a user types (``node_command``: ``python -m
   cspr_dynamic_traj.ros.<node> --ros-args ...``; ``cli_command``: ``cspr-traj ...``), with an

@@ -20,7 +20,7 @@ from .common import ELLIPSE, new_domain_id, RATE, require_ros, restore_terminate
 from .common import terminate_as_interrupt
 from .harness import Context
 
-# Targets (issue 4 section 4), on this 2-core machine.
+# Targets of the stream section, on this 2-core machine.
 STREAM_ON_TIME_TARGET = 99.9  # % of periods published within 0.5 ms of their time
 STREAM_P99_TARGET_MS = 1.0  # stamp to receipt in the simulator
 STREAM_CPU_TARGET = 30.0  # generator, % of one core
