@@ -35,6 +35,7 @@ from . import messages
 from .node_main import run_node
 from .params import declare, declare_robot_parameters
 from .qos import FOLLOW_QOS, LATCHED_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
+from .. import wire
 from ..core.durations import Options
 from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
@@ -530,7 +531,7 @@ class TrajectoryGenerator(Node):
             measured = _measured(msg)
             if measured is not None:
                 # The drive's stamp on the plan's timeline, as this generator's stamps map.
-                stamp = messages.to_nanoseconds(msg.header.stamp)
+                stamp = wire.stamp_ns(msg.header.stamp)
                 t = (stamp - self.origin_ns - self.offset_ns) / NS
                 self._measurement = Measurement(t, measured[0], self.plan_time())
         return self._measurement
