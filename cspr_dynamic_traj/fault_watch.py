@@ -28,7 +28,7 @@ import numpy as np
 
 NS = 1_000_000_000
 SPEED_WINDOW_NS = 50_000_000  # speed: displacement over this window [ns]
-REST_SPEED = 1.0e-3  # m/s, the rest criterion of issue 10's faults
+REST_SPEED = 1.0e-3  # m/s: a robot slower than this is at rest
 
 
 class TrajectorySeen(NamedTuple):
@@ -109,7 +109,7 @@ class FaultWatch:
         from std_msgs.msg import Float64MultiArray, String
         from trajectory_msgs.msg import JointTrajectory
 
-        from .ros.messages import TRAJECTORY_QOS
+        from .ros.qos import TRAJECTORY_QOS
         from .ros.trajectory_generator import LATCHED_QOS
         from .ros.winch_simulator import EVENT_QOS
         node, ns = self.node, self.ns
@@ -132,7 +132,7 @@ class FaultWatch:
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
 
-        from .ros.messages import TRAJECTORY_QOS
+        from .ros.qos import TRAJECTORY_QOS
         kind = {'cable_setpoints': JointState, 'cable_trajectory': JointTrajectory}[topic]
         self.counts[topic] = 0
 

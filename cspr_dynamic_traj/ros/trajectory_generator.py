@@ -22,7 +22,6 @@ from geometry_msgs.msg import AccelStamped, PointStamped, TwistStamped
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
@@ -33,10 +32,11 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 import yaml
 
-from . import messages, stop_signals
+from . import messages
+from .node_main import run_node
 from .params import declare, declare_robot_parameters
 from .qos import FOLLOW_QOS, LATCHED_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
-from .spin import spin_events
+from .. import wire
 from ..core.durations import Options
 from ..core.dynamics import position_from_lengths
 from ..core.errors import InvalidInput
@@ -48,7 +48,7 @@ from ..generator import Generator, KINDS, Request, request_from_values, Verdict
 from ..request_params import bad_value, REQUEST_PARAMETERS
 from ..state_watch import Change, RobotStateWatch
 from ..stream import Lapse, SetpointBuffer, Stream, Trajectory
-from ..wire import NS, stamp_ns as time_ns
+from ..wire import NS
 
 HORIZON_MAX = 10.0  # s
 TRAJECTORY_RATE_RANGE = (1.0, 200.0)  # Hz
@@ -105,7 +105,7 @@ class TrajectoryGenerator(Node):
         """Start the stream thread or timer (manual mode: neither)."""
         self._streaming = False
         self._thread = None
-        self.stream_failure = ''  # why the stream thread died, once it has
+        self.failure = ''  # why the node failed (its stream thread died), once it has
         if self.stream_mode == 'timer':
             self.timer = self.create_timer(1.0 / self.rate, self.tick)
         elif self.stream_mode == 'thread':
@@ -434,9 +434,9 @@ class TrajectoryGenerator(Node):
         except Exception as err:  # whatever it is, the stream is gone
             # A generator whose stream died must not look alive: it ends, and a drive
             # following cable_trajectory runs the last tail it received to rest.
-            self.stream_failure = f'{type(err).__name__}: {err}'
             self.get_logger().fatal(f'the stream thread failed, shutting down: '
-                                    f'{self.stream_failure}\n{traceback.format_exc()}')
+                                    f'{type(err).__name__}: {err}\n{traceback.format_exc()}')
+            self.failure = 'the stream failed'
 
     def _stream_periods(self) -> None:
         """Send each grid point at its time and each trajectory at its; a late stream skips."""
@@ -544,7 +544,7 @@ class TrajectoryGenerator(Node):
             measured = _measured(msg)
             if measured is not None:
                 # The drive's stamp on the plan's timeline, as this generator's stamps map.
-                stamp = time_ns(msg.header.stamp)
+                stamp = wire.stamp_ns(msg.header.stamp)
                 t = (stamp - self.origin_ns - self.offset_ns) / NS
                 self._measurement = Measurement(t, measured[0], self.plan_time())
         return self._measurement
@@ -857,30 +857,9 @@ def main(args: Optional[List[str]] = None) -> int:
     # start or change plans for 0.1-0.3 s in Python, its stops included; the default 5 ms
     # interval would make the stream wait up to 5 ms at a time). Uncontended, it costs nothing.
     sys.setswitchinterval(2e-4)
-    # rclpy's own handlers shut the context down inside the signal handler: the stream
-    # thread then publishes into a dead context and the node cannot say that it stops.
-    # Here a signal only ends the spin; the node logs, stops its stream and is destroyed
-    # while the context is valid (ros/stop_signals.py).
-    with stop_signals.StopSignals(exit_after_s=stop_signals.STOP_DEADLINE_S) as signals:
-        stop_signals.init(args)
-        try:
-            node = TrajectoryGenerator()
-        except InvalidInput as err:
-            rclpy.logging.get_logger('trajectory_generator').fatal(f'refusing to start: {err}')
-            rclpy.try_shutdown()
-            return 1
-        try:
-            spin_events(node, stop=lambda: signals.requested.is_set() or bool(
-                node.stream_failure))
-        except ExternalShutdownException:
-            pass
-        finally:
-            if node.context.ok():
-                node.log_shutdown(signals.signal_name or node.stream_failure and
-                                  'the stream failed' or 'shutdown requested')
-            node.destroy_node()
-            rclpy.try_shutdown()
-    return 1 if node.stream_failure else 0
+    # A signal ends the spin; the node logs, stops its stream and is destroyed while the
+    # context is valid (ros/node_main.py).
+    return run_node(TrajectoryGenerator, 'trajectory_generator', args)
 
 
 if __name__ == '__main__':
