@@ -1,8 +1,18 @@
-"""Test-wide set-up and helpers: DDS stays on this machine, each test on a domain of its own."""
+"""
+Test-wide set-up and helpers: DDS stays on this machine, each test on a domain of its own.
+
+The helpers the test modules share (``from conftest import ...``): ``new_domain_id``,
+``child_env`` (the environment of a child process on its own domain) and ``spin_until`` /
+``spin_for`` (an executor spun with bounded spin_once calls).
+"""
 
 import os
 import random
 import sys
+import time
+from typing import Callable, Dict, Optional
+
+from cspr_dynamic_traj.processes import environment, poll, ProcessError
 
 # CSPR_TEST_DOMAINS='lo-hi' confines every domain id the tests pick to that range, so that
 # test runs side by side on one machine (two checkouts, a developer and CI) never meet.
@@ -19,3 +29,43 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(new_domain_id()))
 # A venv install of the ROS 2 wheels keeps its ament index under sys.prefix.
 if not os.environ.get('AMENT_PREFIX_PATH'):
     os.environ['AMENT_PREFIX_PATH'] = sys.prefix
+
+
+def child_env(domain: Optional[int] = None, **extra: str) -> Dict[str, str]:
+    """
+    Return the environment of a test's child process on ``domain`` (default a new one).
+
+    Localhost discovery, this package on PYTHONPATH, AMENT_PREFIX_PATH as set above and
+    unbuffered output (``processes.environment``); ``extra`` is added last.
+    """
+    return environment(new_domain_id() if domain is None else domain, **extra)
+
+
+def spin_until(executor, condition: Callable[[], bool], timeout: float = 5.0,
+               what: Optional[str] = None, step: float = 0.01,
+               check: Optional[Callable[[], None]] = None) -> bool:
+    """
+    Spin ``executor`` (spin_once of ``step`` s) until ``condition()`` holds; return it.
+
+    Past ``timeout`` seconds return False, or with ``what`` fail naming it. ``check`` runs
+    before each try (it raises when something it watches died, e.g. a process).
+    """
+    def spun() -> bool:
+        if condition():
+            return True
+        executor.spin_once(timeout_sec=step)
+        return False
+    try:
+        poll(spun, timeout, what or 'condition', check=check, interval=0.0)
+    except ProcessError as err:
+        if what is not None:
+            raise AssertionError(str(err)) from None
+        return bool(condition())
+    return True
+
+
+def spin_for(executor, seconds: float, step: float = 0.005) -> None:
+    """Spin ``executor`` for a fixed wall time (when the passing of time is the scenario)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=step)

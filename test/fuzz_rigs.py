@@ -19,18 +19,17 @@ from pathlib import Path
 import random
 import re
 import subprocess
-import sys
-import time
 import traceback
 from typing import Callable, List, Optional, Tuple
 import warnings
 
-from conftest import new_domain_id
+from conftest import child_env, new_domain_id, spin_until
 from cspr_dynamic_traj import cli
 from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.memcheck import joint_state_cdr
 from cspr_dynamic_traj.bag.writer import BagWriter
+from cspr_dynamic_traj.processes import cli_command
 import numpy as np
 import yaml
 
@@ -829,11 +828,6 @@ def cli_fuzz(tmp_path: Path, command: str, count: int, name: str) -> List[tuple]
     return results
 
 
-def _env() -> dict:
-    paths = [str(ROOT)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]
-    return dict(os.environ, PYTHONPATH=os.pathsep.join(paths))
-
-
 def run_processes(commands: List[List[str]], parallel: int = 3) -> List[tuple]:
     """Run commands as real processes, a few at a time: (returncode, stdout, stderr)."""
     results: List[Optional[tuple]] = [None] * len(commands)
@@ -842,9 +836,8 @@ def run_processes(commands: List[List[str]], parallel: int = 3) -> List[tuple]:
     while pending or running:
         while pending and len(running) < parallel:
             index, argv = pending.pop(0)
-            proc = subprocess.Popen([sys.executable, '-m', 'cspr_dynamic_traj.cli', *argv],
-                                    env=_env(), cwd=str(ROOT), stdout=subprocess.PIPE,
-                                    stderr=subprocess.PIPE, text=True)
+            proc = subprocess.Popen(cli_command(*argv), env=child_env(), cwd=str(ROOT),
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             running.append((index, proc))
         index, proc = running.pop(0)
         out, err = proc.communicate(timeout=120)
@@ -1264,19 +1257,14 @@ class SimulatorRig:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.sim)
         self.executor.add_node(self.node)
-        deadline = time.monotonic() + 10.0
-        while self.sim.count_publishers('/cspr/cable_setpoints') < 1:
-            assert time.monotonic() < deadline, 'discovery did not complete'
-            self.executor.spin_once(timeout_sec=0.01)
+        spin_until(self.executor, lambda: self.sim.count_publishers('/cspr/cable_setpoints') >= 1,
+                   10.0, 'discovery')
 
     def send(self, msg) -> None:
         count = self.sim.commands_received + 1
         self.pub.publish(msg)
-        deadline = time.monotonic() + 5.0
-        while self.sim.commands_received < count:
-            if time.monotonic() > deadline:
-                raise TimeoutError('the simulator did not take the setpoint')
-            self.executor.spin_once(timeout_sec=0.01)
+        spin_until(self.executor, lambda: self.sim.commands_received >= count, 5.0,
+                   'setpoint taken by the simulator')
 
     def state(self) -> tuple:
         sim = self.sim

@@ -7,14 +7,13 @@ the simulator ignores stale setpoints.
 """
 
 import argparse
-import os
 from pathlib import Path
 import random
 import re
 import subprocess
 import sys
 
-from conftest import new_domain_id
+from conftest import child_env, new_domain_id
 from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag import recorder as bag_recorder
 from cspr_dynamic_traj.bag import replay as bag_replay
@@ -144,21 +143,16 @@ def test_record_into_non_empty_directory(good_bag):
         [sys.executable, '-c', 'import sys; from cspr_dynamic_traj.bag.recorder import '
          'record_main; sys.exit(record_main(sys.argv[1:]))', str(good_bag),
          '--topics', f'{TOPIC}:sensor_msgs/msg/JointState'],
-        env=_env(), capture_output=True, text=True, timeout=60)
+        env=child_env(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines()[-1] == \
         f'record: error: {good_bag}: bag directory exists and is not empty'
 
 
-def _env():
-    paths = [str(ROOT)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]
-    return dict(os.environ, PYTHONPATH=os.pathsep.join(paths))
-
-
 def test_exit_status_of_a_real_process(tmp_path):
     missing = tmp_path / 'missing'
     proc = subprocess.run([sys.executable, '-m', 'cspr_dynamic_traj.bag.replay', str(missing)],
-                          env=_env(), capture_output=True, text=True, timeout=60)
+                          env=child_env(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip() == f'replay: error: {missing}: no such file or directory'
 

@@ -5,7 +5,7 @@ import statistics
 import time
 from types import SimpleNamespace
 
-from conftest import new_domain_id
+from conftest import new_domain_id, spin_until
 from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.errors import BagError
@@ -39,14 +39,11 @@ def ros():
     def make(name):
         return add(rclpy.create_node(name, context=context))
 
-    def spin_until(predicate, timeout_s=10.0):
-        deadline = time.monotonic() + timeout_s
-        while not predicate():
-            assert time.monotonic() < deadline, 'condition not reached in time'
-            executor.spin_once(timeout_sec=0.02)
+    def until(predicate, timeout_s=10.0):
+        spin_until(executor, predicate, timeout_s, 'condition reached', step=0.02)
 
     yield SimpleNamespace(context=context, executor=executor, node=make, add=add,
-                          spin_until=spin_until)
+                          spin_until=until)
     executor.shutdown()
     for node in nodes:
         node.destroy_node()

@@ -10,7 +10,7 @@ its log, on /diagnostics (WARN while silent) and in the bag, on a topic of its o
 
 import time
 
-from conftest import new_domain_id
+from conftest import new_domain_id, spin_for
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.gaps import GAP_MIN_S, GapDetector, NS
 from cspr_dynamic_traj.bag.reader import deserialize, open_bag
@@ -135,9 +135,7 @@ def test_run_recorder_reports_a_gap_in_log_diagnostics_and_bag(tmp_path):
                       silent['from'] <= time.monotonic() < silent['to'] else publish())
 
     def spin(seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.005)
+        spin_for(executor, seconds)
     try:
         spin(2.0)  # discovery, then 20 intervals to be watched
         silent.update({'from': time.monotonic(), 'to': time.monotonic() + 1.5})

@@ -1,8 +1,8 @@
 """Closed loop: generator -> winch simulator (lockstep), driven point by point, no sleeping."""
 
 import math
-import time
 
+from conftest import spin_until
 from cspr_dynamic_traj.client import GeneratorClient
 from cspr_dynamic_traj.ros.trajectory_generator import TrajectoryGenerator
 from cspr_dynamic_traj.ros.winch_simulator import WinchSimulatorNode
@@ -59,10 +59,8 @@ class Loop:
             t = index / RATE
             self.planned.append((self.gen.origin_ns + int(round(t * 1e9)),
                                  self.gen.core.sample(t).tau[0]))
-            deadline = time.monotonic() + 5.0
-            while self.sim.commands_accepted == before and time.monotonic() < deadline:
-                self.executor.spin_once(timeout_sec=0.01)
-            assert self.sim.commands_accepted > before, 'the simulator took no setpoint'
+            assert spin_until(self.executor, lambda: self.sim.commands_accepted > before), \
+                'the simulator took no setpoint'
 
     def tension_errors(self) -> list:
         """Return, per measured state, the worst relative error of its tensions to the plan."""

@@ -3,6 +3,7 @@
 import math
 import time
 
+from conftest import child_env, spin_until
 from cspr_dynamic_traj.client import GeneratorClient
 from cspr_dynamic_traj.core.errors import InvalidInput
 from cspr_dynamic_traj.ros.trajectory_generator import TrajectoryGenerator
@@ -49,13 +50,6 @@ def ros():
     gen.destroy_node()
     node.destroy_node()
     rclpy.shutdown(context=context)
-
-
-def _spin_until(executor, condition, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while not condition() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.01)
-    return condition()
 
 
 def test_check_start_stop_round_trip(ros):
@@ -110,7 +104,7 @@ def test_setpoint_stream_on_the_grid(ros):
     node.create_subscription(JointState, '/cspr/cable_setpoints', got.append, 10)
     node.create_subscription(Float64MultiArray, '/cspr/lengths', lengths.append, 10)
     node.create_subscription(Float64MultiArray, '/cspr/tensions', tensions.append, 10)
-    assert _spin_until(executor, lambda: len(got) >= 20 and tensions and lengths)
+    assert spin_until(executor, lambda: len(got) >= 20 and tensions and lengths)
     for msg in got:
         assert list(msg.name) == ['cable_1', 'cable_2', 'cable_3']
         assert np.all(np.isfinite(msg.position)) and np.all(np.isfinite(msg.effort))
@@ -129,11 +123,11 @@ def test_status_is_latched(ros):
     status = []
     node.create_subscription(String, '/cspr/trajectory_generator/status', status.append,
                              LATCHED)
-    assert _spin_until(executor, lambda: status)
+    assert spin_until(executor, lambda: status)
     assert yaml.safe_load(status[-1].data)['phase'] == 'REST'
     ok, _ = client.request('start', omega=2.6, **ELLIPSE)
     assert ok
-    assert _spin_until(executor, lambda: yaml.safe_load(status[-1].data)['pending'])
+    assert spin_until(executor, lambda: yaml.safe_load(status[-1].data)['pending'])
 
 
 def test_bad_robot_parameters_refuse_to_start():
@@ -181,16 +175,16 @@ def test_restart_adopts_a_robot_at_rest_and_refuses_a_moving_one(rates, adopted,
         assert not gen.may_stream() or gen.state == 'unknown'
         elsewhere = np.array([0.1, -0.1, 1.4])
         target = 'known' if adopted else 'unsafe'
-        assert _spin_until(executor, lambda: (pub.publish(_robot_joint_state(
+        assert spin_until(executor, lambda: (pub.publish(_robot_joint_state(
             node, gen.robot, elsewhere, rates)) or gen.state == target))
         if adopted:
             np.testing.assert_allclose(gen.core.plan.segments[0].center0, elsewhere, atol=1e-9)
             assert gen.may_stream()
-            assert _spin_until(executor, lambda: gen._state_sub is None)
+            assert spin_until(executor, lambda: gen._state_sub is None)
             assert not [s for s in gen.subscriptions if s.topic_name == '/cspr/joint_states']
             # The follow watch reads them from then on, polled: the newest one, on request.
             pub.publish(_robot_joint_state(node, gen.robot, elsewhere))
-            assert _spin_until(executor, lambda: gen.measurement() is not None)
+            assert spin_until(executor, lambda: gen.measurement() is not None)
             lengths = _robot_joint_state(node, gen.robot, elsewhere).position
             np.testing.assert_allclose(gen.measurement().rho, lengths)
             moved = {**ELLIPSE, 'center': elsewhere.tolist()}
@@ -360,12 +354,12 @@ def test_raw_and_object_streams_carry_the_same_messages(raw):
         client = GeneratorClient(node, executor=executor)
         assert client.wait(10.0)
         assert client.request('start', omega=2.6, **ELLIPSE)[0]
-        assert _spin_until(executor, lambda: gen.setpoint_pub.get_subscription_count() > 0
-                           and gen.length_pub.get_subscription_count() > 0)
+        assert spin_until(executor, lambda: gen.setpoint_pub.get_subscription_count() > 0
+                          and gen.length_pub.get_subscription_count() > 0)
         start = int(gen.core.plan.segments[1].t_start * gen.rate) + 100
         for index in range(start, start + 5):
             gen.publish_at(index)
-        assert _spin_until(executor, lambda: all(len(x) >= 5 for x in got.values()))
+        assert spin_until(executor, lambda: all(len(x) >= 5 for x in got.values()))
         s = gen.core.sample((start + np.arange(5)) / gen.rate)
         for k, msg in enumerate(got['setpoints']):
             ns = gen.origin_ns + int(round((start + k) / gen.rate * 1e9))
@@ -415,13 +409,13 @@ def test_a_non_finite_row_is_never_published():
         s.tau[3, 1] = float('nan')  # the block's fourth row
         return s
     try:
-        assert _spin_until(executor, lambda: gen.setpoint_pub.get_subscription_count() > 0)
+        assert spin_until(executor, lambda: gen.setpoint_pub.get_subscription_count() > 0)
         gen._buffer = type(gen._buffer)(poisoned, gen.rate)
         start = gen.last_index + 1
         for index in range(start, start + 6):
             gen.publish_at(index)
         assert gen.published == 5
-        assert _spin_until(executor, lambda: len(got) >= 5)
+        assert spin_until(executor, lambda: len(got) >= 5)
         stamps = [(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec - gen.origin_ns)
                   * gen.rate / 1e9 for m in got]
         assert [round(k) for k in stamps] == [start, start + 1, start + 2, start + 4, start + 5]
@@ -460,8 +454,8 @@ class ManualRig:
         self.executor.add_node(self.node)
         self.client = GeneratorClient(self.node, executor=self.executor)
         assert self.client.wait(10.0)
-        assert _spin_until(self.executor,
-                           lambda: self.gen.trajectory_pub.get_subscription_count() > 0)
+        assert spin_until(self.executor,
+                          lambda: self.gen.trajectory_pub.get_subscription_count() > 0)
 
     def advance(self, t: float) -> None:
         """Publish setpoints up to plan time t, as the stream thread would."""
@@ -498,7 +492,7 @@ def test_cable_trajectory_carries_the_plan_then_the_stop_tail(manual):
     manual.advance(hold + 1.0)
     t0 = (gen.last_index + 1) / gen.rate  # manual mode: the next grid point is now
     sent = gen.publish_trajectory()
-    assert _spin_until(manual.executor, lambda: manual.got['trajectory'])
+    assert spin_until(manual.executor, lambda: manual.got['trajectory'])
     msg = manual.got['trajectory'][-1]
     qos = gen.trajectory_pub.qos_profile
     assert qos.reliability == ReliabilityPolicy.RELIABLE and qos.depth >= 1
@@ -540,7 +534,7 @@ def test_a_lapse_adopts_the_last_tail_and_says_so(manual):
     assert not gen.lapses
     manual.advance(sent.horizon_end + 1.0)  # the next publish is after a 1 s stall
     assert gen.core.plan is sent.tail.plan and len(gen.lapses) == 1
-    assert _spin_until(manual.executor, lambda: manual.status().get('stream', {}).get('lapsed'))
+    assert spin_until(manual.executor, lambda: manual.status().get('stream', {}).get('lapsed'))
     stream = manual.status()['stream']
     lapse = stream['last_lapse']
     assert stream['lapses'] == 1 and lapse['tail_from'] == sent.horizon_end
@@ -556,7 +550,7 @@ def test_a_lapse_adopts_the_last_tail_and_says_so(manual):
                 if values.get('stream_lapsed') == 'True':
                     return status, values
         return None
-    assert _spin_until(manual.executor, lapsed_diagnostics)
+    assert spin_until(manual.executor, lapsed_diagnostics)
     status, values = lapsed_diagnostics()
     assert status.level == DiagnosticStatus.WARN and 'stream lapsed' in status.message
     assert values['stream_lapses'] == '1'
@@ -567,7 +561,7 @@ def test_a_lapse_adopts_the_last_tail_and_says_so(manual):
     np.testing.assert_allclose(s.p[0], ELLIPSE['center'], atol=1e-12)
     ok, message = manual.client.request('start', omega=2.4, **ELLIPSE)
     assert ok, message
-    assert not manual.status()['stream']['lapsed'] or _spin_until(
+    assert not manual.status()['stream']['lapsed'] or spin_until(
         manual.executor, lambda: not manual.status()['stream']['lapsed'])
 
 
@@ -592,7 +586,7 @@ def test_joint_states_on_an_old_tail_make_the_generator_adopt_it(manual):
     def measured(t: float, rho) -> None:
         pub.publish(messages_state(gen.stamp_ns(t), rho))
         # The generator polls its reader when it sends a trajectory: wait for the sample.
-        assert _spin_until(manual.executor, lambda: _arrived(gen, t))
+        assert spin_until(manual.executor, lambda: _arrived(gen, t))
 
     t = hold + 1.0
     for _ in range(10):  # the drive follows: its joint_states are on the plan
@@ -606,7 +600,7 @@ def test_joint_states_on_an_old_tail_make_the_generator_adopt_it(manual):
         t += 0.05
         gen.publish_trajectory(t)
     assert not gen.lapses and gen.core.phase(t) == 'PERIODIC'
-    assert _spin_until(manual.executor, lambda: _diagnostic(
+    assert spin_until(manual.executor, lambda: _diagnostic(
         manual, lambda s, v: v['follow_state'] == 'silent' and s.level == DiagnosticStatus.WARN))
     rest = last.tail.plan.sample([last.tail.plan.end_time]).rho[0]
     for _ in range(4):  # the link is back: the robot rests where that tail ended
@@ -616,12 +610,12 @@ def test_joint_states_on_an_old_tail_make_the_generator_adopt_it(manual):
     assert len(gen.lapses) == 1 and gen.lapses[0].detected_by == 'joint_states'
     assert gen.core.phase(t) == 'REST'
     np.testing.assert_allclose(gen.core.sample([t]).rho[0], rest, atol=1e-9)
-    assert _spin_until(manual.executor, lambda: manual.status()['stream']['lapsed'])
+    assert spin_until(manual.executor, lambda: manual.status()['stream']['lapsed'])
     lapse = manual.status()['stream']['last_lapse']
     print(f"\nadopted from joint_states: {lapse['message']}")
     assert lapse['detected_by'] == 'joint_states' and lapse['sent_at'] <= cut
     assert 'the stream lapsed at the drive' in lapse['message']
-    assert _spin_until(manual.executor, lambda: _diagnostic(
+    assert spin_until(manual.executor, lambda: _diagnostic(
         manual, lambda s, v: v['stream_lapsed'] == 'True'))
     status, _ = _diagnostic(manual, lambda s, v: v['stream_lapsed'] == 'True')
     assert status.level == DiagnosticStatus.WARN and 'lapsed at the drive' in status.message
@@ -664,8 +658,8 @@ def test_stamp_offset_moves_every_streamed_stamp():
         rig.advance(0.2)
         first = (gen.last_index + 1) / gen.rate
         gen.publish_trajectory()
-        assert _spin_until(rig.executor, lambda: rig.got['trajectory'] and rig.got['setpoints']
-                           and rig.got['status'])
+        assert spin_until(rig.executor, lambda: rig.got['trajectory'] and rig.got['setpoints']
+                          and rig.got['status'])
         setpoint = rig.got['setpoints'][-1]
         t = (_stamp(setpoint) + 2_500_000_000 - gen.origin_ns) * gen.rate / 1e9
         assert abs(t - round(t)) < 1e-6 and round(t) <= gen.last_index
@@ -685,7 +679,7 @@ def test_a_robot_resting_at_rest_position_is_known_within_a_few_joint_states():
         gen = rig.gen
         assert gen.state == 'unknown' and not gen.may_stream()
         pub = rig.node.create_publisher(JointState, '/cspr/joint_states', 10)
-        assert _spin_until(rig.executor, lambda: pub.get_subscription_count() > 0)
+        assert spin_until(rig.executor, lambda: pub.get_subscription_count() > 0)
         sent = 0
 
         def known():
@@ -693,10 +687,10 @@ def test_a_robot_resting_at_rest_position_is_known_within_a_few_joint_states():
             pub.publish(_robot_joint_state(rig.node, gen.robot, [0.0, 0.0, 1.5]))
             sent += 1
             return gen.state == 'known'
-        assert _spin_until(rig.executor, known)
+        assert spin_until(rig.executor, known)
         assert sent <= 10 and gen.state_detail.startswith('the robot rests where')
         np.testing.assert_allclose(gen.core.plan.segments[0].center0, [0.0, 0.0, 1.5])
-        assert _spin_until(rig.executor, lambda: rig.status().get('robot_state') == 'known')
+        assert spin_until(rig.executor, lambda: rig.status().get('robot_state') == 'known')
         assert rig.status()['robot_state_detail'] == gen.state_detail
         assert gen.may_stream()
     finally:
@@ -705,17 +699,13 @@ def test_a_robot_resting_at_rest_position_is_known_within_a_few_joint_states():
 
 # ------------------------------------------------------------------ real processes
 
-def _process_env() -> dict:
+def _process_env() -> tuple:
+    """Return a generator process's environment (a domain of its own) and its command."""
     import os
-    import sys
-    from conftest import new_domain_id
+    from cspr_dynamic_traj.processes import node_command
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_DOMAIN_ID=str(new_domain_id()), PYTHONUNBUFFERED='1')
-    env['PYTHONPATH'] = os.pathsep.join([root] + [p for p in env.get('PYTHONPATH', '').split(
-        os.pathsep) if p])
-    return env, [sys.executable, '-m', 'cspr_dynamic_traj.ros.trajectory_generator',
-                 '--ros-args', '--params-file', os.path.join(root, 'config', 'lab_robot.yaml')]
+    return child_env(), node_command('trajectory_generator',
+                                     os.path.join(root, 'config', 'lab_robot.yaml'))
 
 
 @pytest.mark.parametrize('args, needle', [
@@ -766,8 +756,8 @@ def test_a_normal_start_next_to_a_drive_at_rest_logs_no_warning():
     try:
         def state():
             return yaml.safe_load(status[-1].data)['robot_state'] if status else None
-        assert _spin_until(executor, lambda: state() == 'known' or proc.poll() is not None,
-                           60.0), 'the generator never knew the robot'
+        assert spin_until(executor, lambda: state() == 'known' or proc.poll() is not None,
+                          60.0), 'the generator never knew the robot'
         assert state() == 'known', proc.poll()
         first = yaml.safe_load(status[0].data)
         detail = yaml.safe_load(status[-1].data)['robot_state_detail']
@@ -832,16 +822,16 @@ def test_a_stopped_generator_process_adopts_the_tail_it_sent():
         assert client.wait(60.0)
         ok, message = client.request('start', omega=2.26, **ELLIPSE)
         assert ok, message
-        assert _spin_until(executor, lambda: latest().get('phase') == 'PERIODIC', 30.0)
+        assert spin_until(executor, lambda: latest().get('phase') == 'PERIODIC', 30.0)
         for pause, lapses in ((0.2, 0), (1.2, 1)):
-            _spin_until(executor, lambda: False, 1.0)
+            spin_until(executor, lambda: False, 1.0)
             before = len(got)
             last = got[-1]
             proc.send_signal(signal.SIGSTOP)
             time.sleep(pause)
             proc.send_signal(signal.SIGCONT)
-            assert _spin_until(executor, lambda: len(got) > before + 5, 10.0)
-            _spin_until(executor, lambda: latest()['stream']['lapses'] == lapses, 5.0)
+            assert spin_until(executor, lambda: len(got) > before + 5, 10.0)
+            spin_until(executor, lambda: latest()['stream']['lapses'] == lapses, 5.0)
             assert latest()['stream']['lapses'] == lapses, latest()['stream']
             # the first message after the pause agrees with what the follower was on
             first = got[before]
@@ -853,7 +843,7 @@ def test_a_stopped_generator_process_adopts_the_tail_it_sent():
         lapse = latest()['stream']['last_lapse']
         assert latest()['stream']['lapsed'] and 'stops on the last tail' in lapse['message']
         assert lapse['detected_at'] - lapse['tail_from'] > 0.0
-        assert _spin_until(executor, lambda: latest().get('phase') == 'REST', 15.0)
+        assert spin_until(executor, lambda: latest().get('phase') == 'REST', 15.0)
         ok, message = client.request('start', omega=2.26, **ELLIPSE)
         assert ok, message
     finally:

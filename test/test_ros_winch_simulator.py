@@ -8,14 +8,13 @@ Run with ``-s`` to see the measured figures.
 """
 
 import math
-import os
 from pathlib import Path
 import subprocess
 import sys
 import time
 from typing import Callable, List, Optional
 
-from conftest import new_domain_id
+from conftest import child_env, new_domain_id, spin_for, spin_until
 from cspr_dynamic_traj.core import plan as core_plan
 from cspr_dynamic_traj.core.dynamics import cable_lengths, cable_rates, tensions
 from cspr_dynamic_traj.core.errors import InvalidInput
@@ -127,16 +126,11 @@ class Harness:
 
     def spin_until(self, condition: Callable[[], bool], timeout: float = 5.0) -> bool:
         """Spin until condition() or the deadline; return condition()."""
-        deadline = time.monotonic() + timeout
-        while not condition() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.01)
-        return condition()
+        return spin_until(self.executor, condition, timeout)
 
     def spin_for(self, seconds: float) -> None:
         """Spin for a fixed wall time (the thing under test is the passing of time)."""
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.005)
+        spin_for(self.executor, seconds)
 
     def send(self, msg: JointState) -> None:
         """Publish one setpoint and spin until the simulator has handled it."""
@@ -526,10 +520,7 @@ def test_bad_parameters_refuse_the_node(override, words):
 
 def test_main_refuses_to_start_with_one_line(tmp_path):
     """The console script exits 1 with a single FATAL line naming the parameter."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(ROOT)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]),
-        ROS_DOMAIN_ID=str(new_domain_id()),
-        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env = child_env()
     proc = subprocess.run(
         [sys.executable, '-m', 'cspr_dynamic_traj.ros.winch_simulator', '--ros-args',
          '--params-file', LAB_PARAMS, '-p', 'mass:=-1.0'],

@@ -19,7 +19,7 @@ import sys
 import time
 from typing import Callable, List
 
-from conftest import new_domain_id
+from conftest import child_env, new_domain_id, spin_until
 from cspr_dynamic_traj.core.errors import InvalidInput
 from cspr_dynamic_traj.ros.qos import STREAM_QOS
 from cspr_dynamic_traj.ros.winch_simulator import WinchSimulatorNode
@@ -85,10 +85,7 @@ class Harness:
 
     def spin_until(self, condition: Callable[[], bool], timeout: float = 5.0) -> bool:
         """Spin until condition() or the deadline; return condition()."""
-        deadline = time.monotonic() + timeout
-        while not condition() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.005)
-        return condition()
+        return spin_until(self.executor, condition, timeout, step=0.005)
 
     def send(self, data: bytes) -> None:
         """Publish one trajectory's bytes and spin until the simulator has handled it."""
@@ -355,13 +352,6 @@ def test_lockstep_defaults_to_cable_setpoints():
 
 
 # ---------------------------------------------------------------------- processes
-def _environment() -> dict:
-    return dict(os.environ, ROS_DOMAIN_ID=str(new_domain_id()),
-                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
-                PYTHONPATH=os.pathsep.join([str(ROOT)] + [
-                    p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
-
-
 def _launch(module: str, log: Path, env: dict, *args: str) -> subprocess.Popen:
     with open(log, 'w') as out:
         return subprocess.Popen([sys.executable, '-m', module, '--ros-args', '--params-file',
@@ -386,7 +376,7 @@ def _noisy(text: str) -> list:
 def test_the_process_starts_and_exits_without_a_warning(tmp_path, sig):
     """A normal start logs no WARN or ERROR; SIGINT and SIGTERM end it with status 0, silently."""
     log = tmp_path / 'sim.log'
-    proc = _launch('cspr_dynamic_traj.ros.winch_simulator', log, _environment())
+    proc = _launch('cspr_dynamic_traj.ros.winch_simulator', log, child_env())
     try:
         _wait_for(log, 'at rest at', proc)
         time.sleep(1.5)  # the first second: where the old node logged ERROR
@@ -413,7 +403,7 @@ def test_a_normal_start_beside_the_generator_logs_no_warning(tmp_path):
     joint_states, stalled its stream ~22 ms (its state watch holds the stream lock), past
     the simulator's 10 ms watchdog.  Now the robot is known before anything streams.
     """
-    env = _environment()
+    env = child_env()
     sim_log, gen_log = tmp_path / 'sim.log', tmp_path / 'gen.log'
     sim = _launch('cspr_dynamic_traj.ros.winch_simulator', sim_log, env,
                   '-p', 'command_topic:=cable_setpoints')
@@ -509,7 +499,7 @@ def test_following_the_trajectory_costs_no_more_than_following_setpoints(tmp_pat
     sims, feeders, logs = {}, {}, {}
     try:
         for mode in ('trajectory', 'setpoints'):
-            env = _environment()
+            env = child_env()
             topic = 'cable_trajectory' if mode == 'trajectory' else 'cable_setpoints'
             logs[mode] = tmp_path / f'{mode}.log'
             sims[mode] = _launch('cspr_dynamic_traj.ros.winch_simulator', logs[mode], env,

@@ -13,7 +13,7 @@ import signal
 import sys
 import time
 
-from conftest import new_domain_id
+from conftest import new_domain_id, spin_until
 from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.memcheck import joint_state_cdr
 from cspr_dynamic_traj.bag.reader import open_bag
@@ -86,10 +86,8 @@ def test_replay_stops_mid_bag_and_logs_no_error(tmp_path, sig):
     executor.add_node(watcher)
     proc = live_nodes.cli('replay', ['replay', str(bag), '--delay', '1'], domain, tmp_path)
     try:
-        deadline = time.monotonic() + 60
-        while len(received) < 5:
-            assert proc.proc.poll() is None and time.monotonic() < deadline, proc.logs()
-            executor.spin_once(timeout_sec=0.05)
+        spin_until(executor, lambda: len(received) >= 5, 60, 'five replayed messages',
+                   step=0.05, check=proc.check_alive)
         proc.stop(sig)
     finally:
         executor.shutdown()
