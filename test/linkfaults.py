@@ -31,7 +31,8 @@ from conftest import new_domain_id
 from cspr_dynamic_traj import hosts as nethosts
 from cspr_dynamic_traj.bag.reader import open_bag
 from cspr_dynamic_traj.demo import TOPICS
-from nethosts import call, diag, HostProcess, INITIAL, plan_end_s, REST, start_node, \
+from live_nodes import Proc
+from nethosts import call, diag, INITIAL, plan_end_s, REST, start_node, \
     start_probe, start_recorder, stop_all, TRAJECTORY_TOPIC
 import numpy as np
 import yaml
@@ -103,7 +104,7 @@ class Rig:
         self.hosts, self.tmp = hosts, tmp_path
         self.domain = new_domain_id()
         self.bag = tmp_path / 'bag'
-        self.procs: List[HostProcess] = []
+        self.procs: List[Proc] = []
         self._udp0 = self.udp_drops()
         self.recorder = self._add(start_recorder(hosts, 'logger', self.domain, self.bag,
                                                  tmp_path, topics=TOPICS + [TRAJECTORY_TOPIC]))
@@ -130,7 +131,7 @@ class Rig:
         self.stopped = False
         self.outages: List[Tuple[int, int]] = []
 
-    def _add(self, proc: HostProcess) -> HostProcess:
+    def _add(self, proc: Proc) -> Proc:
         self.procs.append(proc)
         return proc
 
@@ -221,7 +222,7 @@ class Rig:
         return max([b['track'] for b in self.drive.of('bin') if since_ns <= b['t'] <=
                     (until_ns or time.time_ns())], default=math.nan)
 
-    def first_report(self, probe: HostProcess, who: str, test, since_ns: int,
+    def first_report(self, probe: Proc, who: str, test, since_ns: int,
                      from_ns: Optional[int] = None) -> Optional[float]:
         """Return seconds from ``from_ns`` (default since) to the first matching report."""
         found = diag(probe, who, test, since_ns)
@@ -246,7 +247,7 @@ class Rig:
                 f'{TRAJECTORY} published in the outage': len(inside),
                 f'{TRAJECTORY} elsewhere': sum(s not in got for s in sent if s not in inside)}
 
-    def joints_lost_towards(self, probe: HostProcess, down: int, up: int) -> int:
+    def joints_lost_towards(self, probe: Proc, down: int, up: int) -> int:
         """Joint states missing in the breaks ``probe`` saw that span the outage."""
         return sum(max(0, round((g['next'] - g['last']) / PERIOD_NS) - 1)
                    for g in probe.of('js_gap') if g['last'] <= up and g['next'] >= down)

@@ -2,12 +2,13 @@
 Real processes for the operator-tool tests: the node pair, ``cspr-traj`` commands, a watcher.
 
 Each process runs as a user starts it (``python -m ...`` with the lab robot's parameter
-file), on the test's own domain id, localhost only; its stdout and stderr go to log files.
-Every wait is a poll with a deadline; every process is stopped (SIGINT, SIGKILL after a
-deadline) and dies with the test process.
+file), on the test's own domain id, localhost only, through the package's one launcher
+(``cspr_dynamic_traj.processes``): ``Proc`` adds the read-outs the tests use, and the other
+test modules that start processes (nethosts, test_faults) use it too. Its stdout and
+stderr go to files; every wait is a poll with a deadline; every process is stopped (SIGINT,
+SIGKILL after a deadline) and dies with the test process.
 """
 
-import os
 from pathlib import Path
 import re
 import signal
@@ -15,6 +16,9 @@ import subprocess
 import sys
 import time
 from typing import Callable, List, Optional
+
+from conftest import child_env, spin_until
+from cspr_dynamic_traj.processes import cli_command, node_command, Process
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT_FILE = str(ROOT / 'config' / 'lab_robot.yaml')
@@ -29,78 +33,77 @@ BAD_LINE = re.compile(r'\[(ERROR|WARN|FATAL)\]|Warning:|Traceback|Failed to|erro
                       r'exception', re.IGNORECASE)
 
 
-def _die_with_parent() -> None:
-    """In the child: SIGKILL when the test process dies, so no node outlives a killed run."""
-    import ctypes
-    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+class Proc(Process):
+    """
+    A test's child process (``processes.Process``) with the read-outs the tests use.
 
+    ``proc`` is its Popen, ``out`` what it printed on stdout (``stdout='file'`` or
+    ``'lines'``), ``err`` its log (stderr there), ``of``/``event`` its JSON lines by kind.
+    """
 
-def env(domain: int) -> dict:
-    """Return the environment of a process on ``domain``, localhost only."""
-    out = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain))
-    out['PYTHONPATH'] = os.pathsep.join(
-        [str(ROOT)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p])
-    out['PYTHONUNBUFFERED'] = '1'
-    return out
-
-
-class Proc:
-    """One process: stdout and stderr to files in ``log_dir``."""
-
-    def __init__(self, name: str, args: List[str], domain: int, log_dir: Path,
-                 cwd: Path = ROOT) -> None:
-        self.name = name
-        stamp = time.monotonic_ns()
-        self.out_path = log_dir / f'{name}_{stamp}.out'
-        self.err_path = log_dir / f'{name}_{stamp}.err'
-        with open(self.out_path, 'w') as out, open(self.err_path, 'w') as err:
-            self.proc = subprocess.Popen(args, env=env(domain), cwd=cwd, stdout=out,
-                                         stderr=err, stdin=subprocess.DEVNULL,
-                                         preexec_fn=_die_with_parent)
-        self.started = time.monotonic()
+    @property
+    def proc(self) -> subprocess.Popen:
+        """Return the underlying Popen."""
+        return self.popen
 
     @property
     def out(self) -> str:
         """Return what the process printed on stdout so far."""
-        return self.out_path.read_text(errors='replace')
+        return self.out_text()
 
     @property
     def err(self) -> str:
-        """Return what the process printed on stderr so far."""
-        return self.err_path.read_text(errors='replace')
+        """Return what the process printed on stderr so far (with stdout='log' both)."""
+        return self.log_text()
 
-    def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> float:
-        """Poll ``condition`` with a deadline; return the seconds since the start."""
-        deadline = time.monotonic() + timeout
-        while not condition():
-            assert self.proc.poll() is None, \
-                f'{self.name} exited ({self.proc.returncode}) before {what}:\n{self.logs()}'
-            assert time.monotonic() < deadline, \
-                f'{self.name}: no {what} within {timeout} s:\n{self.logs()}'
-            time.sleep(0.02)
-        return time.monotonic() - self.started
+    def of(self, kind: str, key: str = 'ev') -> List[dict]:
+        """Return the JSON lines whose ``key`` is ``kind`` so far."""
+        return [e for e in list(self.events) if e.get(key) == kind]
 
-    def wait(self, timeout: float) -> int:
-        """Wait for the exit with a deadline (SIGKILL after it); return the exit status."""
-        try:
-            return self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(10)
-            raise AssertionError(f'{self.name} still running after {timeout} s:\n'
-                                 f'{self.logs()}') from None
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> Optional[int]:
-        """Send ``sig`` if running and wait for the exit; return the exit status."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        return self.wait(timeout)
+    def event(self, name: str) -> List[dict]:
+        """Return the JSON lines whose ``event`` is ``name`` so far."""
+        return self.of(name, 'event')
 
     def logs(self, lines: int = 30) -> str:
         """Return the ends of stdout and stderr, for failure messages."""
         def tail(text: str) -> str:
             return '\n'.join(text.splitlines()[-lines:])
         return f'--- stdout\n{tail(self.out)}\n--- stderr\n{tail(self.err)}'
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> Optional[int]:
+        """Send ``sig``, wait with a deadline (SIGKILL after it); return the exit status."""
+        return super().stop(((sig, timeout), (signal.SIGKILL, 10.0)))
+
+
+def start(name: str, command: List[str], env: dict, log_dir: Path, cwd: Path = ROOT,
+          stdout: str = 'file', **kwargs) -> Proc:
+    """Start ``command`` in ``cwd``, logged in ``log_dir`` (``Process`` arguments)."""
+    return Proc(name, command, env, str(log_dir), cwd=str(cwd), stdout=stdout, **kwargs)
+
+
+def core_recorder(flush_interval_s: float) -> str:
+    """
+    Return a script: the recorder core writing JointStates to ``argv[1]`` at full speed.
+
+    Message i has position[0] == i (a read-back tells that none is missing or reordered), in
+    chunks of 4 KiB flushed every ``flush_interval_s``: a kill lands anywhere in the cycle. It
+    prints ``ready`` once recording, and on SIGINT or SIGTERM the count it wrote.
+    """
+    return f"""
+import sys
+from cspr_dynamic_traj.bag.memcheck import joint_state_cdr
+from cspr_dynamic_traj.bag.recorder import Recorder
+recorder = Recorder(sys.argv[1], chunk_size=4096, flush_interval_s={flush_interval_s!r})
+recorder.add_topic('/cspr/cable_setpoints', 'sensor_msgs/msg/JointState', '')
+with recorder.handle_signals():
+    print('ready', flush=True)
+    i = 0
+    while not recorder.stop_requested.is_set():
+        stamp = 1_000_000_000 + i * 1_000_000
+        recorder.record('/cspr/cable_setpoints', joint_state_cdr(stamp, (i, 0.0, 0.0)), stamp)
+        i += 1
+print(i, flush=True)
+"""
 
 
 def bad_lines(text: str) -> List[str]:
@@ -110,14 +113,13 @@ def bad_lines(text: str) -> List[str]:
 
 def cli(name: str, args: List[str], domain: int, log_dir: Path) -> Proc:
     """Start ``cspr-traj ARGS`` (as ``python -m cspr_dynamic_traj.cli``)."""
-    return Proc(name, [sys.executable, '-m', 'cspr_dynamic_traj.cli', *args], domain, log_dir)
+    return start(name, cli_command(*args), child_env(domain), log_dir)
 
 
 def node(kind: str, domain: int, log_dir: Path, *ros_args: str) -> Proc:
     """Start ``trajectory_generator`` or ``winch_simulator`` on the lab robot."""
     module = {'generator': 'trajectory_generator', 'simulator': 'winch_simulator'}[kind]
-    return Proc(kind, [sys.executable, '-m', f'cspr_dynamic_traj.ros.{module}', '--ros-args',
-                       '--params-file', ROBOT_FILE, *ros_args], domain, log_dir)
+    return start(kind, node_command(module, ROBOT_FILE, *ros_args), child_env(domain), log_dir)
 
 
 def console_script(name: str) -> str:
@@ -130,8 +132,8 @@ def console_script(name: str) -> str:
 def user_node(kind: str, domain: int, log_dir: Path, *ros_args: str) -> Proc:
     """Start a node as the README does: its console script with config/lab_robot.yaml."""
     script = {'generator': 'trajectory_generator', 'simulator': 'winch_simulator'}[kind]
-    return Proc(kind, [console_script(script), '--ros-args', '--params-file', ROBOT_FILE,
-                       *ros_args], domain, log_dir)
+    return start(kind, [console_script(script), '--ros-args', '--params-file', ROBOT_FILE,
+                        *ros_args], child_env(domain), log_dir)
 
 
 def start_pair(domain: int, log_dir: Path, *ros_args: str,
@@ -152,11 +154,8 @@ def start_pair(domain: int, log_dir: Path, *ros_args: str,
 def stop_all(procs: List[Optional[Proc]]) -> None:
     """Stop every process still running (SIGINT, then SIGKILL after a deadline)."""
     for proc in procs:
-        if proc is not None and proc.proc.poll() is None:
-            try:
-                proc.stop()
-            except AssertionError:
-                pass
+        if proc is not None:
+            proc.stop()
 
 
 def run_cli(args: List[str], domain: int, log_dir: Path, timeout: float = 60.0) -> Proc:
@@ -181,18 +180,13 @@ class Watcher:
 
     def spin_until(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
         """Spin until ``condition`` holds; fail naming ``what`` after ``timeout`` seconds."""
-        deadline = time.monotonic() + timeout
-        while not condition():
-            assert time.monotonic() < deadline, f'no {what} within {timeout} s'
-            self.executor.spin_once(timeout_sec=0.02)
+        spin_until(self.executor, condition, timeout, what, step=0.02)
 
     def spin_while(self, proc: Proc, timeout: float) -> int:
         """Spin until ``proc`` exits (with a deadline); return its exit status."""
-        deadline = time.monotonic() + timeout
-        while proc.proc.poll() is None:
-            assert time.monotonic() < deadline, f'{proc.name} still running:\n{proc.logs()}'
-            self.executor.spin_once(timeout_sec=0.02)
-        return proc.proc.returncode
+        if not spin_until(self.executor, lambda: not proc.alive(), timeout, step=0.02):
+            raise AssertionError(f'{proc.name} still running:\n{proc.logs()}')
+        return proc.returncode
 
     def publishers(self, topic: str) -> List[str]:
         """Return the nodes publishing ``topic``, as /namespace/name."""

@@ -4,24 +4,23 @@ Test helpers for the three test hosts (cspr_dynamic_traj.hosts): fixture, node p
 ``hosts_or_skip()`` is the fixture's body: it skips (with the reason) only where this
 machine cannot make network namespaces, sweeps what an earlier killed run left, makes the
 hosts, yields them and, also on failure, kills every process inside, deletes them and fails
-if ``ip`` still shows a namespace or a root-namespace veth of theirs. ``HostProcess`` is one
-process inside a host, its JSON lines read by a thread, its stderr in a log file. The
-``start_*`` helpers start the package's entry points as a user would, from
-config/lab_robot.yaml, with the deployment recipe's environment (``Hosts.env``).
+if ``ip`` still shows a namespace or a root-namespace veth of theirs. ``host_process``
+starts one process inside a host (``live_nodes.Proc``: its JSON lines read by a thread,
+its stderr in a log file). The ``start_*`` helpers start the package's entry points as a
+user would, from config/lab_robot.yaml, with the deployment recipe's environment
+(``Hosts.env``).
 """
 
 from contextlib import contextmanager
-import json
 from pathlib import Path
-import signal
 import subprocess
 import sys
-import threading
-import time
 from typing import Callable, Iterator, List, Optional, Sequence, Tuple
 
 from cspr_dynamic_traj import hosts as nethosts
 from cspr_dynamic_traj.demo import TOPICS
+import live_nodes
+from live_nodes import Proc
 import pytest
 import yaml
 
@@ -51,94 +50,40 @@ def hosts_or_skip() -> Iterator[nethosts.Hosts]:
     assert not [n for n in nethosts.namespace_names() if n.startswith(hosts.prefix)]
 
 
-class HostProcess:
-    """One process inside a test host: JSON lines from stdout, stderr into a log file."""
-
-    def __init__(self, hosts: nethosts.Hosts, host: str, name: str, args: List[str],
-                 env: dict, log_dir: Path) -> None:
-        self.name = name
-        self.log_path = log_dir / f'{host}_{name}_{time.monotonic_ns()}.log'
-        self._log = open(self.log_path, 'w', encoding='utf-8')
-        self.events: List[dict] = []
-        self.lines: List[str] = []
-        self.proc = hosts.popen(host, args, env, stdout=subprocess.PIPE, stderr=self._log,
-                                text=True, cwd=ROOT)
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip('\n'))
-            if line.startswith('{'):
-                try:
-                    self.events.append(json.loads(line))
-                except ValueError:
-                    pass
-
-    def of(self, kind: str) -> List[dict]:
-        """Return the JSON events whose ``ev`` is ``kind`` so far."""
-        return [e for e in list(self.events) if e.get('ev') == kind]
-
-    def log_text(self) -> str:
-        """Return the process's log so far."""
-        if not self._log.closed:
-            self._log.flush()
-        return self.log_path.read_text(errors='replace')
-
-    def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
-        """Poll ``condition`` with a deadline; fail naming ``what`` and the log's tail."""
-        deadline = time.monotonic() + timeout
-        while not condition():
-            tail = '\n'.join(self.log_text().splitlines()[-15:])
-            assert self.proc.poll() is None, \
-                f'{self.name} exited ({self.proc.returncode}) before {what}:\n{tail}'
-            assert time.monotonic() < deadline, f'{self.name}: no {what} in {timeout} s:\n{tail}'
-            time.sleep(0.02)
-
-    def alive(self) -> bool:
-        """Return whether the process still runs."""
-        return self.proc.poll() is None
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> Optional[int]:
-        """Send ``sig`` and wait (SIGKILL after ``timeout``); return the exit status."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-        self._reader.join(5)
-        self.proc.stdout.close()
-        self._log.close()
-        return self.proc.returncode
+def host_process(hosts: nethosts.Hosts, host: str, name: str, args: List[str], env: dict,
+                 log_dir: Path) -> Proc:
+    """Start ``args`` inside ``host`` (``ip netns exec``): JSON lines read from stdout."""
+    proc = live_nodes.start(f'{host}_{name}', args, env, log_dir, stdout='lines',
+                            prefix=hosts.exec_prefix(host))
+    hosts.procs.append(proc.popen)  # Hosts.destroy kills what a failed test left running
+    return proc
 
 
 def start_node(hosts: nethosts.Hosts, host: str, kind: str, domain: int, log_dir: Path,
-               *ros_args: str, peers=None) -> HostProcess:
+               *ros_args: str, peers=None) -> Proc:
     """Start ``generator`` or ``simulator`` from the lab robot file inside ``host``."""
     module = {'generator': 'trajectory_generator', 'simulator': 'winch_simulator'}[kind]
     args = [sys.executable, '-m', f'cspr_dynamic_traj.ros.{module}', '--ros-args',
             '--params-file', ROBOT_FILE, *ros_args]
-    return HostProcess(hosts, host, kind, args, hosts.env(host, domain, peers=peers), log_dir)
+    return host_process(hosts, host, kind, args, hosts.env(host, domain, peers=peers), log_dir)
 
 
 def start_recorder(hosts: nethosts.Hosts, host: str, domain: int, bag: Path,
-                   log_dir: Path, peers=None, topics: Sequence[str] = TOPICS) -> HostProcess:
+                   log_dir: Path, peers=None, topics: Sequence[str] = TOPICS) -> Proc:
     """Start ``cspr-traj record`` of ``topics`` inside ``host``; wait until it records."""
     args = [sys.executable, '-m', 'cspr_dynamic_traj.cli', 'record', str(bag), '--topics',
             *topics]
-    rec = HostProcess(hosts, host, 'recorder', args, hosts.env(host, domain, peers=peers),
-                      log_dir)
+    rec = host_process(hosts, host, 'recorder', args, hosts.env(host, domain, peers=peers),
+                       log_dir)
     rec.wait_for(lambda: 'recording to' in rec.log_text(), 60, 'recorder start-up')
     return rec
 
 
 def start_probe(hosts: nethosts.Hosts, host: str, domain: int, log_dir: Path,
-                *flags: str, peers=None) -> HostProcess:
+                *flags: str, peers=None) -> Proc:
     """Start test/hostprobe.py inside ``host`` with ``flags`` (--diag, --status, --drive)."""
-    probe = HostProcess(hosts, host, 'probe', [sys.executable, PROBE, *flags],
-                        hosts.env(host, domain, peers=peers), log_dir)
+    probe = host_process(hosts, host, 'probe', [sys.executable, PROBE, *flags],
+                         hosts.env(host, domain, peers=peers), log_dir)
     probe.wait_for(lambda: probe.of('up'), 60, 'probe start-up')
     return probe
 
@@ -167,14 +112,14 @@ def plan_end_s(output: str) -> float:
     return last['t_start'] + last['duration'] - report['requested_at']
 
 
-def diag(probe: HostProcess, who: str, test: Callable[[dict], bool] = lambda d: True,
+def diag(probe: Proc, who: str, test: Callable[[dict], bool] = lambda d: True,
          since_ns: int = 0) -> List[dict]:
     """Return the diagnostics a probe saw from ``who`` (part of the name), stamped since."""
     return [d for d in probe.of('diag') if who in d['name'] and d['stamp'] >= since_ns and
             test(d)]
 
 
-def stop_all(*procs: Optional[HostProcess]) -> None:
+def stop_all(*procs: Optional[Proc]) -> None:
     """Stop each process (SIGINT, then SIGKILL after the deadline)."""
     for proc in procs:
         if proc is not None:

@@ -1,18 +1,18 @@
 """A recorder killed with SIGKILL, or stopped by SIGINT/SIGTERM, leaves a readable bag."""
 
-import os
 from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
 
-from conftest import new_domain_id
+from conftest import child_env, new_domain_id
 from cspr_dynamic_traj.bag.ament_env import ensure_ament_prefix_path
 from cspr_dynamic_traj.bag.reader import deserialize
 from cspr_dynamic_traj.bag.reader import open_bag
 from cspr_dynamic_traj.bag.repair import repair_bag
 from cspr_dynamic_traj.bag.yamlio import load as yaml_load
+import live_nodes
 import pytest
 
 ensure_ament_prefix_path()
@@ -21,31 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 JOINTS = '/cspr/cable_setpoints'
 CONFIG = '/cspr/config'
 
-# Writes JointState messages as fast as it can until a signal ends it; message i has
-# position[0] == i, so a read-back can tell that no message is missing or reordered.
-CORE_RECORDER = """
-import sys
-from cspr_dynamic_traj.bag.memcheck import joint_state_cdr
-from cspr_dynamic_traj.bag.recorder import Recorder
-recorder = Recorder(sys.argv[1], chunk_size=4096, flush_interval_s=0.05)
-recorder.add_topic('/cspr/cable_setpoints', 'sensor_msgs/msg/JointState', '')
-with recorder.handle_signals():
-    i = 0
-    while not recorder.stop_requested.is_set():
-        stamp = 1_000_000_000 + i * 1_000_000
-        recorder.record('/cspr/cable_setpoints', joint_state_cdr(stamp, (i, 0.0, 0.0)), stamp)
-        i += 1
-print(i, flush=True)
-"""
-
-
-def _env(domain_id=None):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(ROOT)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    if domain_id is not None:
-        env['ROS_DOMAIN_ID'] = str(domain_id)
-    return env
+# Writes JointState messages as fast as it can until a signal ends it, then prints the count.
+CORE_RECORDER = live_nodes.core_recorder(0.05)
 
 
 def _metadata_count(directory: Path) -> int:
@@ -69,7 +46,7 @@ def _wait_for_count(directory: Path, at_least: int, proc, timeout_s: float = 20.
 
 
 def _start_core(out: Path):
-    return subprocess.Popen([sys.executable, '-c', CORE_RECORDER, str(out)], env=_env(),
+    return subprocess.Popen([sys.executable, '-c', CORE_RECORDER, str(out)], env=child_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -144,7 +121,7 @@ def test_run_recorder_main_stops_cleanly_on_sigint(tmp_path, reception_stamps):
         proc = subprocess.Popen(
             [sys.executable, '-m', 'cspr_dynamic_traj.bag.recorder', '--ros-args',
              '-p', f'output:={out}', '-p', topics,
-             '-p', f'reception_stamps:={str(reception_stamps).lower()}'], env=_env(domain_id),
+             '-p', f'reception_stamps:={str(reception_stamps).lower()}'], env=child_env(domain_id),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 20
         while joints.get_subscription_count() < 1 or latched.get_subscription_count() < 1:

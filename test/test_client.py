@@ -15,7 +15,7 @@ import signal
 import time
 from typing import List, Tuple
 
-from conftest import new_domain_id
+from conftest import child_env, new_domain_id
 from cspr_dynamic_traj import cli
 from cspr_dynamic_traj.client import GeneratorClient
 from cspr_dynamic_traj.ros.trajectory_generator import TrajectoryGenerator
@@ -177,8 +177,8 @@ class Shell:
             return
         assert argv[0] in self.PROGRAMS, argv
         name = '_'.join(argv[:2])
-        proc = live_nodes.Proc(name, [live_nodes.console_script(argv[0]), *argv[1:]],
-                               self.domain, self.cwd, cwd=self.cwd)
+        proc = live_nodes.start(name, [live_nodes.console_script(argv[0]), *argv[1:]],
+                                child_env(self.domain), self.cwd, cwd=self.cwd)
         self.ran.append((argv, proc))
         if background:
             self.jobs.append(proc)

@@ -11,7 +11,6 @@ collects them.
 """
 
 from contextlib import contextmanager
-import json
 import math
 import os
 from pathlib import Path
@@ -25,16 +24,19 @@ import threading
 import time
 from typing import Callable, List, NamedTuple, Optional
 
-from conftest import new_domain_id
+from conftest import child_env, new_domain_id, spin_until
 from cspr_dynamic_traj.bag.reader import deserialize, open_bag
 from cspr_dynamic_traj.bag.repair import repair_bag
 from cspr_dynamic_traj.bag.yamlio import load as yaml_load
 from cspr_dynamic_traj.client import GeneratorClient
 from cspr_dynamic_traj.demo import TOPICS as DEMO_TOPICS
 from cspr_dynamic_traj.generator import request_from_values
+from cspr_dynamic_traj.processes import die_with_parent
 from cspr_dynamic_traj.requests import robot_from_file
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
+import live_nodes
+from live_nodes import Proc
 import numpy as np
 import pytest
 import rclpy
@@ -200,21 +202,7 @@ print(json.dumps({'event': 'exit', **seen}), flush=True)
 """
 
 # The recorder core at full speed with small chunks: a kill lands anywhere in the cycle.
-CORE_RECORDER = r"""
-import sys
-from cspr_dynamic_traj.bag.memcheck import joint_state_cdr
-from cspr_dynamic_traj.bag.recorder import Recorder
-recorder = Recorder(sys.argv[1], chunk_size=4096, flush_interval_s=0.02)
-recorder.add_topic('/cspr/cable_setpoints', 'sensor_msgs/msg/JointState', '')
-with recorder.handle_signals():
-    print('ready', flush=True)
-    i = 0
-    while not recorder.stop_requested.is_set():
-        stamp = 1_000_000_000 + i * 1_000_000
-        recorder.record('/cspr/cable_setpoints', joint_state_cdr(stamp, (i, 0.0, 0.0)), stamp)
-        i += 1
-print(i, flush=True)
-"""
+CORE_RECORDER = live_nodes.core_recorder(0.02)
 
 TOPICS = DEMO_TOPICS  # the demo's recording: the load test records what a run records
 
@@ -225,107 +213,30 @@ sys.exit(cli.main(sys.argv[1:]))
 """
 
 
-def _die_with_parent() -> None:
-    """In the child: SIGKILL when the test process dies, so no node outlives a killed run."""
-    import ctypes
-    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-
-
 def _domain() -> int:
     return new_domain_id()
 
 
 def _env(domain: int, short_lease: bool = False) -> dict:
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain))
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(ROOT)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p])
     if short_lease:
-        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = SHORT_LEASE
-    return env
+        return child_env(domain, FASTRTPS_DEFAULT_PROFILES_FILE=SHORT_LEASE)
+    return child_env(domain)
 
 
-class NodeProcess:
-    """A process: JSON events from its stdout (a reader thread), stderr into a log file."""
-
-    def __init__(self, name: str, args: List[str], env: dict, log_dir: Path) -> None:
-        self.name = name
-        self.log_path = log_dir / f'{name}_{time.monotonic_ns()}.log'
-        self._log = open(self.log_path, 'w', encoding='utf-8')
-        self.events: List[dict] = []
-        self.lines: List[str] = []
-        self.proc = subprocess.Popen(args, env=env, cwd=ROOT, stdout=subprocess.PIPE,
-                                     stderr=self._log, text=True, preexec_fn=_die_with_parent)
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip('\n'))
-            if line.startswith('{'):
-                try:
-                    self.events.append(json.loads(line))
-                except ValueError:
-                    pass
-
-    @property
-    def pid(self) -> int:
-        """Return the process id."""
-        return self.proc.pid
-
-    def event(self, name: str) -> List[dict]:
-        """Return the events called ``name`` so far."""
-        return [e for e in list(self.events) if e.get('event') == name]
-
-    def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
-        """Poll ``condition`` with a deadline; fail naming ``what`` and the log."""
-        deadline = time.monotonic() + timeout
-        while not condition():
-            assert self.proc.poll() is None, f'{self.name} exited ({self.proc.returncode}) ' \
-                f'before {what}; log {self.log_path}:\n{self.log_tail()}'
-            assert time.monotonic() < deadline, f'{self.name}: no {what} within {timeout} s; ' \
-                f'log {self.log_path}:\n{self.log_tail()}'
-            time.sleep(0.02)
-
-    def log_tail(self, lines: int = 15) -> str:
-        """Return the end of the process's log."""
-        self._log.flush()
-        return '\n'.join(self.log_path.read_text(errors='replace').splitlines()[-lines:])
-
-    def kill(self) -> int:
-        """SIGKILL; return the wall-clock time of the kill [ns]."""
-        killed_ns = time.time_ns()
-        self.proc.kill()
-        self.proc.wait(10)
-        self._reader.join(5)
-        self.proc.stdout.close()
-        return killed_ns
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> Optional[int]:
-        """Send ``sig``, wait with a deadline (SIGKILL after it); return the exit status."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-        self._reader.join(5)
-        # Closed here, not by the collector: a failed test's traceback keeps these alive, and
-        # their ResourceWarnings would land in whatever test runs when they are collected.
-        self.proc.stdout.close()
-        self._log.close()
-        return self.proc.returncode
+def _start(name: str, args: List[str], env: dict, log_dir: Path) -> Proc:
+    """Start a process: JSON events from its stdout (a reader thread), stderr into a log."""
+    return live_nodes.start(name, args, env, log_dir, stdout='lines')
 
 
 def _node(kind: str, domain: int, log_dir: Path, *ros_args: str,
-          short_lease: bool = False) -> NodeProcess:
+          short_lease: bool = False) -> Proc:
     if kind == 'simulator':
         # These faults are the setpoint stream's; the simulator rests where REST says.
         ros_args = ('-p', 'command_topic:=cable_setpoints',
                     '-p', 'initial_position:=[0.0, 0.0, 1.5]', *ros_args)
     args = [sys.executable, '-c', PROBE, kind, '--ros-args', '--params-file', ROBOT_FILE,
             *ros_args]
-    proc = NodeProcess(kind, args, _env(domain, short_lease), log_dir)
+    proc = _start(kind, args, _env(domain, short_lease), log_dir)
     proc.wait_for(lambda: proc.event('up'), 60, 'node start-up')
     return proc
 
@@ -363,10 +274,7 @@ class Observer:
 
     def spin_until(self, condition: Callable[[], bool], timeout: float) -> bool:
         """Spin until ``condition`` holds or ``timeout`` seconds passed; return it."""
-        deadline = time.monotonic() + timeout
-        while not condition() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-        return bool(condition())
+        return spin_until(self.executor, condition, timeout, step=0.02)
 
     def spin_for(self, seconds: float) -> None:
         """Spin for ``seconds``."""
@@ -404,7 +312,7 @@ def operator(domain: int):
         rclpy.shutdown(context=context)
 
 
-def _stop_all(*procs: Optional[NodeProcess]) -> None:
+def _stop_all(*procs: Optional[Proc]) -> None:
     for proc in procs:
         if proc is not None:
             proc.stop()
@@ -597,7 +505,7 @@ def test_recorder_sigkill_at_random_moments_then_sigint(tmp_path):
     for k in range(24):
         out = tmp_path / f'killed_{k}'
         proc = subprocess.Popen([sys.executable, '-c', CORE_RECORDER, str(out)], env=env,
-                                preexec_fn=_die_with_parent,
+                                preexec_fn=die_with_parent,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             assert proc.stdout.readline().strip() == 'ready', proc.stderr.read()
@@ -627,7 +535,7 @@ def test_recorder_sigkill_at_random_moments_then_sigint(tmp_path):
     for k in range(8):
         out = tmp_path / f'stopped_{k}'
         proc = subprocess.Popen([sys.executable, '-c', CORE_RECORDER, str(out)], env=env,
-                                preexec_fn=_die_with_parent,
+                                preexec_fn=die_with_parent,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         assert proc.stdout.readline().strip() == 'ready'
         time.sleep(rng.uniform(0.0, 0.5))
@@ -654,9 +562,9 @@ def test_run_recorder_node_sigkill_and_sigint_on_a_live_stream(tmp_path):
     try:
         for k in range(6):
             out = tmp_path / f'ros_{k}'
-            rec = NodeProcess('recorder', [sys.executable, '-m', 'cspr_dynamic_traj.cli',
-                                           'record', str(out), '--topics', *TOPICS[:5]],
-                              env, tmp_path)
+            rec = _start('recorder', [sys.executable, '-m', 'cspr_dynamic_traj.cli',
+                                      'record', str(out), '--topics', *TOPICS[:5]],
+                         env, tmp_path)
             # Data flows: the first chunk (1 s) is in; then a random moment of the next ones.
             rec.wait_for(lambda: _metadata_total(out) > 0, 30, 'a first complete chunk')
             time.sleep(rng.uniform(0.0, 2.0))
@@ -796,7 +704,7 @@ def test_two_clients_race_request_and_trigger():
             t.start()
         for k, kind in enumerate(kinds):
             barrier.wait(60)
-            done = _spin_until(executor, lambda: all((k, n) in results for n in requests), 30)
+            done = spin_until(executor, lambda: all((k, n) in results for n in requests), 30)
             assert done, failures
             verdicts = {n: results[(k, n)] for n in requests}
             if kind == 'check':
@@ -832,13 +740,6 @@ def test_two_clients_race_request_and_trigger():
           f'{kinds.count("start")} start): every verdict from one full request, none mixed; '
           f"{own} on the caller's own request, {other} on the other client's (it set "
           "request.* between the caller's set and trigger)")
-
-
-def _spin_until(executor, condition, timeout):
-    deadline = time.monotonic() + timeout
-    while not condition() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.01)
-    return condition()
 
 
 def _plans(segment: dict, values: dict) -> bool:
@@ -913,9 +814,9 @@ def test_load_1000hz_stream_five_minutes_memory_flat_losses_measured(tmp_path):
     procs: dict = {}
     try:
         procs['simulator'] = _node('simulator', domain, tmp_path, *rate)
-        procs['listener'] = NodeProcess('listener', [sys.executable, '-c', LISTENER], env,
-                                        tmp_path)
-        rec = procs['recorder'] = NodeProcess(
+        procs['listener'] = _start('listener', [sys.executable, '-c', LISTENER], env,
+                                   tmp_path)
+        rec = procs['recorder'] = _start(
             'recorder', [sys.executable, '-c', HELD_RECORDER, 'record',
                          str(tmp_path / 'load_bag'), '--topics', *TOPICS], env, tmp_path)
         procs['listener'].wait_for(lambda: procs['listener'].event('up'), 60, 'start-up')

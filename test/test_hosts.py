@@ -21,7 +21,8 @@ from cspr_dynamic_traj import hosts as nethosts
 from cspr_dynamic_traj.bag.reader import open_bag
 from cspr_dynamic_traj.demo import TOPICS
 from linkfaults import kinds
-from nethosts import call, diag, HostProcess, hosts_or_skip, INITIAL, plan_end_s, REST, \
+from live_nodes import Proc
+from nethosts import call, diag, hosts_or_skip, INITIAL, plan_end_s, REST, \
     start_node, start_probe, start_recorder, stop_all, TRAJECTORY_TOPIC
 import numpy as np
 import pytest
@@ -262,7 +263,7 @@ def _running(d: dict) -> bool:
     return d['values'].get('state', '').startswith('running')
 
 
-def _status(probe: HostProcess, since_ns: int = 0) -> dict:
+def _status(probe: Proc, since_ns: int = 0) -> dict:
     """Return the generator's last ~/status a probe saw (arrived since), or {}."""
     seen = [e for e in probe.of('status') if e['arrival'] >= since_ns]
     return yaml.safe_load(seen[-1]['data']) if seen else {}
