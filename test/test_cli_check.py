@@ -19,6 +19,13 @@ def _run(*args, cwd=None):
                           capture_output=True, text=True, cwd=cwd or ROOT, timeout=120)
 
 
+def _check(tmp_path, text: str, *flags: str, name: str = 'r.yaml'):
+    """Write ``text`` as a request file in ``tmp_path``; run ``cspr-traj check`` on it."""
+    request = tmp_path / name
+    request.write_text(text)
+    return _run('check', str(request), *flags)
+
+
 def test_fig2_json():
     """The shipped Fig. 2 example is feasible at omega = 2 with the expected range."""
     out = _run('check', os.path.join(CONFIG, 'fig2_check.yaml'), '--json')
@@ -33,11 +40,9 @@ def test_fig2_json():
 
 def test_readable_report_and_infeasible_exit(tmp_path):
     """Without --json a readable report; an omega outside the range exits 1 with numbers."""
-    request = tmp_path / 'r.yaml'
-    request.write_text(f'robot: {os.path.join(CONFIG, "fig2_robot.yaml")}\n'
-                       'ellipse: {center: [-1, 1, -2], semi_axes: [1.2, 1.2], '
-                       'normal: [1, 2, -3]}\nomega: 3.1\n')
-    out = _run('check', str(request))
+    out = _check(tmp_path, f'robot: {os.path.join(CONFIG, "fig2_robot.yaml")}\n'
+                           'ellipse: {center: [-1, 1, -2], semi_axes: [1.2, 1.2], '
+                           'normal: [1, 2, -3]}\nomega: 3.1\n')
     assert out.returncode == 1
     assert 'INFEASIBLE' in out.stdout
     assert 'omega 3.1 rad/s is outside the admissible range [1.36593, 2.71304] rad/s' in out.stdout
@@ -45,11 +50,9 @@ def test_readable_report_and_infeasible_exit(tmp_path):
 
 def test_issue_example_inline_robot(tmp_path):
     """The issue's inline example request parses and reports null omega_min when undefined."""
-    request = tmp_path / 'r.yaml'
-    request.write_text('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], mass: 1.0, '
-                       'gravity: 9.81}\nellipse: {center: [-1, 1, -2], amplitude: [0.5, 0.4, '
-                       '0.3], phase: [0.0, 1.2, 2.0]}\nomega: 2.0\n')
-    out = _run('check', str(request), '--json')
+    out = _check(tmp_path, 'robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], mass: 1.0, '
+                           'gravity: 9.81}\nellipse: {center: [-1, 1, -2], amplitude: [0.5, 0.4, '
+                           '0.3], phase: [0.0, 1.2, 2.0]}\nomega: 2.0\n', '--json')
     report = json.loads(out.stdout)
     assert out.returncode == (0 if report['feasible'] else 1)
     assert set(report) >= {'feasible', 'omega_n', 'omega_min', 'omega_max', 'reasons'}
@@ -104,9 +107,7 @@ def test_issue_example_inline_robot(tmp_path):
 ])
 def test_bad_input_exit_2_one_line(tmp_path, text, needle):
     """Every malformed request: exit status 2, one line naming the field, no traceback."""
-    request = tmp_path / 'bad.yaml'
-    request.write_text(text)
-    out = _run('check', str(request))
+    out = _check(tmp_path, text, name='bad.yaml')
     assert out.returncode == 2, (out.stdout, out.stderr)
     assert needle in out.stderr
     assert 'Traceback' not in out.stderr
@@ -115,11 +116,9 @@ def test_bad_input_exit_2_one_line(tmp_path, text, needle):
 
 def test_centre_above_anchors_is_infeasible_with_reason(tmp_path):
     """A centre above the anchor plane is well-formed but infeasible: exit 1 and why."""
-    request = tmp_path / 'r.yaml'
-    request.write_text('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
-                       'ellipse: {center: [-1, 1, 1], amplitude: [0.2, 0, 0], '
-                       'phase: [0, 0, 0]}\n')
-    out = _run('check', str(request), '--json')
+    out = _check(tmp_path, 'robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\n'
+                           'ellipse: {center: [-1, 1, 1], amplitude: [0.2, 0, 0], '
+                           'phase: [0, 0, 0]}\n', '--json')
     assert out.returncode == 1
     report = json.loads(out.stdout)
     assert report['omega_n'] is None
@@ -135,11 +134,9 @@ def test_missing_request_file():
 
 def test_exponent_without_a_dot_is_a_number(tmp_path):
     """1e-3 and 2e0 are numbers (YAML 1.2), as a user writes them."""
-    request = tmp_path / 'r.yaml'
-    request.write_text('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], '
-                       'tension_max: 1e3}\nellipse: {center: [-1, 1, -2], semi_axes: [1.2, '
-                       '1.2], normal: [1, 2, -3]}\nomega: 2e0\n')
-    out = _run('check', str(request), '--json')
+    out = _check(tmp_path, 'robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]], '
+                           'tension_max: 1e3}\nellipse: {center: [-1, 1, -2], semi_axes: [1.2, '
+                           '1.2], normal: [1, 2, -3]}\nomega: 2e0\n', '--json')
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)['omega'] == 2.0
 
@@ -151,26 +148,22 @@ def test_unbounded_range_end_is_the_string_inf(tmp_path):
     u, v = anchors[1] - center, anchors[2] - center
     p_dc, p_ds = 0.3 * u / np.linalg.norm(u), 0.25 * v / np.linalg.norm(v)
     amplitude, phase = np.hypot(p_dc, p_ds), np.arctan2(p_ds, p_dc)
-    request = tmp_path / 'r.yaml'
-    request.write_text(f'robot: {{anchors: {anchors.tolist()}}}\nellipse: {{center: '
-                       f'{center.tolist()}, amplitude: {amplitude.tolist()}, phase: '
-                       f'{phase.tolist()}}}\n')
-    out = _run('check', str(request), '--json')
+    out = _check(tmp_path, f'robot: {{anchors: {anchors.tolist()}}}\nellipse: {{center: '
+                           f'{center.tolist()}, amplitude: {amplitude.tolist()}, phase: '
+                           f'{phase.tolist()}}}\n', '--json')
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)
     assert report['cables'][0]['degenerate'] is True
     assert report['cables'][0]['omega_max'] == 'inf'
     assert isinstance(report['omega_max'], float)
-    assert 'inf' in _run('check', str(request)).stdout
+    assert 'inf' in _run('check', str(tmp_path / 'r.yaml')).stdout
 
 
 def test_tangent_ellipse_is_infeasible(tmp_path):
     """A vertical circle touching the anchor plane: exit 1, the reason says it touches."""
-    request = tmp_path / 'r.yaml'
-    request.write_text('robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\nellipse: '
-                       '{center: [-1, 1, -0.3], semi_axes: [0.3, 0.3], normal: [1, 0, 0]}\n'
-                       'omega: 2.0\n')
-    out = _run('check', str(request), '--json')
+    out = _check(tmp_path, 'robot: {anchors: [[2, 1, 0], [-3, -2, 0], [-1, 3, 0]]}\nellipse: '
+                           '{center: [-1, 1, -0.3], semi_axes: [0.3, 0.3], normal: [1, 0, 0]}\n'
+                           'omega: 2.0\n', '--json')
     assert out.returncode == 1
     report = json.loads(out.stdout)
     assert report['below_plane'] is False

@@ -7,7 +7,7 @@ from cspr_dynamic_traj.core import transitions as tr
 from cspr_dynamic_traj.core.solve import margins, margins_at, Sweep
 import numpy as np
 import pytest
-from transition_cases import dense, dense_window, fig2, first_cases, KINDS, random_case, tol
+from transition_cases import dense, dense_window, fig2, first_cases, KINDS, random_segment, tol
 from transition_cases import within_limits
 
 CASES = 12
@@ -85,15 +85,11 @@ def _family(count):
         assert attempts < 400, f'only {len(found)} non-monotone cases'
         kind = str(rng.choice(['start', 'stop']))
         ends = (0.03, 0.15) if rng.uniform() < 0.5 else (0.85, 0.97)
-        case = random_case(rng, kind, gravity=3.71, fractions=ends,
-                           limits={'accel_max': None})
+        case = random_segment(rng, kind, gravity=3.71, fractions=ends,
+                              limits={'accel_max': None})
         if case is None:
-            continue
-        robot, planner = case
-        try:
-            segment = planner()
-        except tr.Infeasible:
-            continue  # a range so narrow that no duration up to 600 s is safe
+            continue  # e.g. a range so narrow that no duration up to 600 s is safe
+        robot, segment = case
         ok = _windows(robot, segment, periods)
         if not ok.any():
             continue

@@ -10,7 +10,7 @@ from cspr_dynamic_traj.core.segments import Segment
 import numpy as np
 import pytest
 from reference import omega_interval
-from transition_cases import dense, fig2, first_cases, KINDS, OPTIONS, random_case, tol
+from transition_cases import dense, fig2, first_cases, KINDS, OPTIONS, random_segment, tol
 from transition_cases import vectors
 
 
@@ -284,14 +284,10 @@ def test_no_plan_exceeds_accel_max_or_tension_max(kind):
     for _ in range(12):
         limits = {'accel_max': float(rng.uniform(4.0, 10.0)),
                   'tension_max': float(rng.uniform(0.8, 1.5))}
-        case = random_case(rng, kind, limits=limits)
+        case = random_segment(rng, kind, limits=limits)
         if case is None:
             continue
-        robot, planner = case
-        try:
-            segment = planner()
-        except tr.Infeasible:
-            continue
+        robot, segment = case
         accepted += 1
         low, _, _, high, accel, _ = dense(robot, segment)
         assert high <= robot.limits.tension_max * (1 + 1e-9), (kind, high)

@@ -130,6 +130,18 @@ def random_case(rng, kind, preload=None, gravity=None, fractions=(0.1, 0.9),
     return robot, lambda: tr.plan_shift(robot, moving, target, options)
 
 
+def random_segment(rng, kind, **kw):
+    """Draw a random case (``random_case``) and plan it: (robot, segment), None if unusable."""
+    case = random_case(rng, kind, **kw)
+    if case is None:
+        return None
+    robot, planner = case
+    try:
+        return robot, planner()
+    except tr.Infeasible:
+        return None  # e.g. a range so narrow that no duration up to 600 s is safe
+
+
 def first_cases(rng, kind, count, **kw):
     """Return the first count usable random cases of a kind: [(robot, segment)]."""
     out, attempts = [], 0
