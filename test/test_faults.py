@@ -346,14 +346,18 @@ def test_generator_killed_mid_motion_restarts_at_rest(tmp_path, case):
             'winch_simulator', lambda s: s.values.get('state') == 'running'), 40), \
             f'the simulator never started; {sim.log_tail()}'
         ellipse = SMALL if case == 'settles' else LAB
-        with operator(domain) as client:
-            ok, message = client.request('start', omega=OMEGA, **ellipse)
-        assert ok, message
         references = []
         sub = observer.node.create_subscription(
             PointStamped, '/cspr/reference/position',
             lambda m: references.append((m.point.x, m.point.y, m.point.z)), 10)
-        observer.spin_for(3.0)  # the ramp-up (0.74 s) and periodic motion
+        started_ns = time.time_ns()
+        with operator(domain) as client:
+            ok, message = client.request('start', omega=OMEGA, **ellipse)
+        assert ok, message
+        # Past the ramp-up (0.74 s): the generator reports the periodic motion, on the ellipse.
+        assert observer.spin_until(lambda: references and observer.find(
+            'trajectory_generator', lambda s: s.values.get('phase') == 'PERIODIC',
+            started_ns), 30), f'the generator never reached PERIODIC; {gen.log_tail()}'
         if case == 'swings':
             assert observer.spin_until(lambda: references and not bool(
                 robot.in_static_workspace(np.array(references[-1]))), 10)
@@ -434,7 +438,9 @@ def test_generator_killed_mid_motion_restarts_at_rest(tmp_path, case):
             assert detail.startswith('adopted the robot at rest'), detail
             point = _adopted_point(detail)
             # Held where it rested: no jump when the new generator's setpoints take over.
-            observer.spin_for(1.5)
+            assert observer.spin_until(lambda: positions and positions[-1][0] >=
+                                       adopted.stamp_ns + 1.0 * NS, 10), \
+                'no end-effector position 1 s after the adoption'
             around = np.array([p[1:] for p in positions
                                if abs(p[0] - adopted.stamp_ns) < 1.0 * NS])
             drift = float(np.max(np.linalg.norm(around - point, axis=1)))
