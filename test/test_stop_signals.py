@@ -13,7 +13,7 @@ import signal
 import sys
 import time
 
-from conftest import new_domain_id, spin_until
+from conftest import child_env, new_domain_id, spin_until
 from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.memcheck import joint_state_cdr
 from cspr_dynamic_traj.bag.reader import open_bag
@@ -59,10 +59,10 @@ def test_record_finishes_the_bag_and_logs_no_error(tmp_path, sig):
 @pytest.mark.parametrize('sig', SIGNALS, ids=['SIGINT', 'SIGTERM'])
 def test_run_recorder_node_exits_cleanly(tmp_path, sig):
     domain = new_domain_id()
-    proc = live_nodes.Proc('run_recorder', [
+    proc = live_nodes.start('run_recorder', [
         sys.executable, '-m', 'cspr_dynamic_traj.bag.recorder', '--ros-args', '-p',
         f'output:={tmp_path / "bag"}', '-p', f"topics:=['{TOPIC}:sensor_msgs/msg/JointState']"],
-        domain, tmp_path)
+        child_env(domain), tmp_path)
     proc.wait_for(lambda: 'recording to' in proc.err, 60, 'recording start')
     proc.stop(sig)
     _check_clean(proc, 0)
