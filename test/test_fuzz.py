@@ -353,8 +353,10 @@ def test_bag_files_replay_and_plot(bag_inputs):
                 plotted_cuts += 1
             if command == 'replay' and expect == 'plot-error':
                 continue  # a valid ROS bag: replaying it is right
-            argv = [command, str(path)] + (['--rate', '1000'] if command == 'replay' else
-                                           ['--out', bag_inputs['out']])
+            # --force: no watch for live publishers first (4-8 s of discovery per replay, on
+            # a domain where none publishes; test_bag_cli covers it): the bags are fuzzed here.
+            argv = [command, str(path)] + (['--rate', '1000', '--force'] if command == 'replay'
+                                           else ['--out', bag_inputs['out']])
             outcome = run_cli(argv)
             t.tried += 1
             problem = bag_problem(command, outcome, path, expect, count)

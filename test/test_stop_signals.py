@@ -84,7 +84,9 @@ def test_replay_stops_mid_bag_and_logs_no_error(tmp_path, sig):
     watcher.create_subscription(JointState, TOPIC, received.append, 100)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(watcher)
-    proc = live_nodes.cli('replay', ['replay', str(bag), '--delay', '1'], domain, tmp_path)
+    # --force: no 4-8 s watch for live publishers first (test_bag_cli covers it).
+    proc = live_nodes.cli('replay', ['replay', str(bag), '--delay', '1', '--force'], domain,
+                          tmp_path)
     try:
         spin_until(executor, lambda: len(received) >= 5, 60, 'five replayed messages',
                    step=0.05, check=proc.check_alive)
