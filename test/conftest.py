@@ -2,12 +2,16 @@
 Test-wide set-up and helpers: DDS stays on this machine, each test on a domain of its own.
 
 The helpers the test modules share (``from conftest import ...``): ``new_domain_id``,
-``child_env`` (the environment of a child process on its own domain) and ``spin_until`` /
-``spin_for`` (an executor spun with bounded spin_once calls).
+``child_env`` (the environment of a child process on its own domain), ``spin_until`` /
+``spin_for`` (an executor spun with bounded spin_once calls) and ``cli_in_process``.
 """
 
+import contextlib
+import io
 import os
+from pathlib import Path
 import random
+import subprocess
 import sys
 import time
 from typing import Callable, Dict, Optional
@@ -69,3 +73,23 @@ def spin_for(executor, seconds: float, step: float = 0.005) -> None:
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         executor.spin_once(timeout_sec=step)
+
+
+def cli_in_process(*args: str) -> subprocess.CompletedProcess:
+    """
+    Run ``cspr-traj ARGS`` in this process from the package root, as its process would run.
+
+    Return what a process would: the status (main()'s, or SystemExit's: argparse exits 2),
+    stdout and stderr. For tests of many cases (no interpreter start-up per case); each
+    such test runs one of its cases as a real process too.
+    """
+    from cspr_dynamic_traj import cli
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.chdir(Path(__file__).resolve().parents[1]), \
+            contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            status = cli.main(list(args))
+        except SystemExit as exit_:
+            status = exit_.code if isinstance(exit_.code, int) else int(exit_.code is not None)
+    return subprocess.CompletedProcess(['cspr-traj', *args], status, out.getvalue(),
+                                       err.getvalue())

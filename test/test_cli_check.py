@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 
+from conftest import cli_in_process
 from cspr_dynamic_traj.report import fmt, to_json
 import numpy as np
 import pytest
@@ -19,11 +20,11 @@ def _run(*args, cwd=None):
                           capture_output=True, text=True, cwd=cwd or ROOT, timeout=120)
 
 
-def _check(tmp_path, text: str, *flags: str, name: str = 'r.yaml'):
-    """Write ``text`` as a request file in ``tmp_path``; run ``cspr-traj check`` on it."""
+def _check(tmp_path, text: str, *flags: str, name: str = 'r.yaml', process: bool = True):
+    """Write ``text`` as a request file; run ``cspr-traj check`` on it (or in-process)."""
     request = tmp_path / name
     request.write_text(text)
-    return _run('check', str(request), *flags)
+    return (_run if process else cli_in_process)('check', str(request), *flags)
 
 
 def test_fig2_json():
@@ -107,7 +108,8 @@ def test_issue_example_inline_robot(tmp_path):
 ])
 def test_bad_input_exit_2_one_line(tmp_path, text, needle):
     """Every malformed request: exit status 2, one line naming the field, no traceback."""
-    out = _check(tmp_path, text, name='bad.yaml')
+    # The first case as a real process, the others in-process.
+    out = _check(tmp_path, text, name='bad.yaml', process=needle == 'collinear')
     assert out.returncode == 2, (out.stdout, out.stderr)
     assert needle in out.stderr
     assert 'Traceback' not in out.stderr

@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 
+from conftest import cli_in_process
 import numpy as np
 import pytest
 from reference import solve_tensions
@@ -23,6 +24,10 @@ TRANSITIONS = {'start', 'change_frequency', 'rescale', 'move_center', 'stop'}
 def _run(*args):
     return subprocess.run([sys.executable, '-m', 'cspr_dynamic_traj.cli', 'plan', *args],
                           capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+def _run_in_process(*args):
+    return cli_in_process('plan', *args)
 
 
 def _read_csv(path):
@@ -164,7 +169,8 @@ INFEASIBLE = [
 def test_infeasible_exit_1_nothing_written(tmp_path, body, needle):
     """Well-formed but infeasible: exit 1, JSON says so with the reason, no CSV."""
     out = tmp_path / 'never.csv'
-    result = _run(_request(tmp_path, body), '--json', '--csv', str(out))
+    run = _run if body == INFEASIBLE[0][0] else _run_in_process  # the first: a real process
+    result = run(_request(tmp_path, body), '--json', '--csv', str(out))
     assert result.returncode == 1, (result.stdout, result.stderr)
     report = json.loads(result.stdout)
     assert report['feasible'] is False and report['segments'] == []
@@ -228,7 +234,8 @@ MALFORMED = [
 def test_malformed_exit_2_one_line(tmp_path, body, needle):
     """Malformed: exit 2, one line on stderr naming the field, no traceback, no CSV."""
     out = tmp_path / 'never.csv'
-    result = _run(_request(tmp_path, body), '--json', '--csv', str(out))
+    run = _run if body == MALFORMED[0][0] else _run_in_process  # the first: a real process
+    result = run(_request(tmp_path, body), '--json', '--csv', str(out))
     assert result.returncode == 2, (result.stdout, result.stderr)
     assert result.stdout == ''
     lines = result.stderr.strip().splitlines()
@@ -251,10 +258,10 @@ def test_bad_rate_and_missing_omega(tmp_path):
     assert result.returncode == 2 and 'no such file' in result.stderr
 
 
-def _plan(tmp_path, body, head=None, *extra):
+def _plan(tmp_path, body, head=None, *extra, run=_run):
     """Run plan --json --csv on a request: (exit status, report, CSV data, segment names)."""
     out = tmp_path / 'plan.csv'
-    result = _run(_request(tmp_path, body, head), '--json', '--csv', str(out), *extra)
+    result = run(_request(tmp_path, body, head), '--json', '--csv', str(out), *extra)
     assert result.returncode in (0, 1), result.stderr
     report = json.loads(result.stdout)
     if result.returncode:
@@ -285,9 +292,8 @@ def test_csv_never_exceeds_accel_max_or_tension_max(tmp_path):
                 f'{rng.uniform(-3, 3, 3).tolist()}}}\n')
         check = tmp_path / f'check{number}.yaml'
         check.write_text(head)
-        ranges = json.loads(subprocess.run(
-            [sys.executable, '-m', 'cspr_dynamic_traj.cli', 'check', str(check), '--json'],
-            capture_output=True, text=True, cwd=ROOT, timeout=60).stdout)
+        # 14 robots: in-process (other tests run plan as a process).
+        ranges = json.loads(cli_in_process('check', str(check), '--json').stdout)
         limited = ranges.get('limited') or {}
         if not limited.get('omega_max'):
             continue
@@ -296,7 +302,8 @@ def test_csv_never_exceeds_accel_max_or_tension_max(tmp_path):
         body = (f'omega: {omegas[0]!r}\nsequence: [{{start: {{}}}}, {{hold: {{periods: 1}}}}, '
                 f'{{change_frequency: {{omega: {omegas[1]!r}}}}}, {{rescale: {{factor: 0.9}}}}, '
                 '{stop: {}}]\n')
-        status, report, data, _ = _plan(tmp_path, body, head, '--rate', '2000')
+        status, report, data, _ = _plan(tmp_path, body, head, '--rate', '2000',
+                                        run=_run_in_process)
         if status:
             continue
         accepted += 1
