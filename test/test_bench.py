@@ -9,6 +9,9 @@ import sys
 from cspr_dynamic_traj.bench import KINDS, SECTIONS
 import pytest
 
+# `cspr-traj bench --quick`: the node pairs of the stream and fault sections, real processes.
+pytestmark = pytest.mark.slow
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

@@ -11,6 +11,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
+@pytest.mark.slow
 def test_demo_short_runs_clean(tmp_path):
     """cspr-traj demo --short exits 0, prints the table, writes the bag and every plot."""
     out = tmp_path / 'demo'

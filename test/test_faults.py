@@ -325,6 +325,7 @@ def _adopted_point(detail: str) -> np.ndarray:
     return np.array([float(x) for x in numbers.split(',')])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('case', ['settles', 'swings'])
 def test_generator_killed_mid_motion_restarts_at_rest(tmp_path, case):
     """
@@ -496,6 +497,7 @@ def _rosbags_counts(directory: Path) -> dict:
         return {c.topic: c.msgcount for c in reader.connections}
 
 
+@pytest.mark.slow
 def test_recorder_sigkill_at_random_moments_then_sigint(tmp_path):
     """
     SIGKILL the recorder at 24 seeded random moments, SIGINT it at 8 more.
@@ -559,6 +561,7 @@ def test_recorder_sigkill_at_random_moments_then_sigint(tmp_path):
           f'({min(finished)}-{max(finished)} messages); all in {time.monotonic() - started:.1f} s')
 
 
+@pytest.mark.slow
 def test_run_recorder_node_sigkill_and_sigint_on_a_live_stream(tmp_path):
     """The ROS recorder node on a live 500 Hz generator: 4 SIGKILLs and 2 SIGINTs, seeded."""
     rng = random.Random(6)
@@ -602,6 +605,7 @@ def test_run_recorder_node_sigkill_and_sigint_on_a_live_stream(tmp_path):
 
 # ---------------------------------------------------------------------------------- fault 3
 
+@pytest.mark.slow
 def test_simulator_killed_generator_warns_then_clears(tmp_path):
     """SIGKILL the simulator: the generator's WARN within ~2 s; a new simulator clears it."""
     domain = _domain()
@@ -798,6 +802,7 @@ def _theil_sen(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.median((y[j] - y[i]) / (x[j] - x[i])))
 
 
+@pytest.mark.slow
 def test_load_1000hz_stream_five_minutes_memory_flat_losses_measured(tmp_path):
     """
     The 1000 Hz stream on the lab ellipse for 5 minutes, recorded, with a second subscriber.

@@ -68,6 +68,7 @@ def test_plan_request_files(cli_results):
     tally('cspr-traj plan (in-process)').check()
 
 
+@pytest.mark.slow
 def test_real_processes(cli_results, bag_inputs):
     """A sample of the inputs again as processes: same exit status, one stderr line for 2."""
     rng = random.Random(f'{SEED}-process')

@@ -130,6 +130,7 @@ def _pair(hosts, env_of, seconds: float = 8.0) -> dict:
             for role, p in procs.items()}
 
 
+@pytest.mark.slow
 def test_discovery_recipe_unicast_across_hosts_and_nothing_without_peers(hosts):
     """
     The recipe finds the peers by unicast only; without the peers nothing is found.

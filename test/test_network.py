@@ -20,6 +20,7 @@ import time
 from typing import Dict, List, Optional, Tuple
 
 from cspr_dynamic_traj import demo
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SENDS = ('sendto', 'sendmsg', 'sendmmsg', 'connect')
@@ -140,6 +141,7 @@ def _node_environments(root: int) -> Dict[str, dict]:
     return found
 
 
+@pytest.mark.slow
 def test_demo_sends_nothing_off_the_loopback(tmp_path):
     """The short demo under strace: loopback only; its nodes ran LOCALHOST, its own domain."""
     strace = shutil.which('strace')
