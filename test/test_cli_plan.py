@@ -150,6 +150,13 @@ def _request(tmp_path, body, head=None):
     return str(request)
 
 
+def _never_written(tmp_path, body, cases):
+    """Plan ``body`` with --json and a CSV that must not appear: (result, CSV path)."""
+    out = tmp_path / 'never.csv'
+    run = _run if body == cases[0][0] else _run_in_process  # the first case: a real process
+    return run(_request(tmp_path, body), '--json', '--csv', str(out)), out
+
+
 INFEASIBLE = [
     ('sequence: [{start: {omega: 3.1}}]\n',
      'omega 3.1 rad/s is outside the admissible range [1.366, 2.713] rad/s of the target '
@@ -168,9 +175,7 @@ INFEASIBLE = [
 @pytest.mark.parametrize('body, needle', INFEASIBLE)
 def test_infeasible_exit_1_nothing_written(tmp_path, body, needle):
     """Well-formed but infeasible: exit 1, JSON says so with the reason, no CSV."""
-    out = tmp_path / 'never.csv'
-    run = _run if body == INFEASIBLE[0][0] else _run_in_process  # the first: a real process
-    result = run(_request(tmp_path, body), '--json', '--csv', str(out))
+    result, out = _never_written(tmp_path, body, INFEASIBLE)
     assert result.returncode == 1, (result.stdout, result.stderr)
     report = json.loads(result.stdout)
     assert report['feasible'] is False and report['segments'] == []
@@ -233,9 +238,7 @@ MALFORMED = [
 @pytest.mark.parametrize('body, needle', MALFORMED)
 def test_malformed_exit_2_one_line(tmp_path, body, needle):
     """Malformed: exit 2, one line on stderr naming the field, no traceback, no CSV."""
-    out = tmp_path / 'never.csv'
-    run = _run if body == MALFORMED[0][0] else _run_in_process  # the first: a real process
-    result = run(_request(tmp_path, body), '--json', '--csv', str(out))
+    result, out = _never_written(tmp_path, body, MALFORMED)
     assert result.returncode == 2, (result.stdout, result.stderr)
     assert result.stdout == ''
     lines = result.stderr.strip().splitlines()
