@@ -13,7 +13,7 @@ import signal
 import sys
 import time
 
-from conftest import new_domain_id
+from conftest import child_env, new_domain_id, spin_until
 from cspr_dynamic_traj.bag import qos as bag_qos
 from cspr_dynamic_traj.bag.memcheck import joint_state_cdr
 from cspr_dynamic_traj.bag.reader import open_bag
@@ -59,10 +59,10 @@ def test_record_finishes_the_bag_and_logs_no_error(tmp_path, sig):
 @pytest.mark.parametrize('sig', SIGNALS, ids=['SIGINT', 'SIGTERM'])
 def test_run_recorder_node_exits_cleanly(tmp_path, sig):
     domain = new_domain_id()
-    proc = live_nodes.Proc('run_recorder', [
+    proc = live_nodes.start('run_recorder', [
         sys.executable, '-m', 'cspr_dynamic_traj.bag.run_recorder', '--ros-args', '-p',
         f'output:={tmp_path / "bag"}', '-p', f"topics:=['{TOPIC}:sensor_msgs/msg/JointState']"],
-        domain, tmp_path)
+        child_env(domain), tmp_path)
     proc.wait_for(lambda: 'recording to' in proc.err, 60, 'recording start')
     proc.stop(sig)
     _check_clean(proc, 0)
@@ -84,12 +84,12 @@ def test_replay_stops_mid_bag_and_logs_no_error(tmp_path, sig):
     watcher.create_subscription(JointState, TOPIC, received.append, 100)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(watcher)
-    proc = live_nodes.cli('replay', ['replay', str(bag), '--delay', '1'], domain, tmp_path)
+    # --force: no 4-8 s watch for live publishers first (test_bag_cli covers it).
+    proc = live_nodes.cli('replay', ['replay', str(bag), '--delay', '1', '--force'], domain,
+                          tmp_path)
     try:
-        deadline = time.monotonic() + 60
-        while len(received) < 5:
-            assert proc.proc.poll() is None and time.monotonic() < deadline, proc.logs()
-            executor.spin_once(timeout_sec=0.05)
+        spin_until(executor, lambda: len(received) >= 5, 60, 'five replayed messages',
+                   step=0.05, check=proc.check_alive)
         proc.stop(sig)
     finally:
         executor.shutdown()
