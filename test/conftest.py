@@ -23,13 +23,32 @@ from cspr_dynamic_traj.processes import environment, poll, ProcessError
 DOMAIN_RANGE = tuple(int(x) for x in os.environ.get('CSPR_TEST_DOMAINS', '1-100').split('-'))
 
 
+def _worker_range(lo: int, hi: int) -> tuple:
+    """Return this pytest-xdist worker's share of [lo, hi] (all of it without xdist)."""
+    worker, count = os.environ.get('PYTEST_XDIST_WORKER', ''), os.environ.get(
+        'PYTEST_XDIST_WORKER_COUNT', '')
+    if not worker.startswith('gw') or not count.isdigit():
+        return lo, hi
+    index, count = int(worker[2:]), int(count)
+    size = (hi - lo + 1) // count
+    if size < 1:
+        raise RuntimeError(f'CSPR_TEST_DOMAINS {lo}-{hi}: fewer domain ids than the '
+                           f'{count} workers (accepted: at least one id a worker)')
+    return lo + index * size, lo + (index + 1) * size - 1
+
+
+# Parallel workers (pytest -n N) pick from disjoint shares: their nodes never meet.
+DOMAIN_RANGE = _worker_range(*DOMAIN_RANGE)
+
+
 def new_domain_id() -> int:
     """Return a random ROS domain id within CSPR_TEST_DOMAINS (default 1-100)."""
     return random.SystemRandom().randint(*DOMAIN_RANGE)
 
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('ROS_DOMAIN_ID', str(new_domain_id()))
+if os.environ.get('PYTEST_XDIST_WORKER') or 'ROS_DOMAIN_ID' not in os.environ:
+    os.environ['ROS_DOMAIN_ID'] = str(new_domain_id())
 # A venv install of the ROS 2 wheels keeps its ament index under sys.prefix.
 if not os.environ.get('AMENT_PREFIX_PATH'):
     os.environ['AMENT_PREFIX_PATH'] = sys.prefix

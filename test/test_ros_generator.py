@@ -739,8 +739,15 @@ def test_a_stream_thread_that_fails_ends_the_node_with_exit_code_1(monkeypatch, 
 
     monkeypatch.setenv('ROS_DOMAIN_ID', str(new_domain_id()))
     monkeypatch.setattr(TrajectoryGenerator, '_stream_periods', fail)
+    # Logger levels are per process: another test may have quietened this one.
+    rclpy.logging.set_logger_level('cspr.trajectory_generator',
+                                   rclpy.logging.LoggingSeverity.INFO)
     started = time.monotonic()
-    code = trajectory_generator.main(['--ros-args', '-p', 'stream_mode:=thread'])
+    try:
+        code = trajectory_generator.main(['--ros-args', '-p', 'stream_mode:=thread'])
+    finally:
+        rclpy.logging.set_logger_level('cspr.trajectory_generator',
+                                       rclpy.logging.LoggingSeverity.UNSET)
     text = capfd.readouterr().err
     assert code == 1 and time.monotonic() - started < 30.0
     fatal = [line for line in text.splitlines() if 'FATAL' in line]
