@@ -24,7 +24,7 @@ def _check(args: argparse.Namespace) -> int:
 
 def _bench(args: argparse.Namespace) -> int:
     """Run the benchmark and print figures and ratios measured in this run."""
-    from .bench import run
+    from .bench.sections import run
 
     return run(args)
 

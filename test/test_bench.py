@@ -6,7 +6,7 @@ import os
 import subprocess
 import sys
 
-from cspr_dynamic_traj.bench import KINDS, SECTIONS
+from cspr_dynamic_traj.bench.sections import KINDS, SECTIONS
 import pytest
 
 # `cspr-traj bench --quick`: the node pairs of the stream and fault sections, real processes.

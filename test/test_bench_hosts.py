@@ -1,8 +1,8 @@
 """The ``hosts`` bench section (issue 13): command-topic latency on one host, across hosts."""
 
 from cspr_dynamic_traj import hosts as nethosts
-from cspr_dynamic_traj.bench import Context
 from cspr_dynamic_traj.bench import hosts as bench_hosts
+from cspr_dynamic_traj.bench.harness import Context
 import pytest
 
 

@@ -5,7 +5,7 @@ Every figure comes from the run that prints it; only the targets are constants. 
 is assumed shared and noisy, so each figure is a median over repetitions and each ratio is
 formed from figures of the same run.
 
-Extension point: ``SECTIONS`` lists ``(name, function)`` pairs run in order, one module
+Extension point: ``sections.SECTIONS`` lists ``(name, function)`` pairs run in order, one module
 each (``core``, ``transitions``, ``stream``, ``hosts``, ``faults``; ``trajectory`` measures
 the fail-safe stream's costs for ``faults`` and on its own). A section function takes a
 ``harness.Context`` and returns a JSON-ready dict of its figures (``harness`` says how it
@@ -15,25 +15,3 @@ is in ``common`` (the lab ellipse, domains, signals), ``procfs`` (CPU counters),
 ``timing``, ``examples`` and ``reference`` (the brute force). The exit code is 0 when every
 recorded target passes, 1 otherwise.
 """
-
-import argparse
-from typing import List, Tuple
-
-from . import core, faults, hosts, stream, transitions
-from .harness import Context, run_sections, Section, SectionSkipped
-from .transitions import KINDS
-
-SECTIONS: List[Tuple[str, Section]] = [
-    ('core', core.run),
-    ('transitions', transitions.run),
-    ('stream', stream.run),
-    ('hosts', hosts.run),
-    ('faults', faults.run),
-]
-
-__all__ = ['Context', 'KINDS', 'run', 'SECTIONS', 'SectionSkipped']
-
-
-def run(args: argparse.Namespace) -> int:
-    """Run every section; print the text report or one JSON object; 1 if a target fails."""
-    return run_sections(SECTIONS, args)
