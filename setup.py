@@ -57,7 +57,6 @@ setup(
     maintainer_email='cspr-dev@example.com',
     description='Dynamically feasible elliptical trajectories for 3-cable suspended robots',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'cspr-traj = cspr_dynamic_traj.cli:main',
