@@ -28,6 +28,7 @@ import math
 import os
 import sys
 import tempfile
+import threading
 import time
 from typing import Dict, List, Optional
 
@@ -116,6 +117,27 @@ def fault_run(params: str, path: str, window_s: float, domain_id: int, log_dir: 
             watch.close()
 
 
+def _pause(gen, watch) -> float:
+    """SIGSTOP the generator for PAUSE_S while the watch spins; return the pause [s]."""
+    # SIGCONT from a timer thread: the watch's spin may overrun PAUSE_S by a callback's
+    # length on a loaded machine, and the pause must be the one the section says it makes.
+    resumed: Dict[str, int] = {}
+
+    def resume() -> None:
+        resumed['ns'] = gen.resume()
+
+    stopped_ns = gen.suspend()
+    timer = threading.Timer(PAUSE_S, resume)
+    timer.start()
+    try:
+        watch.for_seconds(PAUSE_S)
+    finally:
+        timer.join()
+        if 'ns' not in resumed:  # the timer never ran (interpreter shutting down)
+            resume()
+    return (resumed['ns'] - stopped_ns) / 1e9
+
+
 def _paused_window(watch, procs, window_s: float) -> dict:
     """SIGSTOP the generator PAUSE_S every EVERY_S for window_s; CPU and pause times."""
     gen, sim = procs['generator'], procs['simulator']
@@ -125,13 +147,7 @@ def _paused_window(watch, procs, window_s: float) -> dict:
     while start + (pauses + 1) * EVERY_S + PAUSE_S <= start + window_s:
         due = start + (pauses + 1) * EVERY_S
         watch.for_seconds(max(due - time.monotonic(), 0.0), procs.check_alive)
-        stop = time.monotonic()
-        gen.suspend()
-        try:
-            watch.for_seconds(PAUSE_S)
-        finally:
-            gen.resume()
-        paused_s += time.monotonic() - stop
+        paused_s += _pause(gen, watch)
         pauses += 1
     watch.for_seconds(max(start + window_s - time.monotonic(), 0.0), procs.check_alive)
     cpu, wall = process_cpu_s(gen.pid) - cpu0, time.monotonic() - start
