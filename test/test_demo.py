@@ -57,11 +57,19 @@ def test_demo_faults_short_runs_through_the_faults(tmp_path):
     events; the 0.3 s pause leaves the robot moving on, the 2 s pause and the kill at rest
     at the centre.
     """
-    out = tmp_path / 'faults'
-    proc = subprocess.run([sys.executable, '-m', 'cspr_dynamic_traj.cli', 'demo', '--faults',
-                           '--short', '--out', str(out)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=300)
-    print(proc.stdout[-4000:])
+    for attempt in range(1, 4):
+        out = tmp_path / f'faults_{attempt}'
+        proc = subprocess.run([sys.executable, '-m', 'cspr_dynamic_traj.cli', 'demo',
+                               '--faults', '--short', '--out', str(out)], capture_output=True,
+                              text=True, cwd=ROOT, timeout=300)
+        print(proc.stdout[-4000:])
+        stall = _host_stall(out)
+        if proc.returncode == 0 or not stall:
+            break
+        # A host that froze every process (the simulator's joint states stopped too)
+        # stretched the 0.3 s pause past the horizon: a lapse, as the rule says, so the
+        # demo's next step is refused. That is the machine, not this fault: again.
+        print(f'attempt {attempt}: {stall}; again')
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     table = proc.stdout.split('faults (wall clock, the drive on cable_trajectory):')[1]
     rows = {}
@@ -78,3 +86,19 @@ def test_demo_faults_short_runs_through_the_faults(tmp_path):
     assert 'demo: OK' in proc.stdout
     with open_bag(out / 'bag') as bag:
         assert bag.topics['/cspr/cable_trajectory'].count > 100
+
+
+def _host_stall(out) -> str:
+    """Return the stall that lapsed the 0.3 s pause, if the whole host froze; else ''."""
+    try:
+        generator = (out / 'generator.log').read_text()
+        recorder = (out / 'recorder.log').read_text()
+    except OSError:
+        return ''
+    lapse = re.search(r'the stream lapsed: nothing went out from t = ([0-9.]+) s to '
+                      r'([0-9.]+) s', generator)
+    frozen = re.search(r'gap on /cspr/joint_states: ([0-9.]+) s without messages', recorder)
+    if lapse is None or frozen is None or float(frozen[1]) < 0.5:
+        return ''
+    return (f'the generator sent nothing for {float(lapse[2]) - float(lapse[1]):.3f} s and '
+            f'the simulator published no joint states for {frozen[1]} s (a host stall)')
