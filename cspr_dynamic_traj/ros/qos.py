@@ -29,6 +29,10 @@ STREAM_QOS = stream_qos()
 # trajectory period.
 TRAJECTORY_QOS = stream_qos()
 LATCHED_QOS = latched_qos()
+# The drive's joint_states: 0.2 s at 500 Hz. A reliable writer repairs a lost datagram only
+# while it still holds the sample, and the repair waits for a heartbeat (50 ms across hosts):
+# depth 10 held 20 ms, and a recorder across a loaded link lost samples.
+JOINT_STATES_QOS = stream_qos(100)
 # joint_states for the follow watch: polled once a trajectory period, only the newest matters.
 FOLLOW_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)

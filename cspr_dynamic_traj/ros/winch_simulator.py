@@ -37,7 +37,7 @@ import yaml
 from .messages import all_raw, FALLBACK_WARNING, packer
 from .node_main import run_node
 from .params import declare, declare_robot_parameters
-from .qos import EVENT_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
+from .qos import EVENT_QOS, JOINT_STATES_QOS, STREAM_QOS, stream_qos, TRAJECTORY_QOS
 from .trajectory_cdr import header_stamp_ns
 from ..core.errors import InvalidInput
 from ..core.robot import default_rest_position, Robot
@@ -280,10 +280,7 @@ class WinchSimulatorNode(Node):
             depth = max(10, int(math.ceil((2.0 if self.lockstep else 1.0) * self.control_rate)))
             self._command_sub = self.create_subscription(
                 JointState, SETPOINTS, self._on_setpoint_bytes, stream_qos(depth), raw=True)
-        # Depth 100 (0.2 s at 500 Hz): a reliable writer repairs a lost datagram only while
-        # it still holds the sample, and the repair waits for a heartbeat (50 ms across
-        # hosts); depth 10 held 20 ms, and a recorder across a loaded link lost samples.
-        self._joint_pub = self.create_publisher(JointState, 'joint_states', stream_qos(100))
+        self._joint_pub = self.create_publisher(JointState, 'joint_states', JOINT_STATES_QOS)
         self._point_pub = self.create_publisher(PointStamped, '~/end_effector', STREAM_QOS)
         self._error_pub = self.create_publisher(Float64MultiArray, '~/tracking_error',
                                                 STREAM_QOS)
