@@ -372,6 +372,9 @@ def test_generator_killed_mid_motion_restarts_at_rest(tmp_path, case):
         error = observer.find('winch_simulator',
                               lambda s: s.values.get('watchdog') == 'tripped', killed_ns)[0]
         assert error.level == 2 and error.message == 'setpoint stream lost'
+        # The probe's line is printed before the ERROR, but read by a thread: wait for it.
+        assert observer.spin_until(lambda: any(e['tripped'] for e in sim.event('watchdog')),
+                                   5), f'no watchdog trip on stdout; {sim.log_tail()}'
         trip = [e for e in sim.event('watchdog') if e['tripped']][-1]
         period = trip['period_ns']
         detect_ms = (trip['tripped_at_ns'] - killed_ns) * 1e-6
