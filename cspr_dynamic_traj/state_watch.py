@@ -25,6 +25,7 @@ from typing import Callable, NamedTuple, Optional, Tuple
 import numpy as np
 
 from .core.robot import Robot
+from .core.transitions import rest_below_limit
 
 SPEED_TOL = 5e-3      # m/s: below this the robot counts as at rest
 POSITION_TOL = 0.01   # m: how far a measured rest may be from the expected one
@@ -128,8 +129,11 @@ class RobotStateWatch:
             self._rest_since, self._rest_point = now, point
         if now - self._rest_since < REST_DWELL:
             return None
-        change = self._set('known', f'adopted the robot at rest at {_rounded(point)} m')
-        return change._replace(adopt=point)
+        detail = f'adopted the robot at rest at {_rounded(point)} m'
+        below = rest_below_limit(self.robot, point)
+        change = self._set('known', f'{detail}; {below}' if below else detail)
+        # Held where it rests, as it should be; but no start can be planned from there.
+        return change._replace(adopt=point, level='warn' if below else change.level)
 
     def _set(self, state: str, detail: str) -> Optional[Change]:
         """Enter a state; None if nothing changed (same state and detail)."""

@@ -63,6 +63,30 @@ def test_a_robot_at_rest_elsewhere_is_adopted_after_the_dwell(robot):
     assert watch.observe(watch.rest, 0.0, 101.0) is None  # known: nothing more changes
 
 
+def test_a_robot_resting_below_tension_min_is_adopted_with_a_warning_and_cannot_start(robot):
+    """Inside the static workspace, a cable under the preload: held there, WARN, no start."""
+    from cspr_dynamic_traj.core import Ellipse
+    from cspr_dynamic_traj.core.errors import Infeasible
+    from cspr_dynamic_traj.core import transitions as tr
+    point = np.array([1.0994, 0.2052, 1.7526])  # where a killed generator's robot rested
+    tensions = robot.static_tensions(point)
+    assert bool(robot.in_static_workspace(point)) and tensions.min() < robot.limits.tension_min
+    watch = _watch(robot)
+    watch.observe(point, 0.0, 100.0)
+    change = watch.observe(point, 0.0, 100.0 + REST_DWELL)
+    assert change.state == 'known' and change.level == 'warn' and watch.known
+    np.testing.assert_array_equal(change.adopt, point)
+    assert f'cable 3 holds {tensions[2]:.3g} N, below tension_min 2 N' in change.detail
+    ellipse = Ellipse.from_vectors(point, [0.3, 0.0, 0.0], [0.0, 0.3, 0.1])
+    rest = tr.State(0.0, point, np.zeros(3), np.zeros(3), 0.0, 0.0, False)
+    with pytest.raises(Infeasible, match=r'start: the robot rests at .* below tension_min'):
+        tr.start_segments(robot, rest, ellipse, 2.26, tr.Options())
+    home = _watch(robot)
+    for k in range(CONFIRMATIONS):
+        change = home.observe(home.rest, 0.0, 100.0 + 0.001 * k)
+    assert change.level == 'info' and 'tension_min' not in change.detail
+
+
 def test_outside_the_static_workspace_is_unsafe(robot):
     """Resting outside the static workspace: unsafe, nothing streams."""
     watch = _watch(robot)

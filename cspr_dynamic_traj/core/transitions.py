@@ -121,6 +121,35 @@ def held_margin(robot: Robot, state: State) -> float:
     return float(np.min(robot.static_tensions(state.center))) - robot.limits.tension_min
 
 
+def rest_below_limit(robot: Robot, point: np.ndarray) -> str:
+    """
+    Return why no motion can start from rest at a point, or '' when one can.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot: anchors, mass, gravity and limits.
+    point : array of shape (3,)
+        Where the robot rests [m].
+
+    Returns
+    -------
+    str
+        '' where every static tension is at least tension_min; else which cable holds less,
+        and what would help (every plan keeps tension_min, from its first instant on).
+
+    """
+    tensions = robot.static_tensions(np.asarray(point, dtype=float))
+    low = int(np.argmin(tensions))
+    tension_min = robot.limits.tension_min
+    if tensions[low] >= tension_min:
+        return ''
+    return (f'the robot rests at {np.round(point, 4).tolist()} m, where cable {low + 1} holds '
+            f'{tensions[low]:.3g} N, below tension_min {tension_min:g} N: every motion from '
+            'there starts below the limit; lower tension_min, or bring the robot to where '
+            'every static tension is at least tension_min')
+
+
 # ---------------------------------------------------------------------- the planners
 
 def periodic_range(robot: Robot, ev: co.EllipseVectors) -> tuple:
@@ -284,9 +313,13 @@ def start_segments(robot: Robot, state: State, ellipse: Ellipse, omega: float, o
     Raises
     ------
     Infeasible
-        As ``plan_start``; also where the centre is outside the static workspace.
+        As ``plan_start``; also where the centre is outside the static workspace, and where
+        the robot rests below tension_min (``rest_below_limit``).
 
     """
+    why = rest_below_limit(robot, state.center)
+    if why:
+        raise Infeasible(f'start: {why}')
     out: List[Segment] = []
     center = np.array(ellipse.center)
     if not same_point(center, state.center):

@@ -356,11 +356,12 @@ class TrajectoryGenerator(Node):
             self.core.rest_at(change.adopt)
             self.stream.buffer.invalidate()
         text = f'robot state {change.state}: {change.detail}'
-        if change.level == 'info':
-            log.info(text)
+        if change.state == 'known':
             # From here on joint_states would only take the GIL from the stream (1 kHz); the
             # follow watch polls its own reader.
             self._drop_timer = self.create_timer(0.0, self._drop_state_watch)
+        if change.level == 'info':
+            log.info(text)
         elif change.level == 'warn':
             log.warning(text)
         elif change.state != self._logged_state:
