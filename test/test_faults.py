@@ -129,6 +129,17 @@ if kind == 'simulator':
         self._probe_seen.add(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         take(self, msg)
     cls._on_watchdog_change, cls._on_setpoint = on_change, on_setpoint
+    tick = cls._tick_setpoints
+
+    def on_tick(self):
+        # A tick 50 ms after the one before: the simulator itself did not run (starved, or
+        # its own publish blocked); the physics was at sim_ns when it stopped.
+        now = time.monotonic_ns()
+        last, self._probe_tick = getattr(self, '_probe_tick', None), now
+        if last is not None and now - last > 50_000_000:
+            say(event='stall', gap_ns=now - last, sim_ns=self.drive.sim_time_ns)
+        tick(self)
+    cls._tick_setpoints = on_tick
 
     def final(node):
         seen = node._probe_seen
@@ -387,8 +398,20 @@ def test_generator_killed_mid_motion_restarts_at_rest(tmp_path, case):
               f'{(error.arrival_ns - killed_ns) * 1e-6:.1f} ms after the kill; '
               f'load {os.getloadavg()[0]:.1f}')
         # The contract: watchdog_periods (5) after the last setpoint, at the next tick, one
-        # tick later if that tick was itself late; 50 ms for this busy VM's scheduling.
-        assert after_last <= 5 + 2 + 50e6 / period
+        # tick later if that tick was itself late; 50 ms for this busy VM's scheduling. A
+        # drive that was not running cannot trip: then at its first tick back (the kill of
+        # the generator held the simulator's joint_states publish 0.35-1.0 s now and then).
+        due = trip['last_feed_ns'] + 5 * period  # when the watchdog was due on the physics
+        stalls = [e for e in sim.event('stall')
+                  if e['sim_ns'] <= due <= e['sim_ns'] + e['gap_ns']]
+        if stalls:
+            back = (trip['tripped_at_ns'] - stalls[-1]['sim_ns'] - stalls[-1]['gap_ns']) / period
+            print(f'fault 1 ({case}): the simulator itself did not run for '
+                  f'{stalls[-1]["gap_ns"] * 1e-9:.3f} s when its watchdog was due; it tripped '
+                  f'{back:+.1f} periods from its first tick back')
+            assert back <= 2 + 50e6 / period
+        else:
+            assert after_last <= 5 + 2 + 50e6 / period
         assert (error.stamp_ns - killed_ns) * 1e-9 < 1.0
 
         # Restart, as an operator would: same parameters. A start at once is refused.
@@ -454,7 +477,15 @@ def test_generator_killed_mid_motion_restarts_at_rest(tmp_path, case):
             assert drift < 0.015
             ok, message = client.request('start', omega=OMEGA, **{**SMALL,
                                                                   'center': point.tolist()})
-            assert ok, message
+            if 'below tension_min' in detail:
+                # It swung to rest where a cable holds less than the preload: held there,
+                # and every start refused, saying why (seen once: cable 3 at 1.40 N).
+                assert any('[WARN]' in line and 'below tension_min' in line
+                           for line in gen.log_text().splitlines()), gen.log_tail()
+                assert not ok and 'below tension_min' in message, message
+                print(f'fault 1 ({case}): {detail}; start refused: {message.splitlines()[0]}')
+            else:
+                assert ok, message
             assert observer.spin_until(lambda: observer.find(
                 'winch_simulator', lambda s: s.values.get('watchdog') == 'ok',
                 adopted.stamp_ns), 5), "the simulator's watchdog did not clear"

@@ -223,6 +223,9 @@ def test_small_ellipse_across_hosts(hosts, tmp_path, machines):
         probe.wait_for(lambda: probe.of('bin')[-1]['t'] > stop_ns + 2e9, 60, 'rest')
         counters1 = hosts.all_counters()
         gen_diag = diag(probe, 'trajectory_generator')[-1]
+        # The drive's report of the run, before the stop: the generator goes first, and a
+        # drive still up 0.25 s later reports the lost stream (seen in a loaded run).
+        sim = diag(probe, 'winch_simulator')[-1]['values']
     finally:
         stop_all(*reversed(procs))
     bins = [b for b in probe.of('bin') if b['t'] >= t0]
@@ -230,7 +233,6 @@ def test_small_ellipse_across_hosts(hosts, tmp_path, machines):
     tension = min(b['tension_min'] for b in bins if b['tension_min'] is not None)
     path = np.array([b['p'] for b in bins if b['p'] is not None])
     span = path.max(axis=0) - path.min(axis=0)
-    sim = diag(probe, 'winch_simulator')[-1]['values']
     received = len([e for e in probe.of('tr') if e['arrival'] >= t0])
     with open_bag(bag) as recorded:
         counts = {t: i.count for t, i in recorded.topics.items()}
