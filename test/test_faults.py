@@ -137,7 +137,8 @@ if kind == 'simulator':
         now = time.monotonic_ns()
         last, self._probe_tick = getattr(self, '_probe_tick', None), now
         if last is not None and now - last > 50_000_000:
-            say(event='stall', gap_ns=now - last, sim_ns=self.drive.sim_time_ns)
+            say(event='stall', gap_ns=now - last, sim_ns=self.drive.sim_time_ns,
+                back_ns=time.time_ns())
         tick(self)
     cls._tick_setpoints = on_tick
 
@@ -410,9 +411,11 @@ def test_generator_killed_mid_motion_restarts_at_rest(tmp_path, case):
                   f'{stalls[-1]["gap_ns"] * 1e-9:.3f} s when its watchdog was due; it tripped '
                   f'{back:+.1f} periods from its first tick back')
             assert back <= 2 + 50e6 / period
+            # ... and its ERROR from that tick on, not within 1 s of the kill.
+            assert (error.stamp_ns - stalls[-1]['back_ns']) * 1e-9 < 0.2
         else:
             assert after_last <= 5 + 2 + 50e6 / period
-        assert (error.stamp_ns - killed_ns) * 1e-9 < 1.0
+            assert (error.stamp_ns - killed_ns) * 1e-9 < 1.0
 
         # Restart, as an operator would: same parameters. A start at once is refused.
         restart_ns = time.time_ns()
