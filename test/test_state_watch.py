@@ -1,5 +1,8 @@
 """The robot-state watch on a fake clock: known at once, adopted, unsafe, assumed."""
 
+from cspr_dynamic_traj.core import Ellipse
+from cspr_dynamic_traj.core import transitions as tr
+from cspr_dynamic_traj.core.errors import Infeasible
 from cspr_dynamic_traj.core.robot import default_rest_position
 from cspr_dynamic_traj.requests import robot_from_file
 from cspr_dynamic_traj.state_watch import CONFIRMATIONS, REST_DWELL, RobotStateWatch
@@ -65,9 +68,6 @@ def test_a_robot_at_rest_elsewhere_is_adopted_after_the_dwell(robot):
 
 def test_a_robot_resting_below_tension_min_is_adopted_with_a_warning_and_cannot_start(robot):
     """Inside the static workspace, a cable under the preload: held there, WARN, no start."""
-    from cspr_dynamic_traj.core import Ellipse
-    from cspr_dynamic_traj.core.errors import Infeasible
-    from cspr_dynamic_traj.core import transitions as tr
     point = np.array([1.0994, 0.2052, 1.7526])  # where a killed generator's robot rested
     tensions = robot.static_tensions(point)
     assert bool(robot.in_static_workspace(point)) and tensions.min() < robot.limits.tension_min
